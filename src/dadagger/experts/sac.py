@@ -70,3 +70,23 @@ def load_actor(path: Path) -> SquashedActor:
 def actor_action(actor: SquashedActor, obs: np.ndarray) -> np.ndarray:
     with torch.no_grad():
         return actor(torch.as_tensor(obs, dtype=torch.float32)).numpy()
+
+
+class ActorExpert:
+    """An exported SAC actor as an expert (deterministic action)."""
+
+    uses_privileged = False
+
+    def __init__(self, actor: SquashedActor) -> None:
+        self.actor = actor
+
+    @classmethod
+    def from_file(cls, path: Path) -> ActorExpert:
+        from dadagger.errors import UserError
+
+        if not Path(path).is_file():
+            raise UserError(f"expert weights {path} not found (train them: see results/half-cheetah-expert)")
+        return cls(load_actor(path))
+
+    def __call__(self, inputs: np.ndarray) -> np.ndarray:
+        return actor_action(self.actor, inputs)

@@ -1,0 +1,141 @@
+"""The command line: a thin layer over the library (``dadagger --help``).
+
+User errors print one line (``error: ...``) and exit with code 2; no traceback.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import sys
+from pathlib import Path
+from typing import Annotated, Any
+
+import typer
+
+from dadagger.config import RunConfig, load_config_file
+from dadagger.errors import UserError
+
+app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
+                  help="Query-efficient interactive imitation learning: DADAgger, DAgger, random querying.")
+expert_app = typer.Typer(no_args_is_help=True, help="Inspect and measure experts.")
+app.add_typer(expert_app, name="expert")
+
+_FIELDS = {f.name: f for f in dataclasses.fields(RunConfig)}
+
+
+def _help(name: str) -> str:
+    f = _FIELDS[name]
+    default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
+    return f"{f.metadata['help']} [default: {default}]"
+
+
+def _opt(name: str, flag: str | None = None) -> Any:
+    return typer.Option(flag or "--" + name.replace("_", "-"), help=_help(name), show_default=False)
+
+
+@app.command("run")
+def run_cmd(
+    env: Annotated[str | None, _opt("env")] = None,
+    expert: Annotated[str | None, _opt("expert")] = None,
+    method: Annotated[str | None, _opt("method")] = None,
+    uncertainty: Annotated[str | None, _opt("uncertainty")] = None,
+    members: Annotated[int | None, _opt("members")] = None,
+    alpha: Annotated[float | None, _opt("alpha")] = None,
+    threshold: Annotated[float | None, _opt("threshold")] = None,
+    iterations: Annotated[int | None, _opt("iterations")] = None,
+    initial_episodes: Annotated[int | None, _opt("initial_episodes")] = None,
+    rollout_episodes: Annotated[int | None, _opt("rollout_episodes")] = None,
+    eval_episodes: Annotated[int | None, _opt("eval_episodes")] = None,
+    seed: Annotated[int | None, _opt("seed")] = None,
+    out: Annotated[Path, typer.Option(help="Run directory (config.json, metrics.csv, dataset.h5, checkpoints/).")] = Path("runs/demo"),
+    config: Annotated[Path | None, typer.Option(help="JSON, YAML or TOML file of config keys; options given here override it.")] = None,
+    set_: Annotated[list[str] | None, typer.Option("--set", help="Any other config key as KEY=VALUE (value parsed as JSON, else text); repeatable. Keys: see `dadagger config-keys`.")] = None,
+    resume: Annotated[bool, typer.Option(help="Continue the run in --out from its last completed iteration (the saved config is used).")] = False,
+    quiet: Annotated[bool, typer.Option(help="No progress bar.")] = False,
+) -> None:
+    """Run DADAgger (or DAgger / random querying) and write a run directory."""
+    given = {k: v for k, v in locals().items() if k in _FIELDS and v is not None}
+    given |= _parse_sets(set_ or [])
+    cfg = _resolve_config(out, config, given, resume)
+    from dadagger.loop import run
+
+    result = run(cfg, out, resume=resume, progress=not quiet)
+    last = result.metrics[-1] if result.metrics else {}
+    typer.echo(f"{out}: {len(result.metrics)} iterations, {last.get('cumulative_queries')} expert queries, "
+               f"final eval return {last.get('eval_return_mean')}, best iteration {result.best_iteration}")
+
+
+def _resolve_config(out: Path, config: Path | None, given: dict[str, Any], resume: bool) -> RunConfig:
+    saved = out / "config.json"
+    if resume and saved.exists():
+        base = json.loads(saved.read_text())
+        changed = sorted(k for k, v in given.items() if base.get(k) != v)
+        if changed:
+            raise UserError(f"--resume: {', '.join(changed)} differ from {saved}; a resumed run keeps its config")
+        return RunConfig.from_dict(base, source=str(saved))
+    data = load_config_file(config) if config else {}
+    return RunConfig.from_dict({**data, **given}, source=str(config) if config else "options")
+
+
+def _parse_sets(items: list[str]) -> dict[str, Any]:
+    out: dict[str, Any] = {}
+    for item in items:
+        key, sep, raw = item.partition("=")
+        if not sep:
+            raise UserError(f"--set {item!r}: expected KEY=VALUE")
+        try:
+            out[key.replace("-", "_")] = json.loads(raw)
+        except ValueError:
+            out[key.replace("-", "_")] = raw
+    return out
+
+
+@app.command("config-keys")
+def config_keys() -> None:
+    """List every config key with its default and meaning."""
+    for name in _FIELDS:
+        typer.echo(f"{name}: {_help(name)}")
+
+
+@expert_app.command("list")
+def expert_list() -> None:
+    """List the built-in experts."""
+    from dadagger.experts import BUILTINS
+
+    for name, (_, text) in BUILTINS.items():
+        typer.echo(f"{name:18} {text}")
+
+
+@expert_app.command("eval")
+def expert_eval(
+    env: Annotated[str, typer.Option(help="Gymnasium environment id.")],
+    expert: Annotated[str, typer.Option(help=_FIELDS["expert"].metadata["help"])],
+    episodes: Annotated[int, typer.Option(help="Number of episodes.")] = 10,
+    seed: Annotated[int, typer.Option(help="First reset seed; episodes use seed, seed+1, ...")] = 0,
+    num_envs: Annotated[int, typer.Option(help="Environments stepped together.")] = 4,
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+) -> None:
+    """Measure an expert alone: return mean/std and success rate over seeded episodes."""
+    from dadagger.evaluation import evaluate_expert
+
+    if episodes < 1:
+        raise UserError("--episodes must be >= 1")
+    report = evaluate_expert(env, expert, episodes=episodes, seed=seed, num_envs=num_envs)
+    if as_json:
+        typer.echo(json.dumps(report))
+    else:
+        for key, value in report.items():
+            typer.echo(f"{key}: {value}")
+
+
+def main() -> None:
+    try:
+        app()
+    except UserError as exc:
+        typer.echo(f"error: {exc}", err=True)
+        sys.exit(2)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,409 @@
+"""Car Racing with steering-only actions, a fast numpy renderer and a privileged expert record.
+
+Gymnasium's ``CarRacing`` supplies the physics, tracks, tiles and rewards unchanged.
+
+Design (every default is a constructor keyword of ``CarRacingSteer``):
+
+- Action: ``Box(-1, 1, (1,))``, the steering command (``> 0`` steers right). Gas and brake come
+  from a fixed proportional speed holder that is part of the environment: it holds
+  ``target_speed=30`` units/s, the authors' value, which the car can hold through the
+  sharpest generated bends (Gymnasium's tightest radius is ~11 units), so a lap is a pure
+  steering problem. Gas is capped at 0.2 so the rear-wheel-drive car does not spin its wheels.
+- Step limit: a lap is 945-1,170 units, i.e. 32-40 s = 1,600-2,000 steps at 30 units/s and
+  50 FPS, so Gymnasium's 1,000-step limit is replaced by ``max_steps=3000`` (``truncated``).
+- Episode end (``info["termination"]``, ``info["is_success"]`` only at the end):
+  ``lap_complete`` (Gymnasium's rule: back on tile 0 after visiting ``lap_complete_percent``
+  of the tiles; the only success), ``off_playfield`` (Gymnasium's -100), ``off_track`` (car
+  centre more than ``max_cross_track=10`` units from the centre line, the authors' threshold:
+  the road's half-width is 6.67, so 10 leaves a car-width of grass to recover on; no extra
+  penalty), ``time_limit`` (truncated at ``max_steps``).
+- Observation: the 96x96x3 uint8 state image with Gymnasium's camera (car at 3/4 height facing
+  up, zoom 16.2 px/unit in the 1000x800 window squeezed to 96x96) but, as in the authors' code,
+  without the first-second zoom-in animation (those frames never recur later in an episode) and
+  without the indicator bar and score digits (the bar shows the current steering angle and
+  yaw rate, a shortcut a cloned policy could copy instead of reading the road).
+- ``renderer="fast"`` rasterises only the visible road tiles, kerbs, wheels and hull at 2x2
+  sub-pixels with numpy half-plane scanlines and averages them (Gymnasium's smoothscale is an
+  area average too); the background grass checkerboard is evaluated analytically per
+  sub-pixel. Skid marks are not drawn (Gymnasium's state image omits them too) and the wheels'
+  grey rotation stripes are left out (under half a pixel). ``renderer="gymnasium"`` draws the
+  same camera with Gymnasium's own pygame code, for comparison.
+- ``info["expert_input"]`` (reset and every step): float32 vector laid out as
+  ``EXPERT_INPUT_FIELDS``; signs are "steer right" positive throughout, so a stateless expert
+  computes its steering from one record.
+
+Measured on this machine (2 cores, one busy with another job), 500 steps of expert driving:
+fast renderer ~? steps/s, gymnasium renderer ~? steps/s (Gymnasium CarRacing-v3: ~? steps/s).
+Expert ``car-racing-pid`` on reset seeds 1000..1019 with the defaults: ?/20 laps, return
+? +- ?, ? steps per episode (script: drive ``gym.make("dadagger/CarRacing-v0")`` with
+``CarRacingPID()(info["expert_input"][None])[0]`` until the episode ends, one seed per track).
+"""
+
+from __future__ import annotations
+
+import math
+
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+from gymnasium.envs.box2d import car_dynamics as cd
+from gymnasium.envs.box2d.car_racing import (
+    FPS,
+    GRASS_DIM,
+    PLAYFIELD,
+    SCALE,
+    STATE_H,
+    STATE_W,
+    WINDOW_H,
+    WINDOW_W,
+    ZOOM,
+    CarRacing,
+)
+
+EXPERT_INPUT_FIELDS: tuple[str, ...] = (
+    "cross_track",  # signed distance to the centre line, + = car left of it (units)
+    "heading_error",  # car heading minus track heading, + = car points left of the track (rad)
+    "cross_track_rate",  # d/dt of cross_track (units/s)
+    "heading_error_rate",  # d/dt of heading_error: yaw rate minus speed x track curvature (rad/s)
+    "speed",  # |velocity| (units/s)
+    "slip_right",  # velocity component along the car's right axis (units/s)
+    "curvature",  # track curvature at the car, + = bends right (1/unit)
+    "curvature_ahead",  # mean curvature over the next 15 units (1/unit)
+    "wheel_angle",  # front wheel angle, + = steered right (rad)
+    *(f"ahead{d}_{axis}" for d in (5, 10, 15, 20) for axis in ("right", "fwd")),
+)
+"""Names of ``info["expert_input"]``; ``aheadD_right/fwd``: the centre-line point D units ahead
+of the car's nearest point, in the car's frame (right, forward)."""
+
+LOOKAHEAD = (5.0, 10.0, 15.0, 20.0)
+ZOOM_PX = ZOOM * SCALE  # window pixels per unit once Gymnasium's zoom animation has finished
+PX_X, PX_Y = ZOOM_PX * STATE_W / WINDOW_W, ZOOM_PX * STATE_H / WINDOW_H  # state px per unit
+CAR_U, CAR_V = STATE_W / 2, STATE_H * 3 / 4  # where the car's centre sits in the state image
+VIEW = (-STATE_W / 2 / PX_X, STATE_W / 2 / PX_X, -(STATE_H - CAR_V) / PX_Y, CAR_V / PX_Y)
+SUPERSAMPLE = 2
+HULL_COLOR = (204, 0, 0)
+
+
+class _Simulator(CarRacing):
+    """Gymnasium's CarRacing without its per-step frame: ``CarRacingSteer`` draws its own."""
+
+    def _render(self, mode: str) -> None:
+        return None
+
+
+class CarRacingSteer(gym.Env):
+    """Steering-only Car Racing on Gymnasium's simulator; see the module docstring.
+
+    Examples:
+        >>> env = CarRacingSteer()
+        >>> obs, info = env.reset(seed=0)
+        >>> obs.shape, info["expert_input"].shape
+        ((96, 96, 3), (17,))
+    """
+
+    metadata = {"render_modes": ["rgb_array"], "render_fps": FPS}
+
+    def __init__(
+        self,
+        *,
+        renderer: str = "fast",
+        target_speed: float = 30.0,
+        max_steps: int = 3000,
+        max_cross_track: float | None = 10.0,
+        lap_complete_percent: float = 0.95,
+        render_mode: str | None = None,
+    ) -> None:
+        if renderer not in ("fast", "gymnasium"):
+            raise ValueError(f"renderer must be 'fast' or 'gymnasium', got {renderer!r}")
+        self.renderer = renderer
+        self.target_speed = target_speed
+        self.max_steps = max_steps
+        self.max_cross_track = max_cross_track
+        self.render_mode = render_mode
+        self.sim = _Simulator(lap_complete_percent=lap_complete_percent)
+        self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
+        self.observation_space = spaces.Box(0, 255, shape=(STATE_H, STATE_W, 3), dtype=np.uint8)
+        self._raster = _FastRenderer(SUPERSAMPLE)
+        self._obs: np.ndarray | None = None
+
+    @property
+    def car(self) -> cd.Car:
+        return self.sim.car
+
+    @property
+    def track(self) -> list[tuple[float, float, float, float]]:
+        return self.sim.track
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        self.sim.reset(seed=seed, options=options)
+        self._centre = _CentreLine(np.array(self.sim.track)[:, 2:4])
+        self._raster.set_road(self.sim.road_poly)
+        self._n_steps = 0
+        record, _ = self._expert_input()
+        self._obs = self.frame()
+        return self._obs, {"expert_input": record}
+
+    def step(self, action: np.ndarray):
+        steer = float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0], -1.0, 1.0))
+        gas, brake = self._hold_speed()
+        _, reward, terminated, _, sim_info = self.sim.step(np.array([steer, gas, brake]))
+        self._n_steps += 1
+        record, cross_track = self._expert_input()
+        info: dict = {"expert_input": record, "progress": self._progress()}
+        reason = self._termination(terminated, sim_info, cross_track)
+        if reason is not None:
+            info["termination"] = reason
+            info["is_success"] = reason == "lap_complete"
+        self._obs = self.frame()
+        truncated = reason == "time_limit"
+        return self._obs, float(reward), reason is not None and not truncated, truncated, info
+
+    def render(self) -> np.ndarray | None:
+        return None if self._obs is None else self._obs.copy()
+
+    def close(self) -> None:
+        self.sim.close()
+
+    def frame(self, renderer: str | None = None) -> np.ndarray:
+        """The current state image drawn by ``renderer`` (default: this env's)."""
+        hull = self.sim.car.hull
+        if (renderer or self.renderer) == "gymnasium":
+            return _gymnasium_frame(self.sim)
+        wheels = [(w.position[0], w.position[1], w.angle) for w in self.sim.car.wheels]
+        return self._raster.draw(self.sim, (hull.position[0], hull.position[1], hull.angle), wheels)
+
+    def _hold_speed(self) -> tuple[float, float]:
+        """Proportional gas below the target speed, brake above it (with a 2 units/s band)."""
+        error = self.target_speed - self._speed()
+        gas = float(np.clip(0.05 * error, 0.0, 0.2))
+        brake = float(np.clip(-0.05 * (error + 2.0), 0.0, 0.5))
+        return gas, brake
+
+    def _speed(self) -> float:
+        vx, vy = self.sim.car.hull.linearVelocity
+        return math.hypot(vx, vy)
+
+    def _progress(self) -> float:
+        return self.sim.tile_visited_count / len(self.sim.track)
+
+    def _termination(self, terminated: bool, sim_info: dict, cross_track: float) -> str | None:
+        if terminated:
+            return "lap_complete" if sim_info.get("lap_finished") else "off_playfield"
+        if self.max_cross_track is not None and abs(cross_track) > self.max_cross_track:
+            return "off_track"
+        if self._n_steps >= self.max_steps:
+            return "time_limit"
+        return None
+
+    def _expert_input(self) -> tuple[np.ndarray, float]:
+        hull = self.sim.car.hull
+        pose = (hull.position[0], hull.position[1], hull.angle)
+        velocity = (hull.linearVelocity[0], hull.linearVelocity[1], hull.angularVelocity)
+        wheel_angle = -self.sim.car.wheels[0].joint.angle
+        record = self._centre.record(pose, velocity, wheel_angle)
+        return record, float(record[0])
+
+
+class _CentreLine:
+    """The closed centre line of one track: nearest point, headings and points ahead."""
+
+    def __init__(self, points: np.ndarray) -> None:
+        self.points = points
+        self.seg = np.roll(points, -1, axis=0) - points
+        self.seg_len2 = np.sum(self.seg**2, axis=1)
+        lengths = np.sqrt(self.seg_len2)
+        self.s = np.concatenate([[0.0], np.cumsum(lengths)[:-1]])
+        self.length = float(lengths.sum())
+        heading = np.arctan2(-self.seg[:, 0], self.seg[:, 1])  # heading h: forward (-sin h, cos h)
+        self.mid_s = self.s + lengths / 2
+        self.cos_h, self.sin_h = np.cos(heading), np.sin(heading)
+
+    def heading(self, s: np.ndarray) -> np.ndarray:
+        """Track heading at arc lengths ``s``, interpolated between segment midpoints."""
+        c = np.interp(s, self.mid_s, self.cos_h, period=self.length)
+        sn = np.interp(s, self.mid_s, self.sin_h, period=self.length)
+        return np.arctan2(sn, c)
+
+    def position(self, s: np.ndarray) -> np.ndarray:
+        x = np.interp(s, self.s, self.points[:, 0], period=self.length)
+        y = np.interp(s, self.s, self.points[:, 1], period=self.length)
+        return np.stack([x, y], axis=-1)
+
+    def nearest(self, p: np.ndarray) -> tuple[float, float]:
+        """Arc length of the nearest centre-line point and the distance to it."""
+        t = np.clip(np.sum((p - self.points) * self.seg, axis=1) / self.seg_len2, 0.0, 1.0)
+        d2 = np.sum((self.points + t[:, None] * self.seg - p) ** 2, axis=1)
+        i = int(np.argmin(d2))
+        return float(self.s[i] + t[i] * math.sqrt(self.seg_len2[i])), math.sqrt(d2[i])
+
+    def record(self, pose: tuple, velocity: tuple, wheel_angle: float) -> np.ndarray:
+        """``EXPERT_INPUT_FIELDS`` for a car at ``pose`` (x, y, angle) with ``velocity``."""
+        p, angle = np.array(pose[:2]), pose[2]
+        v, yaw_rate = np.array(velocity[:2]), velocity[2]
+        s0, dist = self.nearest(p)
+        ds = 1.75
+        h_back, h0, h_fwd, h_ahead = self.heading(np.array([s0 - ds, s0, s0 + ds, s0 + 15.0]))
+        curvature = -_wrap(h_fwd - h_back) / (2 * ds)
+        curvature_ahead = -_wrap(h_ahead - h0) / 15.0
+        track_right = np.array([math.cos(h0), math.sin(h0)])
+        cross_track = -float(np.dot(p - self.position(np.array(s0)), track_right))
+        cross_track = math.copysign(dist, cross_track)
+        car_right = np.array([math.cos(angle), math.sin(angle)])
+        car_fwd = np.array([-math.sin(angle), math.cos(angle)])
+        speed_along = float(np.dot(v, [-math.sin(h0), math.cos(h0)]))
+        ahead = self.position(s0 + np.array(LOOKAHEAD)) - p
+        ahead_car = np.stack([ahead @ car_right, ahead @ car_fwd], axis=1).reshape(-1)
+        head = [
+            cross_track,
+            _wrap(angle - h0),
+            -float(np.dot(v, track_right)),
+            yaw_rate + speed_along * curvature,
+            float(np.hypot(*v)),
+            float(np.dot(v, car_right)),
+            curvature,
+            curvature_ahead,
+            wheel_angle,
+        ]
+        return np.concatenate([head, ahead_car]).astype(np.float32)
+
+
+def _wrap(angle: float | np.ndarray) -> float | np.ndarray:
+    return (angle + np.pi) % (2 * np.pi) - np.pi
+
+
+class _FastRenderer:
+    """Draw the state image at ``supersample``x resolution with numpy, then area-average it."""
+
+    def __init__(self, supersample: int) -> None:
+        self.k = supersample
+        h, w = STATE_H * supersample, STATE_W * supersample
+        cols, rows = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+        # Sub-pixel centres in the car frame (right, forward), for the analytic background.
+        self.grid_right = ((cols - CAR_U * self.k) / (PX_X * self.k)).ravel()
+        self.grid_fwd = ((CAR_V * self.k - rows) / (PX_Y * self.k)).ravel()
+        hull = [np.array(poly, dtype=np.float64) * cd.SIZE for poly in _hull_polys()]
+        self.hull_mask = np.zeros((h, w), dtype=bool)
+        for poly in hull:
+            label = np.full((h, w), -1, dtype=np.int64)
+            _fill_convex(label, self._to_pixels(poly[None], (0.0, 0.0, 0.0)), np.zeros(1, int))
+            self.hull_mask |= label >= 0
+        wheel = np.array([(-1, 1), (1, 1), (1, -1), (-1, -1)], dtype=np.float64)
+        self.wheel_local = wheel * (cd.WHEEL_W * cd.SIZE, cd.WHEEL_R * cd.SIZE)
+
+    def set_road(self, road_poly: list) -> None:
+        """Take the track's road tiles and kerbs (Gymnasium's ``road_poly``, in drawing order)."""
+        self.road_vertices = np.array([poly for poly, _ in road_poly], dtype=np.float64)
+        self.road_centres = self.road_vertices.mean(axis=1)
+        self.road_colors = [color for _, color in road_poly]  # tiles' arrays change when driven
+
+    def draw(self, sim: CarRacing, pose: tuple, wheels: list[tuple]) -> np.ndarray:
+        visible = self._visible(pose)
+        polys = np.concatenate([self.road_vertices[visible], self._wheel_polys(wheels)])
+        label = self._background(pose, sim)
+        ids = np.arange(len(polys)) + 3  # 0, 1, 2 are the background classes
+        _fill_convex(label, self._to_pixels(polys, pose), ids)
+        hull_id = len(polys) + 3
+        label[self.hull_mask] = hull_id
+        road_colors = [self.road_colors[i] for i in np.flatnonzero(visible)]
+        table = np.array(
+            [(0, 0, 0), sim.bg_color, sim.grass_color, *road_colors, *[cd.WHEEL_COLOR] * 4, HULL_COLOR],
+            dtype=np.float64,
+        ).astype(np.int64)  # Gymnasium truncates colours to int
+        image = table[label].astype(np.float32)
+        if self.k > 1:
+            image = image.reshape(STATE_H, self.k, STATE_W, self.k, 3).mean(axis=(1, 3))
+        return np.rint(image).astype(np.uint8)
+
+    def _visible(self, pose: tuple) -> np.ndarray:
+        right, fwd = _car_frame(self.road_centres, pose)
+        margin = 8.0  # a tile's largest half-diagonal is ~7 units
+        lo_r, hi_r, lo_f, hi_f = VIEW
+        return (
+            (right > lo_r - margin) & (right < hi_r + margin) & (fwd > lo_f - margin) & (fwd < hi_f + margin)
+        )
+
+    def _wheel_polys(self, wheels: list[tuple]) -> np.ndarray:
+        polys = []
+        for x, y, angle in wheels:
+            c, s = math.cos(angle), math.sin(angle)
+            lx, ly = self.wheel_local[:, 0], self.wheel_local[:, 1]
+            polys.append(np.stack([x + c * lx - s * ly, y + s * lx + c * ly], axis=1))
+        return np.array(polys)
+
+    def _to_pixels(self, polys: np.ndarray, pose: tuple) -> np.ndarray:
+        right, fwd = _car_frame(polys, pose)
+        return np.stack([(CAR_U + right * PX_X) * self.k, (CAR_V - fwd * PX_Y) * self.k], axis=-1)
+
+    def _background(self, pose: tuple, sim: CarRacing) -> np.ndarray:
+        """0 outside the playfield, 1 plain background, 2 grass patch, per sub-pixel."""
+        x, y, angle = pose
+        c, s = math.cos(angle), math.sin(angle)
+        wx = x + c * self.grid_right - s * self.grid_fwd
+        wy = y + s * self.grid_right + c * self.grid_fwd
+        ix, iy = np.floor(wx / GRASS_DIM), np.floor(wy / GRASS_DIM)
+        grass = (ix % 2 == 0) & (iy % 2 == 0) & (np.abs(ix + 0.5) < 20) & (np.abs(iy + 0.5) < 20)
+        field = (np.abs(wx) <= PLAYFIELD) & (np.abs(wy) <= PLAYFIELD)
+        label = field.astype(np.int64) + grass
+        return label.reshape(STATE_H * self.k, STATE_W * self.k)
+
+
+def _car_frame(points: np.ndarray, pose: tuple) -> tuple[np.ndarray, np.ndarray]:
+    """World points (..., 2) in the car's frame: (right, forward) components."""
+    x, y, angle = pose
+    dx, dy = points[..., 0] - x, points[..., 1] - y
+    c, s = math.cos(angle), math.sin(angle)
+    return c * dx + s * dy, -s * dx + c * dy
+
+
+def _hull_polys() -> list:
+    return [cd.HULL_POLY1, cd.HULL_POLY2, cd.HULL_POLY3, cd.HULL_POLY4]
+
+
+def _fill_convex(label: np.ndarray, polys: np.ndarray, ids: np.ndarray) -> None:
+    """Paint convex polygons ``polys`` (K, V, 2) in pixel coordinates (x right, y down) into
+    ``label`` (H, W): a pixel whose centre lies inside takes the largest covering id."""
+    h, w = label.shape
+    nxt = np.roll(polys, -1, axis=1)
+    dx, dy = nxt[..., 0] - polys[..., 0], nxt[..., 1] - polys[..., 1]
+    orient = np.sign(np.sum(polys[..., 0] * nxt[..., 1] - nxt[..., 0] * polys[..., 1], axis=1))
+    # Edge half-planes a*x + b*y + c >= 0 hold inside, whatever the winding.
+    a, b = -dy * orient[:, None], dx * orient[:, None]
+    c = (dy * polys[..., 0] - dx * polys[..., 1]) * orient[:, None]
+    row0 = np.clip(np.ceil(polys[..., 1].min(axis=1) - 0.5), 0, h).astype(np.int64)
+    row1 = np.clip(np.floor(polys[..., 1].max(axis=1) - 0.5), -1, h - 1).astype(np.int64)
+    poly, row = _expand(row0, np.maximum(row1 - row0 + 1, 0))
+    ak, rhs = a[poly], -(b[poly] * (row[:, None] + 0.5) + c[poly])  # inside: ak * x >= rhs
+    with np.errstate(divide="ignore", invalid="ignore"):
+        bound = rhs / ak
+    lo = np.where(ak > 0, bound, -np.inf).max(axis=1)
+    hi = np.where(ak < 0, bound, np.inf).min(axis=1)
+    feasible = np.all((ak != 0) | (rhs <= 0), axis=1) & (orient[poly] != 0)
+    col0 = np.clip(np.ceil(lo - 0.5), 0, w).astype(np.int64)
+    col1 = np.clip(np.floor(hi - 0.5), -1, w - 1).astype(np.int64)
+    span = np.where(feasible, np.maximum(col1 - col0 + 1, 0), 0)
+    run, col = _expand(col0, span)
+    np.maximum.at(label.reshape(-1), row[run] * w + col, ids[poly[run]])
+
+
+def _expand(start: np.ndarray, count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """For runs of ``count`` integers from ``start``: each element's run index and value."""
+    run = np.repeat(np.arange(len(count)), count)
+    offset = np.arange(len(run)) - np.repeat(np.cumsum(count) - count, count)
+    return run, start[run] + offset
+
+
+def _gymnasium_frame(sim: CarRacing) -> np.ndarray:
+    """Gymnasium's own drawing code for the state image, with our camera (no zoom-in, no bar)."""
+    import pygame
+
+    hull = sim.car.hull
+    angle = -hull.angle
+    scroll = pygame.math.Vector2(-hull.position[0] * ZOOM_PX, -hull.position[1] * ZOOM_PX)
+    scroll = scroll.rotate_rad(angle)
+    translation = (WINDOW_W / 2 + scroll[0], WINDOW_H / 4 + scroll[1])
+    sim.surf = pygame.Surface((WINDOW_W, WINDOW_H))
+    sim._render_road(ZOOM_PX, translation, angle)
+    sim.car.draw(sim.surf, ZOOM_PX, translation, angle, False)
+    surf = pygame.transform.flip(sim.surf, False, True)
+    return sim._create_image_array(surf, (STATE_W, STATE_H))

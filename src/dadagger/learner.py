@@ -1,0 +1,147 @@
+"""The learner: a policy network plus how its outputs map to actions, losses and disagreement.
+
+Box actions use a regression head or ``bins`` classes per dimension (the paper's 20 steering
+classes, nearest bin centre); Discrete actions use a class head.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import gymnasium as gym
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from dadagger import scoring
+from dadagger.config import RunConfig
+from dadagger.errors import UserError
+from dadagger.policies import Policy, cnn, mlp
+
+
+@dataclass(frozen=True)
+class ActionCoding:
+    """Targets, decoding and loss for one action space; ``classes == 0`` means regression."""
+
+    space: gym.spaces.Space
+    classes: int
+
+    @classmethod
+    def for_space(cls, space: gym.spaces.Space, head: str, bins: int) -> ActionCoding:
+        if isinstance(space, gym.spaces.Discrete):
+            if head == "regression":
+                raise UserError("--head regression: a Discrete action space needs a class head")
+            return cls(space, int(space.n))
+        if isinstance(space, gym.spaces.Box):
+            if head != "classification":
+                return cls(space, 0)
+            if not (np.isfinite(space.low).all() and np.isfinite(space.high).all()) or bins < 2:
+                raise UserError("--head classification needs finite Box bounds and --bins >= 2")
+            return cls(space, bins)
+        raise UserError(f"unsupported action space {space}: dadagger supports Box and Discrete actions")
+
+    @property
+    def dims(self) -> int:
+        return 1 if isinstance(self.space, gym.spaces.Discrete) else int(np.prod(self.space.shape))
+
+    @property
+    def out_dim(self) -> int:
+        return self.dims * max(self.classes, 1)
+
+    @property
+    def action_shape(self) -> tuple[int, ...]:
+        return () if isinstance(self.space, gym.spaces.Discrete) else tuple(self.space.shape)
+
+    def _bin_centres(self) -> tuple[np.ndarray, np.ndarray]:
+        low, high = self.space.low.reshape(-1), self.space.high.reshape(-1)
+        return low, (high - low) / (self.classes - 1)
+
+    def targets(self, actions: np.ndarray) -> torch.Tensor:
+        """Expert actions ``(N, *action_shape)`` -> float ``(N, D)`` or class indices ``(N, D)``."""
+        flat = np.asarray(actions).reshape(len(actions), self.dims)
+        if self.classes == 0:
+            return torch.as_tensor(flat, dtype=torch.float32)
+        if isinstance(self.space, gym.spaces.Discrete):
+            return torch.as_tensor(flat - self.space.start, dtype=torch.long)
+        low, step = self._bin_centres()
+        idx = np.rint((np.clip(flat, low, self.space.high.reshape(-1)) - low) / step)
+        return torch.as_tensor(idx, dtype=torch.long)
+
+    def split(self, outputs: torch.Tensor) -> torch.Tensor:
+        """Raw outputs ``(G, N, out)`` -> values ``(G, N, D)`` or logits ``(G, N, D, K)``."""
+        return outputs if self.classes == 0 else outputs.reshape(*outputs.shape[:2], self.dims, self.classes)
+
+    def loss(self, outputs: torch.Tensor, targets: torch.Tensor, class_weights: torch.Tensor | None) -> torch.Tensor:
+        """Summed over members, averaged over samples and action dims."""
+        pred = self.split(outputs)
+        if self.classes == 0:
+            return F.mse_loss(pred, targets.expand_as(pred), reduction="none").mean(dim=(1, 2)).sum()
+        g, n, d, k = pred.shape
+        flat_t = targets.unsqueeze(0).expand(g, n, d).reshape(-1)
+        ce = F.cross_entropy(pred.reshape(-1, k), flat_t, weight=class_weights, reduction="none")
+        return ce.reshape(g, n * d).mean(dim=1).sum()
+
+    def actions(self, outputs: torch.Tensor) -> np.ndarray:
+        """Average over G (values, or class probabilities) and decode to env actions."""
+        pred = self.split(outputs)
+        if self.classes == 0:
+            flat = pred.mean(dim=0).numpy()
+            return np.clip(flat.reshape(-1, *self.action_shape), self.space.low, self.space.high)
+        idx = pred.softmax(dim=-1).mean(dim=0).argmax(dim=-1).numpy()  # (N, D)
+        if isinstance(self.space, gym.spaces.Discrete):
+            return idx[:, 0] + self.space.start
+        low, step = self._bin_centres()
+        return (low + idx * step).astype(self.space.dtype).reshape(-1, *self.action_shape)
+
+    def disagreement(self, outputs: torch.Tensor, rule: str) -> torch.Tensor:
+        pred = self.split(outputs)
+        if self.classes == 0:
+            return scoring.variance(pred)
+        if rule == "variance":
+            return scoring.vote_variance(pred)
+        return scoring.vote_entropy(pred)
+
+
+class Learner:
+    """A policy with its action coding; builds fresh networks from the config (for scratch fits)."""
+
+    def __init__(self, cfg: RunConfig, obs_space: gym.spaces.Space, action_space: gym.spaces.Space) -> None:
+        if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) not in (1, 3):
+            raise UserError(f"unsupported observation space {obs_space}: need a Box of shape (D,) or (H, W, C)")
+        if cfg.disagreement == "variance" and cfg.head == "auto" and isinstance(action_space, gym.spaces.Discrete):
+            raise UserError("--disagreement variance: Discrete actions are unordered; use entropy")
+        self.cfg, self.obs_space = cfg, obs_space
+        self.coding = ActionCoding.for_space(action_space, cfg.head, cfg.bins)
+        self.rule = cfg.disagreement
+        self.members = cfg.members if cfg.uncertainty == "ensemble" else 1
+        self.net = self.new_net()
+
+    def new_net(self) -> Policy:
+        c = self.cfg
+        if len(self.obs_space.shape) == 3:
+            return cnn(obs_shape=self.obs_space.shape, out_dim=self.coding.out_dim, hidden=c.hidden,
+                       members=self.members, dropout=c.dropout, channels=c.cnn_channels)
+        return mlp(obs_dim=self.obs_space.shape[0], out_dim=self.coding.out_dim, hidden=c.hidden,
+                   members=self.members, dropout=c.dropout, activation=c.activation)
+
+    @torch.no_grad()
+    def act(self, obs: np.ndarray) -> np.ndarray:
+        """``mean``: dropout off, members averaged; ``sample``: one dropout mask, or member 0."""
+        x = torch.as_tensor(obs)
+        if self.cfg.act == "mean":
+            self.net.eval()
+            return self.coding.actions(self.net(x))
+        self.net.train()
+        out = self.net(x)[:1] if self.members > 1 else self.net.sample(x, 1)
+        return self.coding.actions(out)
+
+    @torch.no_grad()
+    def scores(self, obs: np.ndarray, chunk: int = 1024) -> np.ndarray:
+        """Disagreement per state ``(N,)`` from M dropout masks (dropout ON) or M members."""
+        self.net.train(self.members == 1)
+        parts = []
+        for start in range(0, len(obs), chunk):
+            x = torch.as_tensor(obs[start:start + chunk])
+            out = self.net(x) if self.members > 1 else self.net.sample(x, self.cfg.members)
+            parts.append(self.coding.disagreement(out, self.rule))
+        return torch.cat(parts).numpy().astype(np.float64) if parts else np.zeros(0)

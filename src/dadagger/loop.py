@@ -1,0 +1,211 @@
+"""The interactive loop: roll out, score, select, query, aggregate, fit, evaluate, record.
+
+DAgger, random querying and DADAgger are this one loop with different selection rules.
+Each iteration is committed to the run directory as a unit; labels are durable as soon as the
+expert returns them, and a resumed run re-uses them instead of asking again.
+"""
+
+from __future__ import annotations
+
+import time
+from contextlib import contextmanager
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm.auto import tqdm
+
+from dadagger import selection
+from dadagger.config import RunConfig
+from dadagger.data import SOURCES, DatasetStore, content_sha256
+from dadagger.envs import make_env
+from dadagger.errors import UserError
+from dadagger.experts import CountingExpert, load_expert
+from dadagger.learner import Learner
+from dadagger.rollout import Episodes, run_episodes
+from dadagger.rundir import RunDir
+from dadagger.training import fit
+
+PHASES = {"rollout": 1, "select": 2, "fit": 3}
+
+
+@dataclass(frozen=True)
+class RunResult:
+    path: Path
+    metrics: list[dict]
+    best_iteration: int | None
+
+
+def run(cfg: RunConfig, out: str | Path, *, resume: bool = False, progress: bool = True) -> RunResult:
+    """Run (or, with ``resume``, continue) the loop of ``cfg`` in the directory ``out``."""
+    run_dir = RunDir(out)
+    try:
+        loop = Loop(cfg, run_dir, resume)
+        bar = tqdm(range(loop.next_iteration, cfg.iterations + 1), desc=str(out), disable=not progress,
+                   initial=loop.next_iteration, total=cfg.iterations + 1, unit="iter")
+        for i in bar:
+            loop.iteration(i, bar)
+        return RunResult(run_dir.path, loop.state["metrics"], loop.state["best"]["iteration"])
+    finally:
+        run_dir.close()
+
+
+class Loop:
+    def __init__(self, cfg: RunConfig, run_dir: RunDir, resume: bool) -> None:
+        self.cfg, self.dir = cfg, run_dir
+        torch.set_num_threads(cfg.threads)
+        self.envs = [make_env(cfg.env, **_env_kwargs(cfg)) for _ in range(cfg.num_envs)]
+        space = self.envs[0].action_space
+        self.expert = CountingExpert(load_expert(cfg.expert), space, spec=cfg.expert, timeout=cfg.expert_timeout)
+        self.learner = Learner(cfg, self.envs[0].observation_space, space)
+        self.state = _restore(cfg, run_dir, resume)
+        self.store = DatasetStore(run_dir.dataset_path)
+        self.next_iteration = self.state["completed"] + 1
+        if self.state["completed"] >= 0:
+            _check_prefix(self.store, self.state, run_dir)
+            self.learner.net.load_state_dict(run_dir.load_checkpoint(self.state["checkpoints"][-1]))
+
+    def iteration(self, i: int, bar) -> None:
+        cfg, seconds = self.cfg, {}
+        timed = _timer(seconds, bar, i)
+        paid = self._labels_of(i)  # labels bought before a crash in this iteration
+        with timed("rollout"):
+            eps = self._initial_episodes(paid) if i == 0 else self._episodes(self._rollout_seeds(i), self._learner_drives)
+        with timed("score"):
+            scores = self.learner.scores(eps.obs) if cfg.method in ("dadagger", "threshold") and i > 0 \
+                else np.full(len(eps.obs), np.nan)
+            picked = self._select(scores, i) if i > 0 else np.arange(len(eps.obs))
+        with timed("query"):
+            if paid is None and len(picked):
+                inputs = eps.expert_input if self.expert.uses_privileged else eps.obs
+                labels = eps.actions if i == 0 else self.expert(inputs[picked])
+                self._aggregate(eps, picked, labels, scores, i)
+            bought = self._labels_of(i)
+            n_queries = 0 if bought is None else len(bought["obs"])
+        with timed("fit"):
+            train_loss, val_loss = fit(self.learner, self.store["obs"], self.store["action"], cfg,
+                                       _rng(cfg.seed, i, "fit")) if len(self.store) else (np.nan, np.nan)
+        with timed("eval"):
+            ev = self._episodes(range(cfg.eval_seed, cfg.eval_seed + cfg.eval_episodes), self._learner_drives)
+        self._commit(i, {
+            "iteration": i, "visited_states": len(eps.obs), "queries": n_queries,
+            "cumulative_queries": sum(r["queries"] for r in self.state["metrics"]) + n_queries,
+            "dataset_size": len(self.store), "eval_return_mean": _mean(ev.returns),
+            "eval_return_std": float(np.std(ev.returns)) if len(ev.returns) else None,
+            "eval_success_rate": ev.success_rate, "eval_episode_length": _mean(ev.lengths),
+            "train_loss": train_loss, "val_loss": val_loss, "mean_score": _nanmean(scores),
+            "selected_mean_score": _nanmean(scores[picked]), **{f"{k}_seconds": v for k, v in seconds.items()},
+        })
+
+    def _select(self, scores: np.ndarray, i: int) -> np.ndarray:
+        cfg, rng = self.cfg, _rng(self.cfg.seed, i, "select")
+        if cfg.method == "dagger":
+            return selection.select_all(len(scores))
+        if cfg.method == "random":
+            return selection.random_alpha(len(scores), cfg.alpha, rng)
+        if cfg.method == "threshold":
+            return selection.above_threshold(scores, cfg.threshold)
+        return selection.top_alpha(scores, cfg.alpha, rng)
+
+    def _aggregate(self, eps: Episodes, picked: np.ndarray, labels: np.ndarray, scores: np.ndarray, i: int) -> None:
+        batch = {"obs": eps.obs[picked], "action": labels, "iteration": np.full(len(picked), i, np.int32),
+                 "score": scores[picked].astype(np.float64),
+                 "source": np.full(len(picked), SOURCES["initial" if i == 0 else "queried"], np.uint8)}
+        if eps.expert_input is not None:
+            batch["expert_input"] = eps.expert_input[picked]
+        self.store.append(**batch)
+
+    def _labels_of(self, i: int) -> dict[str, np.ndarray] | None:
+        if not len(self.store):
+            return None
+        rows = self.store["iteration"] == i
+        return {k: v[rows] for k, v in self.store.columns.items()} if rows.any() else None
+
+    def _initial_episodes(self, paid: dict | None) -> Episodes:
+        if paid is not None or self.cfg.initial_episodes == 0:  # resumed, or empty start
+            return _no_episodes(self.envs[0])
+        seeds = self._rollout_seeds(0, self.cfg.initial_episodes)
+        return self._episodes(seeds, lambda obs, inp: self.expert(inp if self.expert.uses_privileged else obs))
+
+    def _learner_drives(self, obs: np.ndarray, _: np.ndarray | None) -> np.ndarray:
+        return self.learner.act(obs)
+
+    def _episodes(self, seeds, driver) -> Episodes:
+        seeds = list(seeds)
+        if not seeds:
+            return _no_episodes(self.envs[0])
+        return run_episodes(self.envs, driver, seeds, record_expert_input=self.expert.uses_privileged)
+
+    def _rollout_seeds(self, i: int, n: int | None = None) -> np.ndarray:
+        low = self.cfg.eval_seed + self.cfg.eval_episodes  # disjoint from the evaluation seeds
+        return _rng(self.cfg.seed, i, "rollout").integers(low, 2**31 - 1, size=n or self.cfg.rollout_episodes)
+
+    def _commit(self, i: int, row: dict) -> None:
+        state = self.state
+        state["checkpoints"].append(self.dir.save_checkpoint(f"iter_{i:04d}", self.learner.net.state_dict()))
+        state["metrics"].append(row)
+        best = row["eval_return_mean"]
+        if best is not None and (state["best"]["iteration"] is None or best >= state["best"]["eval_return_mean"]):
+            state["best"] = {"iteration": i, "eval_return_mean": best,
+                             **self.dir.save_checkpoint("best", self.learner.net.state_dict())}
+        state.update(completed=i, dataset_rows=len(self.store), dataset_sha256=self.store.checksum())
+        self.dir.commit(state)
+
+
+def _restore(cfg: RunConfig, run_dir: RunDir, resume: bool) -> dict:
+    from dadagger.rundir import atomic_write_json
+
+    saved = run_dir.read_state()
+    if run_dir.config_path.exists():
+        if not resume:
+            raise UserError(f"{run_dir.path} already holds a run: pass --resume to continue it, or another --out")
+        import json
+        old = json.loads(run_dir.config_path.read_text())
+        diff = sorted(k for k in set(old) | set(cfg.to_dict()) if old.get(k) != cfg.to_dict().get(k))
+        if diff:
+            raise UserError(f"{run_dir.config_path}: the saved config differs from the given one in {', '.join(diff)}")
+    else:
+        atomic_write_json(run_dir.config_path, cfg.to_dict())
+    return saved or {"completed": -1, "metrics": [], "checkpoints": [], "dataset_rows": 0,
+                     "best": {"iteration": None, "eval_return_mean": None}}
+
+
+def _check_prefix(store: DatasetStore, state: dict, run_dir: RunDir) -> None:
+    n = state["dataset_rows"]
+    prefix = {k: v[:n] for k, v in store.columns.items()}
+    if len(store) < n or content_sha256(prefix) != state["dataset_sha256"]:
+        raise UserError(f"{run_dir.dataset_path}: does not match state.json (damaged, or from another run)")
+
+
+def _env_kwargs(cfg: RunConfig) -> dict:
+    extra = {"max_episode_steps": cfg.max_episode_steps} if cfg.max_episode_steps else {}
+    return {**cfg.env_kwargs, **extra}
+
+
+def _no_episodes(env) -> Episodes:
+    obs_space, act_space = env.observation_space, env.action_space
+    return Episodes(np.empty((0, *obs_space.shape), obs_space.dtype), None,
+                    np.empty((0, *act_space.shape), act_space.dtype), np.empty(0), np.empty(0, int), [])
+
+
+def _rng(seed: int, iteration: int, phase: str) -> np.random.Generator:
+    return np.random.default_rng([seed, iteration, PHASES[phase]])
+
+
+def _mean(x: np.ndarray) -> float | None:
+    return float(np.mean(x)) if len(x) else None
+
+
+def _nanmean(x: np.ndarray) -> float | None:
+    return float(np.nanmean(x)) if len(x) and not np.isnan(x).all() else None
+
+
+def _timer(seconds: dict, bar, i: int):
+    @contextmanager
+    def timed(phase: str):
+        bar.set_postfix_str(f"iteration {i}: {phase}")
+        start = time.perf_counter()
+        yield
+        seconds[phase] = time.perf_counter() - start
+    return timed

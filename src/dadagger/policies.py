@@ -1,0 +1,133 @@
+"""Learner networks (nn.Modules only): an MLP and a CNN, each a single net or an M-member ensemble.
+
+Every layer works on tensors shaped ``(G, B, ...)``: G is the number of ensemble members, or of
+dropout samples of one net (weights of shape ``(1, ...)`` broadcast over G), so M dropout masks
+or M members are one batched pass, never M calls.
+"""
+
+from __future__ import annotations
+
+import math
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+
+class EnsembleLinear(nn.Module):
+    """``(G, B, in) -> (G, B, out)`` with one weight matrix per member (G == members, or members == 1)."""
+
+    def __init__(self, members: int, in_features: int, out_features: int) -> None:
+        super().__init__()
+        self.weight = nn.Parameter(torch.empty(members, in_features, out_features))
+        self.bias = nn.Parameter(torch.empty(members, 1, out_features))
+        bound = 1.0 / math.sqrt(in_features)  # nn.Linear's default init, drawn per member
+        nn.init.uniform_(self.weight, -bound, bound)
+        nn.init.uniform_(self.bias, -bound, bound)
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return torch.baddbmm(self.bias, x, self.weight) if x.shape[0] == self.weight.shape[0] else (
+            torch.matmul(x, self.weight) + self.bias
+        )
+
+
+class EnsembleConv2d(nn.Module):
+    """``(G, B, C, H, W) -> (G, B, C', H', W')``: a grouped convolution when G == members > 1."""
+
+    def __init__(self, members: int, in_ch: int, out_ch: int, kernel: int, stride: int) -> None:
+        super().__init__()
+        self.members, self.stride = members, stride
+        convs = [nn.Conv2d(in_ch, out_ch, kernel, stride) for _ in range(members)]
+        self.weight = nn.Parameter(torch.cat([c.weight.detach() for c in convs]))
+        self.bias = nn.Parameter(torch.cat([c.bias.detach() for c in convs]))
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        g, b, c, h, w = x.shape
+        if self.members == 1:
+            y = F.conv2d(x.reshape(g * b, c, h, w), self.weight, self.bias, self.stride)
+            return y.reshape(g, b, *y.shape[1:])
+        y = F.conv2d(x.transpose(0, 1).reshape(b, g * c, h, w), self.weight, self.bias, self.stride,
+                     groups=self.members)
+        return y.reshape(b, g, -1, *y.shape[2:]).transpose(0, 1)
+
+
+class Flatten(nn.Module):
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        return x.flatten(2)
+
+
+class Policy(nn.Module):
+    """``layers`` on ``(G, B, ...)``; ``forward(obs)`` returns raw outputs ``(members, B, out)``.
+
+    Examples:
+        >>> net = mlp(obs_dim=3, out_dim=2, hidden=[8], members=4, dropout=0.1)
+        >>> net(torch.zeros(5, 3)).shape
+        torch.Size([4, 5, 2])
+    """
+
+    def __init__(self, layers: list[nn.Module], *, members: int, obs_shape: tuple[int, ...],
+                 image: bool) -> None:
+        super().__init__()
+        self.layers = nn.Sequential(*layers)
+        self.members, self.image = members, image
+        self.register_buffer("obs_mean", torch.zeros(obs_shape))
+        self.register_buffer("obs_std", torch.ones(obs_shape))
+
+    def preprocess(self, obs: torch.Tensor) -> torch.Tensor:
+        if self.image:  # HWC uint8 -> CHW in [0, 1]
+            return obs.float().div(255.0).permute(0, 3, 1, 2)
+        return (obs.float() - self.obs_mean) / self.obs_std
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = self.preprocess(obs)
+        return self.layers(x.unsqueeze(0).expand(self.members, *x.shape))
+
+    def sample(self, obs: torch.Tensor, samples: int) -> torch.Tensor:
+        """``samples`` dropout-on outputs of a single net ``(samples, B, out)``, in one pass.
+
+        The layers before the first dropout are deterministic, so they run once per state and
+        only the rest runs on ``samples`` copies.
+        """
+        if self.members != 1:
+            raise ValueError("sample() draws dropout masks of a single net; use forward() for ensembles")
+        layers = list(self.layers)
+        first = next((i for i, m in enumerate(layers) if isinstance(m, nn.Dropout)), len(layers))
+        x = self.preprocess(obs).unsqueeze(0)
+        for layer in layers[:first]:
+            x = layer(x)
+        x = x.expand(samples, *x.shape[1:])
+        for layer in layers[first:]:
+            x = layer(x)
+        return x
+
+
+def mlp(*, obs_dim: int, out_dim: int, hidden: list[int], members: int = 1, dropout: float = 0.0,
+        activation: str = "tanh") -> Policy:
+    """The paper's Half Cheetah learner for hidden=[256, 128]: Linear-act-dropout per hidden layer."""
+    act = {"tanh": nn.Tanh, "relu": nn.ReLU}[activation]
+    layers: list[nn.Module] = []
+    width = obs_dim
+    for h in hidden:
+        layers += [EnsembleLinear(members, width, h), act(), nn.Dropout(dropout)]
+        width = h
+    layers.append(EnsembleLinear(members, width, out_dim))
+    return Policy(layers, members=members, obs_shape=(obs_dim,), image=False)
+
+
+def cnn(*, obs_shape: tuple[int, int, int], out_dim: int, hidden: list[int], members: int = 1,
+        dropout: float = 0.0, channels: list[int] = (24, 36, 48, 64)) -> Policy:
+    """The paper's Car Racing learner: 4x4 stride-2 convolutions, dropout only in the FC head."""
+    h, w, c = obs_shape
+    layers: list[nn.Module] = []
+    for out_ch in channels:
+        layers += [EnsembleConv2d(members, c, out_ch, 4, 2), nn.ReLU()]
+        c, h, w = out_ch, (h - 4) // 2 + 1, (w - 4) // 2 + 1
+        if min(h, w) < 1:
+            raise ValueError(f"observation {obs_shape} is too small for {len(channels)} convolutions")
+    layers.append(Flatten())
+    width = c * h * w
+    for units in hidden:
+        layers += [nn.Dropout(dropout), EnsembleLinear(members, width, units), nn.ReLU()]
+        width = units
+    layers += [nn.Dropout(dropout), EnsembleLinear(members, width, out_dim)]
+    return Policy(layers, members=members, obs_shape=tuple(obs_shape), image=True)
