@@ -119,6 +119,9 @@ class Learner:
     def new_net(self) -> Policy:
         c = self.cfg
         if len(self.obs_space.shape) == 3:
+            if min(self.obs_space.shape[:2]) < 2 ** (len(c.cnn_channels) + 1):
+                raise UserError(f"--set cnn_channels: {len(c.cnn_channels)} stride-2 convolutions need "
+                                f"images larger than {self.obs_space.shape}")
             return cnn(obs_shape=self.obs_space.shape, out_dim=self.coding.out_dim, hidden=c.hidden,
                        members=self.members, dropout=c.dropout, channels=c.cnn_channels)
         return mlp(obs_dim=self.obs_space.shape[0], out_dim=self.coding.out_dim, hidden=c.hidden,

@@ -7,6 +7,7 @@ expert returns them, and a resumed run re-uses them instead of asking again.
 
 from __future__ import annotations
 
+import json
 import time
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -24,10 +25,10 @@ from dadagger.errors import UserError
 from dadagger.experts import CountingExpert, load_expert
 from dadagger.learner import Learner
 from dadagger.rollout import Episodes, run_episodes
-from dadagger.rundir import RunDir
+from dadagger.rundir import RunDir, atomic_write_json
 from dadagger.training import fit
 
-PHASES = {"rollout": 1, "select": 2, "fit": 3}
+PHASES = {"rollout": 1, "select": 2, "fit": 3, "score": 4, "eval": 5, "query": 6}
 
 
 @dataclass(frozen=True)
@@ -54,12 +55,13 @@ def run(cfg: RunConfig, out: str | Path, *, resume: bool = False, progress: bool
 class Loop:
     def __init__(self, cfg: RunConfig, run_dir: RunDir, resume: bool) -> None:
         self.cfg, self.dir = cfg, run_dir
+        self.state = _restore(cfg, run_dir, resume)
         torch.set_num_threads(cfg.threads)
+        expert = load_expert(cfg.expert)  # first: a user's expert module may register its env
         self.envs = [make_env(cfg.env, **_env_kwargs(cfg)) for _ in range(cfg.num_envs)]
         space = self.envs[0].action_space
-        self.expert = CountingExpert(load_expert(cfg.expert), space, spec=cfg.expert, timeout=cfg.expert_timeout)
+        self.expert = CountingExpert(expert, space, spec=cfg.expert, timeout=cfg.expert_timeout)
         self.learner = Learner(cfg, self.envs[0].observation_space, space)
-        self.state = _restore(cfg, run_dir, resume)
         self.store = DatasetStore(run_dir.dataset_path)
         self.next_iteration = self.state["completed"] + 1
         if self.state["completed"] >= 0:
@@ -68,7 +70,7 @@ class Loop:
 
     def iteration(self, i: int, bar) -> None:
         cfg, seconds = self.cfg, {}
-        timed = _timer(seconds, bar, i)
+        timed = _timer(seconds, bar, i, cfg.seed)
         paid = self._labels_of(i)  # labels bought before a crash in this iteration
         with timed("rollout"):
             eps = self._initial_episodes(paid) if i == 0 else self._episodes(self._rollout_seeds(i), self._learner_drives)
@@ -143,6 +145,8 @@ class Loop:
 
     def _commit(self, i: int, row: dict) -> None:
         state = self.state
+        if not self.dir.config_path.exists():  # written once the expert has answered well
+            atomic_write_json(self.dir.config_path, self.cfg.to_dict())
         state["checkpoints"].append(self.dir.save_checkpoint(f"iter_{i:04d}", self.learner.net.state_dict()))
         state["metrics"].append(row)
         best = row["eval_return_mean"]
@@ -154,19 +158,14 @@ class Loop:
 
 
 def _restore(cfg: RunConfig, run_dir: RunDir, resume: bool) -> dict:
-    from dadagger.rundir import atomic_write_json
-
     saved = run_dir.read_state()
+    if (run_dir.config_path.exists() or run_dir.dataset_path.exists()) and not resume:
+        raise UserError(f"{run_dir.path} already holds a run: pass --resume to continue it, or another --out")
     if run_dir.config_path.exists():
-        if not resume:
-            raise UserError(f"{run_dir.path} already holds a run: pass --resume to continue it, or another --out")
-        import json
         old = json.loads(run_dir.config_path.read_text())
         diff = sorted(k for k in set(old) | set(cfg.to_dict()) if old.get(k) != cfg.to_dict().get(k))
         if diff:
             raise UserError(f"{run_dir.config_path}: the saved config differs from the given one in {', '.join(diff)}")
-    else:
-        atomic_write_json(run_dir.config_path, cfg.to_dict())
     return saved or {"completed": -1, "metrics": [], "checkpoints": [], "dataset_rows": 0,
                      "best": {"iteration": None, "eval_return_mean": None}}
 
@@ -201,10 +200,13 @@ def _nanmean(x: np.ndarray) -> float | None:
     return float(np.nanmean(x)) if len(x) and not np.isnan(x).all() else None
 
 
-def _timer(seconds: dict, bar, i: int):
+def _timer(seconds: dict, bar, i: int, seed: int):
     @contextmanager
     def timed(phase: str):
+        """Time a phase, and seed torch (dropout masks) from (seed, iteration, phase) so that a
+        resumed run draws exactly what an uninterrupted one would."""
         bar.set_postfix_str(f"iteration {i}: {phase}")
+        torch.manual_seed(int(_rng(seed, i, phase).integers(2**63 - 1)))
         start = time.perf_counter()
         yield
         seconds[phase] = time.perf_counter() - start

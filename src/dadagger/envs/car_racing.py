@@ -278,10 +278,9 @@ class _FastRenderer:
     def __init__(self, supersample: int) -> None:
         self.k = supersample
         h, w = STATE_H * supersample, STATE_W * supersample
-        cols, rows = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
-        # Sub-pixel centres in the car frame (right, forward), for the analytic background.
-        self.grid_right = ((cols - CAR_U * self.k) / (PX_X * self.k)).ravel()
-        self.grid_fwd = ((CAR_V * self.k - rows) / (PX_Y * self.k)).ravel()
+        # Sub-pixel centres in the car frame: right depends on the column, forward on the row.
+        self.col_right = (np.arange(w) + 0.5 - CAR_U * supersample) / (PX_X * supersample)
+        self.row_fwd = (CAR_V * supersample - np.arange(h) - 0.5) / (PX_Y * supersample)
         hull = [np.array(poly, dtype=np.float64) * cd.SIZE for poly in _hull_polys()]
         self.hull_mask = np.zeros((h, w), dtype=bool)
         for poly in hull:
@@ -300,20 +299,20 @@ class _FastRenderer:
     def draw(self, sim: CarRacing, pose: tuple, wheels: list[tuple]) -> np.ndarray:
         visible = self._visible(pose)
         polys = np.concatenate([self.road_vertices[visible], self._wheel_polys(wheels)])
-        label = self._background(pose, sim)
-        ids = np.arange(len(polys)) + 3  # 0, 1, 2 are the background classes
-        _fill_convex(label, self._to_pixels(polys, pose), ids)
-        hull_id = len(polys) + 3
-        label[self.hull_mask] = hull_id
+        label = self._background(pose)
+        _fill_convex(label, self._to_pixels(polys, pose), np.arange(len(polys)) + 3)
+        label[self.hull_mask] = len(polys) + 3
         road_colors = [self.road_colors[i] for i in np.flatnonzero(visible)]
-        table = np.array(
-            [(0, 0, 0), sim.bg_color, sim.grass_color, *road_colors, *[cd.WHEEL_COLOR] * 4, HULL_COLOR],
-            dtype=np.float64,
-        ).astype(np.int64)  # Gymnasium truncates colours to int
-        image = table[label].astype(np.float32)
-        if self.k > 1:
-            image = image.reshape(STATE_H, self.k, STATE_W, self.k, 3).mean(axis=(1, 3))
-        return np.rint(image).astype(np.uint8)
+        colors = [(0, 0, 0), sim.bg_color, sim.grass_color, *road_colors]
+        colors += [cd.WHEEL_COLOR] * len(wheels) + [HULL_COLOR]
+        return self._downsample(_pack(np.array(colors, dtype=np.float64))[label])
+
+    def _downsample(self, packed: np.ndarray) -> np.ndarray:
+        """Average k x k blocks of packed colours: 10 bits a channel leave room for 4 summands."""
+        k = self.k
+        total = sum(packed[i::k, j::k] for i in range(k) for j in range(k))
+        channels = np.stack([total >> 20, (total >> 10) & 1023, total & 1023], axis=-1)
+        return ((channels + k * k // 2) // (k * k)).astype(np.uint8)
 
     def _visible(self, pose: tuple) -> np.ndarray:
         right, fwd = _car_frame(self.road_centres, pose)
@@ -335,17 +334,41 @@ class _FastRenderer:
         right, fwd = _car_frame(polys, pose)
         return np.stack([(CAR_U + right * PX_X) * self.k, (CAR_V - fwd * PX_Y) * self.k], axis=-1)
 
-    def _background(self, pose: tuple, sim: CarRacing) -> np.ndarray:
-        """0 outside the playfield, 1 plain background, 2 grass patch, per sub-pixel."""
+    def _background(self, pose: tuple) -> np.ndarray:
+        """Per sub-pixel: 0 outside the playfield, 1 plain background, 2 grass patch."""
         x, y, angle = pose
         c, s = math.cos(angle), math.sin(angle)
-        wx = x + c * self.grid_right - s * self.grid_fwd
-        wy = y + s * self.grid_right + c * self.grid_fwd
-        ix, iy = np.floor(wx / GRASS_DIM), np.floor(wy / GRASS_DIM)
-        grass = (ix % 2 == 0) & (iy % 2 == 0) & (np.abs(ix + 0.5) < 20) & (np.abs(iy + 0.5) < 20)
-        field = (np.abs(wx) <= PLAYFIELD) & (np.abs(wy) <= PLAYFIELD)
-        label = field.astype(np.int64) + grass
-        return label.reshape(STATE_H * self.k, STATE_W * self.k)
+        # Grass cell indices are affine in (column, row); the offset keeps them positive so
+        # truncation is floor, and it is even so parity is kept.
+        cell_x = _outer_sum(-s * self.row_fwd, x + c * self.col_right)
+        cell_y = _outer_sum(c * self.row_fwd, y + s * self.col_right)
+        # Patches sit on cells with both indices even, and tile exactly the playfield.
+        label = 2 - ((cell_x | cell_y) & 1)
+        if self._near_edge(pose):
+            first, end = _CELL_OFFSET - 20, _CELL_OFFSET + 20
+            label *= (cell_x >= first) & (cell_x < end) & (cell_y >= first) & (cell_y < end)
+        return label
+
+    def _near_edge(self, pose: tuple) -> bool:
+        x, y, _ = pose
+        reach = math.hypot(max(-VIEW[0], VIEW[1]), max(-VIEW[2], VIEW[3]))
+        return max(abs(x), abs(y)) + reach > PLAYFIELD
+
+
+_CELL_OFFSET = 64
+
+
+def _outer_sum(row_term: np.ndarray, col_term: np.ndarray) -> np.ndarray:
+    """Grass cell index per sub-pixel from world-coordinate terms of its row and column."""
+    rows = (row_term / GRASS_DIM + _CELL_OFFSET).astype(np.float32)
+    cols = (col_term / GRASS_DIM).astype(np.float32)
+    return (rows[:, None] + cols[None, :]).astype(np.int32)
+
+
+def _pack(colors: np.ndarray) -> np.ndarray:
+    """RGB rows (truncated to int, as Gymnasium draws them) packed as R << 20 | G << 10 | B."""
+    rgb = colors.astype(np.int32)
+    return (rgb[:, 0] << 20) | (rgb[:, 1] << 10) | rgb[:, 2]
 
 
 def _car_frame(points: np.ndarray, pose: tuple) -> tuple[np.ndarray, np.ndarray]:
@@ -383,7 +406,7 @@ def _fill_convex(label: np.ndarray, polys: np.ndarray, ids: np.ndarray) -> None:
     col1 = np.clip(np.floor(hi - 0.5), -1, w - 1).astype(np.int64)
     span = np.where(feasible, np.maximum(col1 - col0 + 1, 0), 0)
     run, col = _expand(col0, span)
-    np.maximum.at(label.reshape(-1), row[run] * w + col, ids[poly[run]])
+    np.maximum.at(label.reshape(-1), row[run] * w + col, ids[poly[run]].astype(label.dtype))
 
 
 def _expand(start: np.ndarray, count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:

@@ -92,7 +92,7 @@ def _unpickle(path: Path) -> Any:
 
 
 class GaussianPolicyExpert:
-    """The mean action of a GaussianPolicy: standardise, ``nonlin(h @ W + b)`` per layer, affine out.
+    """A GaussianPolicy's mean action: standardise, ``nonlin(h @ W + b)`` per layer, affine out.
 
     Maths in float64; ``expert(obs)`` maps ``(N, obs_dim)`` to ``(N, action_dim)`` float32.
     """
@@ -142,7 +142,8 @@ def _field(tree: Any, key: str, where: str, path: Path) -> Any:
 
 def _array(value: Any, where: str, path: Path) -> np.ndarray:
     if not isinstance(value, np.ndarray) or value.dtype.kind not in "biuf":
-        raise UserError(f"{path}: {where} must be a numeric numpy array, got {type(value).__name__}")
+        found = type(value).__name__
+        raise UserError(f"{path}: {where} must be a numeric numpy array, got {found}")
     return value.astype(np.float64)
 
 
@@ -188,7 +189,8 @@ def _expert_from_tree(tree: Any, path: Path) -> GaussianPolicyExpert:
     if not isinstance(nonlin, str) or nonlin not in ("tanh", "lrelu"):
         raise UserError(f"{path}: unknown nonlin_type {nonlin!r} (expected 'tanh' or 'lrelu')")
     policy = _field(tree, "GaussianPolicy", "the top-level dict", path)
-    norm = _field(_field(policy, "obsnorm", "GaussianPolicy", path), "Standardizer", "obsnorm", path)
+    obsnorm = _field(policy, "obsnorm", "GaussianPolicy", path)
+    norm = _field(obsnorm, "Standardizer", "obsnorm", path)
     mean = _row(_field(norm, "mean_1_D", "Standardizer", path), "mean_1_D", path)
     meansq = _row(_field(norm, "meansq_1_D", "Standardizer", path), "meansq_1_D", path)
     if meansq.shape != mean.shape:

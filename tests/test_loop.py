@@ -1,0 +1,145 @@
+"""The loop's contract: honest queries, correct selection, determinism, resume."""
+
+import math
+
+import gymnasium as gym
+import numpy as np
+import pytest
+
+from dadagger import run
+from dadagger.data import DatasetStore
+from dadagger.errors import UserError
+from tests.conftest import tiny
+
+
+def _dataset(path) -> DatasetStore:
+    return DatasetStore(path / "dataset.h5")
+
+
+@pytest.mark.parametrize("method, extra", [("dadagger", {}), ("random", {}), ("dagger", {}),
+                                           ("threshold", {"threshold": 0.002})])
+def test_expert_is_called_exactly_on_the_selected_states(tmp_path, spy, method, extra):
+    result = run(tiny(method=method, **extra), tmp_path, progress=False)
+    data = _dataset(tmp_path)
+    # batch 0 onwards: initial episodes are driven step by step, then one batch per iteration
+    asked = np.concatenate(spy.batches)
+    assert len(asked) == len(data) == result.metrics[-1]["cumulative_queries"]
+    for row in result.metrics:
+        rows = data["iteration"] == row["iteration"]
+        assert row["queries"] == rows.sum()
+    queried = data["source"] == 1
+    iteration_batches = spy.batches[-(tiny().iterations):]
+    assert np.array_equal(np.concatenate(iteration_batches) if queried.any() else np.empty((0, 2)),
+                          data["obs"][queried])
+    if method == "dadagger":
+        for row in result.metrics[1:]:
+            assert row["queries"] == math.ceil(0.2 * row["visited_states"])
+    if method == "dagger":
+        for row in result.metrics[1:]:
+            assert row["queries"] == row["visited_states"]
+
+
+def test_alpha_one_reproduces_dagger(tmp_path):
+    run(tiny(method="dagger"), tmp_path / "dagger", progress=False)
+    run(tiny(method="dadagger", alpha=1.0), tmp_path / "dad", progress=False)
+    a, b = _dataset(tmp_path / "dagger"), _dataset(tmp_path / "dad")
+    assert np.array_equal(a["obs"], b["obs"]) and np.array_equal(a["action"], b["action"])
+
+
+def test_same_config_and_seed_give_identical_results(tmp_path):
+    cfg = tiny(act="sample", uncertainty="ensemble")
+    results = [run(cfg, tmp_path / str(k), progress=False) for k in range(2)]
+    strip = [[{k: v for k, v in row.items() if not k.endswith("_seconds")} for row in r.metrics] for r in results]
+    assert strip[0] == strip[1]
+    a, b = _dataset(tmp_path / "0"), _dataset(tmp_path / "1")
+    assert a.checksum() == b.checksum()
+    other = run(cfg.replace(seed=1), tmp_path / "2", progress=False)
+    assert other.metrics[-1]["eval_return_mean"] != results[0].metrics[-1]["eval_return_mean"]
+
+
+def test_dropout_is_on_while_training_and_scoring(tmp_path, monkeypatch):
+    import torch
+
+    seen: list[bool] = []
+    original = torch.nn.Dropout.forward
+    monkeypatch.setattr(torch.nn.Dropout, "forward", lambda self, x: (seen.append(self.training), original(self, x))[1])
+    from dadagger import training
+
+    phases: dict[str, list[bool]] = {}
+    real_fit = training.fit
+
+    def spying_fit(*args, **kw):
+        seen.clear()
+        out = real_fit(*args, **kw)
+        phases.setdefault("fit", []).extend(seen)
+        return out
+
+    monkeypatch.setattr("dadagger.loop.fit", spying_fit)
+    from dadagger.learner import Learner
+
+    real_scores = Learner.scores
+
+    def spying_scores(self, obs, chunk=1024):
+        seen.clear()
+        out = real_scores(self, obs, chunk)
+        phases.setdefault("score", []).extend(seen)
+        return out
+
+    monkeypatch.setattr(Learner, "scores", spying_scores)
+    run(tiny(dropout=0.2), tmp_path, progress=False)
+    assert any(phases["fit"]) and all(phases["score"]) and phases["score"]
+
+
+class _Marked(gym.Env):
+    """Ends after 3 steps; its terminal observation is a marker that must never be labelled."""
+
+    observation_space = gym.spaces.Box(-10, 10, (2,), np.float32)
+    action_space = gym.spaces.Box(-1, 1, (2,), np.float32)
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.t, self.done = 0, False
+        return self.np_random.uniform(-1, 1, 2).astype(np.float32), {}
+
+    def step(self, action):
+        assert not self.done, "stepped after the end"
+        self.t += 1
+        self.done = self.t == 3
+        obs = np.full(2, -9.0, np.float32) if self.done else self.np_random.uniform(-1, 1, 2).astype(np.float32)
+        return obs, 0.0, self.done, False, {}
+
+
+def test_terminal_and_autoreset_states_are_never_labelled(tmp_path, spy):
+    gym.register("test/Marked-v0", entry_point=_Marked)
+    result = run(tiny(env="test/Marked-v0", method="dagger", rollout_episodes=5), tmp_path, progress=False)
+    data = _dataset(tmp_path)
+    assert not (data["obs"] == -9.0).any()
+    assert all(row["visited_states"] == 3 * 5 for row in result.metrics[1:])
+
+
+def test_empty_start_runs(tmp_path, spy):
+    result = run(tiny(initial_episodes=0, iterations=2), tmp_path, progress=False)
+    assert result.metrics[0]["dataset_size"] == 0 and result.metrics[0]["queries"] == 0
+    assert result.metrics[-1]["dataset_size"] > 0
+
+
+def test_discrete_and_image_envs_run(tmp_path):
+    run(tiny(env="dadagger/Chain-v0", expert="chain"), tmp_path / "chain", progress=False)
+    res = run(tiny(env="dadagger/PixelPoint-v0", expert="pixel-point", hidden=[8], cnn_channels=[4, 4]),
+              tmp_path / "pixel", progress=False)
+    data = _dataset(tmp_path / "pixel")
+    assert data["obs"].shape[1:] == (16, 16, 3) and "expert_input" in data.columns
+    assert res.metrics[-1]["eval_success_rate"] is None or 0 <= res.metrics[-1]["eval_success_rate"] <= 1
+
+
+def test_existing_run_needs_resume_and_resume_of_finished_run_does_nothing(tmp_path, spy):
+    run(tiny(), tmp_path, progress=False)
+    before = (tmp_path / "metrics.csv").read_bytes(), (tmp_path / "dataset.h5").stat().st_mtime_ns
+    n_batches = len(spy.batches)
+    with pytest.raises(UserError, match="--resume"):
+        run(tiny(), tmp_path, progress=False)
+    run(tiny(), tmp_path, resume=True, progress=False)
+    assert len(spy.batches) == n_batches
+    assert before == ((tmp_path / "metrics.csv").read_bytes(), (tmp_path / "dataset.h5").stat().st_mtime_ns)
+    with pytest.raises(UserError, match="differs"):
+        run(tiny(alpha=0.5), tmp_path, resume=True, progress=False)
