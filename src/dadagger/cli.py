@@ -51,7 +51,7 @@ def run_cmd(
     out: Annotated[Path, typer.Option(help="Run directory (config.json, metrics.csv, dataset.h5, checkpoints/).")] = Path("runs/demo"),
     config: Annotated[Path | None, typer.Option(help="JSON, YAML or TOML file of config keys; options given here override it.")] = None,
     set_: Annotated[list[str] | None, typer.Option("--set", help="Any other config key as KEY=VALUE (value parsed as JSON, else text); repeatable. Keys: see `dadagger config-keys`.")] = None,
-    resume: Annotated[bool, typer.Option(help="Continue the run in --out from its last completed iteration (the saved config is used).")] = False,
+    resume: Annotated[bool, typer.Option(help="Continue the run in --out from its last completed iteration, with its saved config (--iterations may be raised to extend it).")] = False,
     quiet: Annotated[bool, typer.Option(help="No progress bar.")] = False,
 ) -> None:
     """Run DADAgger (or DAgger / random querying) and write a run directory."""
@@ -70,10 +70,11 @@ def _resolve_config(out: Path, config: Path | None, given: dict[str, Any], resum
     saved = out / "config.json"
     if resume and saved.exists():
         base = json.loads(saved.read_text())
-        changed = sorted(k for k, v in given.items() if base.get(k) != v)
+        changed = sorted(k for k, v in given.items() if base.get(k) != v and k != "iterations")
         if changed:
-            raise UserError(f"--resume: {', '.join(changed)} differ from {saved}; a resumed run keeps its config")
-        return RunConfig.from_dict(base, source=str(saved))
+            raise UserError(f"--resume: {', '.join(changed)} differ from {saved}; a resumed run keeps its "
+                            "config (only --iterations may grow)")
+        return RunConfig.from_dict({**base, **given}, source=str(saved))
     data = load_config_file(config) if config else {}
     return RunConfig.from_dict({**data, **given}, source=str(config) if config else "options")
 
@@ -127,6 +128,66 @@ def expert_eval(
     else:
         for key, value in report.items():
             typer.echo(f"{key}: {value}")
+
+
+@app.command("verify")
+def verify_cmd(run_dir: Annotated[Path, typer.Argument(help="A run directory.")]) -> None:
+    """Check a run directory's integrity (dataset against metrics, checkpoint checksums)."""
+    from dadagger.verify import verify
+
+    problems = verify(run_dir)
+    for problem in problems:
+        typer.echo(f"problem: {problem}")
+    if problems:
+        raise typer.Exit(1)
+    typer.echo(f"{run_dir}: consistent")
+
+
+@app.command("sweep")
+def sweep_cmd(
+    sweep: Annotated[str | None, typer.Argument(help="A preset name (see --list) or a YAML/TOML sweep file.", show_default=False)] = None,
+    out: Annotated[Path | None, typer.Option(help="Sweep directory: sweep.yaml and runs/<name>/; rerun the same command to resume.", show_default=False)] = None,
+    backend: Annotated[str, typer.Option(help="local (a process pool here) or ray (tasks on a Ray cluster; --out must be on a filesystem every node sees).")] = "local",
+    workers: Annotated[int | None, typer.Option(help="Runs at once [default: CPU count; ray: the cluster's CPUs].", show_default=False)] = None,
+    ray_address: Annotated[str | None, typer.Option(help="Ray cluster to join (e.g. auto, ray://HOST:10001) [default: start a local Ray].", show_default=False)] = None,
+    list_: Annotated[bool, typer.Option("--list", help="List the presets with their descriptions and exit.")] = False,
+    dry_run: Annotated[bool, typer.Option(help="Print the run names and exit; runs nothing.")] = False,
+    quiet: Annotated[bool, typer.Option(help="No overall progress bar (run state lines stay).")] = False,
+) -> None:
+    """Run a grid of runs (finished runs skipped, unfinished ones resumed); exit 1 if any failed."""
+    from dadagger.experiments import sweep as sweeps
+
+    if list_:
+        for name, text in sweeps.list_presets().items():
+            typer.echo(f"{name:28} {text}")
+        return
+    if sweep is None:
+        raise UserError("give a preset name or a sweep file (presets: dadagger sweep --list)")
+    resolved = sweeps.load_sweep(sweep)
+    if dry_run:
+        for name, _ in resolved.runs:
+            typer.echo(name)
+        return
+    if out is None:
+        raise UserError("--out DIR is required (the sweep directory)")
+    outcome = sweeps.run_sweep(resolved, out, backend=backend, workers=workers,
+                               ray_address=ray_address, progress=not quiet)
+    typer.echo(f"{out}: {len(outcome.finished)} runs finished now, {len(outcome.skipped)} earlier, "
+               f"{len(outcome.failed)} failed" + (f" ({', '.join(outcome.failed)})" if outcome.failed else ""))
+    if outcome.failed:
+        raise typer.Exit(1)
+
+
+@app.command("report")
+def report_cmd(
+    sweep_dir: Annotated[Path, typer.Argument(help="A sweep directory written by `dadagger sweep`.", show_default=False)],
+    expert_return: Annotated[float | None, typer.Option(help="Expert's return, drawn as a level line and used for '% of expert' [default: report.expert_return of sweep.yaml].", show_default=False)] = None,
+) -> None:
+    """Write report.md, summary.csv and plots (return and success vs iteration and vs expert queries)."""
+    from dadagger.experiments.report import write_report
+
+    written = write_report(sweep_dir, expert_return=expert_return)
+    typer.echo("wrote " + ", ".join(str(p) for p in written))
 
 
 def main() -> None:

@@ -18,6 +18,7 @@ import h5py
 import numpy as np
 
 from dadagger.errors import UserError
+from dadagger.faults import crash_point
 
 SOURCES = {"initial": 0, "queried": 1}
 COLUMNS = ("obs", "action", "iteration", "score", "source", "expert_input")
@@ -73,6 +74,7 @@ def _write_atomic(path: Path, columns: dict[str, np.ndarray]) -> None:
         f.attrs["sha256"] = content_sha256(columns)
         f.attrs["sources"] = "initial=0,queried=1"
     fsync_file(tmp)
+    crash_point("write")
     os.replace(tmp, path)
     fsync_dir(path.parent)
 

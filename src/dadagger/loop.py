@@ -23,6 +23,7 @@ from dadagger.data import SOURCES, DatasetStore, content_sha256
 from dadagger.envs import make_env
 from dadagger.errors import UserError
 from dadagger.experts import CountingExpert, load_expert
+from dadagger.faults import crash_point
 from dadagger.learner import Learner
 from dadagger.rollout import Episodes, run_episodes
 from dadagger.rundir import RunDir, atomic_write_json
@@ -85,13 +86,15 @@ class Loop:
                 self._aggregate(eps, picked, labels, scores, i)
             bought = self._labels_of(i)
             n_queries = 0 if bought is None else len(bought["obs"])
+            n_visited = n_queries if i == 0 else len(eps.obs)  # iteration 0: the expert drove
         with timed("fit"):
+            crash_point("fit")
             train_loss, val_loss = fit(self.learner, self.store["obs"], self.store["action"], cfg,
                                        _rng(cfg.seed, i, "fit")) if len(self.store) else (np.nan, np.nan)
         with timed("eval"):
             ev = self._episodes(range(cfg.eval_seed, cfg.eval_seed + cfg.eval_episodes), self._learner_drives)
         self._commit(i, {
-            "iteration": i, "visited_states": len(eps.obs), "queries": n_queries,
+            "iteration": i, "visited_states": n_visited, "queries": n_queries,
             "cumulative_queries": sum(r["queries"] for r in self.state["metrics"]) + n_queries,
             "dataset_size": len(self.store), "eval_return_mean": _mean(ev.returns),
             "eval_return_std": float(np.std(ev.returns)) if len(ev.returns) else None,
@@ -131,6 +134,7 @@ class Loop:
         return self._episodes(seeds, lambda obs, inp: self.expert(inp if self.expert.uses_privileged else obs))
 
     def _learner_drives(self, obs: np.ndarray, _: np.ndarray | None) -> np.ndarray:
+        crash_point("drive")
         return self.learner.act(obs)
 
     def _episodes(self, seeds, driver) -> Episodes:
@@ -153,6 +157,7 @@ class Loop:
         if best is not None and (state["best"]["iteration"] is None or best >= state["best"]["eval_return_mean"]):
             state["best"] = {"iteration": i, "eval_return_mean": best,
                              **self.dir.save_checkpoint("best", self.learner.net.state_dict())}
+        crash_point("commit")
         state.update(completed=i, dataset_rows=len(self.store), dataset_sha256=self.store.checksum())
         self.dir.commit(state)
 
@@ -164,8 +169,12 @@ def _restore(cfg: RunConfig, run_dir: RunDir, resume: bool) -> dict:
     if run_dir.config_path.exists():
         old = json.loads(run_dir.config_path.read_text())
         diff = sorted(k for k in set(old) | set(cfg.to_dict()) if old.get(k) != cfg.to_dict().get(k))
-        if diff:
+        if set(diff) - {"iterations"}:  # more iterations extend a run without changing its past
             raise UserError(f"{run_dir.config_path}: the saved config differs from the given one in {', '.join(diff)}")
+        if diff and cfg.iterations < (saved or {}).get("completed", -1):
+            raise UserError(f"--iterations {cfg.iterations}: the run already completed {saved['completed']}")
+        if diff:
+            atomic_write_json(run_dir.config_path, cfg.to_dict())
     return saved or {"completed": -1, "metrics": [], "checkpoints": [], "dataset_rows": 0,
                      "best": {"iteration": None, "eval_return_mean": None}}
 

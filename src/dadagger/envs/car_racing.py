@@ -160,18 +160,21 @@ class CarRacingSteer(gym.Env):
         return self._obs, float(reward), reason is not None and not truncated, truncated, info
 
     def render(self) -> np.ndarray | None:
-        return None if self._obs is None else self._obs.copy()
+        """``rgb_array``: the current state image (the observation), else nothing."""
+        if self.render_mode != "rgb_array" or self._obs is None:
+            return None
+        return self._obs.copy()
 
     def close(self) -> None:
         self.sim.close()
 
     def frame(self, renderer: str | None = None) -> np.ndarray:
         """The current state image drawn by ``renderer`` (default: this env's)."""
-        hull = self.sim.car.hull
         if (renderer or self.renderer) == "gymnasium":
             return _gymnasium_frame(self.sim)
-        wheels = [(w.position[0], w.position[1], w.angle) for w in self.sim.car.wheels]
-        return self._raster.draw(self.sim, (hull.position[0], hull.position[1], hull.angle), wheels)
+        hull = self.sim.car.hull
+        wheels = np.array([(*w.position, w.angle) for w in self.sim.car.wheels])
+        return self._raster.draw(self.sim, (*hull.position, hull.angle), wheels)
 
     def _hold_speed(self) -> tuple[float, float]:
         """Proportional gas below the target speed, brake above it (with a 2 units/s band)."""
@@ -247,13 +250,12 @@ class _CentreLine:
         curvature = -_wrap(h_fwd - h_back) / (2 * ds)
         curvature_ahead = -_wrap(h_ahead - h0) / 15.0
         track_right = np.array([math.cos(h0), math.sin(h0)])
-        cross_track = -float(np.dot(p - self.position(np.array(s0)), track_right))
-        cross_track = math.copysign(dist, cross_track)
+        points = self.position(s0 + np.array((0.0, *LOOKAHEAD))) - p  # nearest, then ahead
+        cross_track = math.copysign(dist, float(np.dot(points[0], track_right)))
         car_right = np.array([math.cos(angle), math.sin(angle)])
         car_fwd = np.array([-math.sin(angle), math.cos(angle)])
         speed_along = float(np.dot(v, [-math.sin(h0), math.cos(h0)]))
-        ahead = self.position(s0 + np.array(LOOKAHEAD)) - p
-        ahead_car = np.stack([ahead @ car_right, ahead @ car_fwd], axis=1).reshape(-1)
+        ahead_car = np.stack([points[1:] @ car_right, points[1:] @ car_fwd], axis=1).reshape(-1)
         head = [
             cross_track,
             _wrap(angle - h0),
@@ -273,20 +275,27 @@ def _wrap(angle: float | np.ndarray) -> float | np.ndarray:
 
 
 class _FastRenderer:
-    """Draw the state image at ``supersample``x resolution with numpy, then area-average it."""
+    """Draw the state image at ``supersample``x resolution with numpy, then area-average it.
+
+    Each sub-pixel gets a label: 0-2 the background classes, then one id per drawn polygon in
+    Gymnasium's drawing order (a later polygon covers an earlier one); a colour table turns labels
+    into colours packed in one int32 (10 bits a channel: room for the 4 summands of a 2x2 block).
+    """
 
     def __init__(self, supersample: int) -> None:
+        if supersample not in (1, 2):
+            raise ValueError(f"supersample must be 1 or 2, got {supersample}")
         self.k = supersample
         h, w = STATE_H * supersample, STATE_W * supersample
         # Sub-pixel centres in the car frame: right depends on the column, forward on the row.
         self.col_right = (np.arange(w) + 0.5 - CAR_U * supersample) / (PX_X * supersample)
         self.row_fwd = (CAR_V * supersample - np.arange(h) - 0.5) / (PX_Y * supersample)
-        hull = [np.array(poly, dtype=np.float64) * cd.SIZE for poly in _hull_polys()]
-        self.hull_mask = np.zeros((h, w), dtype=bool)
-        for poly in hull:
-            label = np.full((h, w), -1, dtype=np.int64)
-            _fill_convex(label, self._to_pixels(poly[None], (0.0, 0.0, 0.0)), np.zeros(1, int))
-            self.hull_mask |= label >= 0
+        # The camera moves with the hull, so the hull always covers the same sub-pixels.
+        label = np.zeros((h, w), dtype=np.int64)
+        for poly in (cd.HULL_POLY1, cd.HULL_POLY2, cd.HULL_POLY3, cd.HULL_POLY4):
+            local = np.array(poly, dtype=np.float64)[None] * cd.SIZE
+            _fill_convex(label, self._to_pixels(local, (0.0, 0.0, 0.0)), np.ones(1, np.int64))
+        self.hull_pixels = np.flatnonzero(label)
         wheel = np.array([(-1, 1), (1, 1), (1, -1), (-1, -1)], dtype=np.float64)
         self.wheel_local = wheel * (cd.WHEEL_W * cd.SIZE, cd.WHEEL_R * cd.SIZE)
 
@@ -296,39 +305,40 @@ class _FastRenderer:
         self.road_centres = self.road_vertices.mean(axis=1)
         self.road_colors = [color for _, color in road_poly]  # tiles' arrays change when driven
 
-    def draw(self, sim: CarRacing, pose: tuple, wheels: list[tuple]) -> np.ndarray:
-        visible = self._visible(pose)
+    def draw(self, sim: CarRacing, pose: tuple, wheels: np.ndarray) -> np.ndarray:
+        """The state image for the hull at ``pose`` (x, y, angle), ``wheels`` (4, 3) likewise."""
+        visible = np.flatnonzero(self._visible(pose))
         polys = np.concatenate([self.road_vertices[visible], self._wheel_polys(wheels)])
         label = self._background(pose)
-        _fill_convex(label, self._to_pixels(polys, pose), np.arange(len(polys)) + 3)
-        label[self.hull_mask] = len(polys) + 3
-        road_colors = [self.road_colors[i] for i in np.flatnonzero(visible)]
-        colors = [(0, 0, 0), sim.bg_color, sim.grass_color, *road_colors]
-        colors += [cd.WHEEL_COLOR] * len(wheels) + [HULL_COLOR]
-        return self._downsample(_pack(np.array(colors, dtype=np.float64))[label])
+        _fill_convex(label, self._to_pixels(polys, pose), np.arange(3, len(polys) + 3))
+        label.reshape(-1)[self.hull_pixels] = len(polys) + 3
+        colors = [(0, 0, 0), sim.bg_color, sim.grass_color]
+        colors += [self.road_colors[i] for i in visible] + [cd.WHEEL_COLOR] * len(wheels)
+        return self._downsample(_pack(np.array([*colors, HULL_COLOR], dtype=np.float64))[label])
 
     def _downsample(self, packed: np.ndarray) -> np.ndarray:
-        """Average k x k blocks of packed colours: 10 bits a channel leave room for 4 summands."""
-        k = self.k
-        total = sum(packed[i::k, j::k] for i in range(k) for j in range(k))
-        channels = np.stack([total >> 20, (total >> 10) & 1023, total & 1023], axis=-1)
-        return ((channels + k * k // 2) // (k * k)).astype(np.uint8)
+        """Average k x k blocks of packed colours (rounding half up) and unpack them."""
+        k, shift = self.k, 2 * (self.k - 1)  # k * k == 1 << shift
+        rows = packed.reshape(STATE_H, k, STATE_W * k).sum(axis=1, dtype=np.int32)
+        total = sum(rows[:, j::k] for j in range(k)) + (k * k // 2) * ((1 << 20) | (1 << 10) | 1)
+        image = np.empty((STATE_H, STATE_W, 3), dtype=np.uint8)
+        image[..., 0] = total >> (20 + shift)
+        image[..., 1] = (total >> (10 + shift)) & 255
+        image[..., 2] = (total >> shift) & 255
+        return image
 
     def _visible(self, pose: tuple) -> np.ndarray:
         right, fwd = _car_frame(self.road_centres, pose)
         margin = 8.0  # a tile's largest half-diagonal is ~7 units
         lo_r, hi_r, lo_f, hi_f = VIEW
-        return (
-            (right > lo_r - margin) & (right < hi_r + margin) & (fwd > lo_f - margin) & (fwd < hi_f + margin)
-        )
+        in_width = (right > lo_r - margin) & (right < hi_r + margin)
+        return in_width & (fwd > lo_f - margin) & (fwd < hi_f + margin)
 
-    def _wheel_polys(self, wheels: list[tuple]) -> np.ndarray:
-        polys = []
-        for x, y, angle in wheels:
-            c, s = math.cos(angle), math.sin(angle)
-            lx, ly = self.wheel_local[:, 0], self.wheel_local[:, 1]
-            polys.append(np.stack([x + c * lx - s * ly, y + s * lx + c * ly], axis=1))
-        return np.array(polys)
+    def _wheel_polys(self, wheels: np.ndarray) -> np.ndarray:
+        c, s = np.cos(wheels[:, 2:3]), np.sin(wheels[:, 2:3])
+        lx, ly = self.wheel_local[:, 0], self.wheel_local[:, 1]
+        x, y = wheels[:, 0:1] + c * lx - s * ly, wheels[:, 1:2] + s * lx + c * ly
+        return np.stack([x, y], axis=-1)
 
     def _to_pixels(self, polys: np.ndarray, pose: tuple) -> np.ndarray:
         right, fwd = _car_frame(polys, pose)
@@ -338,10 +348,8 @@ class _FastRenderer:
         """Per sub-pixel: 0 outside the playfield, 1 plain background, 2 grass patch."""
         x, y, angle = pose
         c, s = math.cos(angle), math.sin(angle)
-        # Grass cell indices are affine in (column, row); the offset keeps them positive so
-        # truncation is floor, and it is even so parity is kept.
-        cell_x = _outer_sum(-s * self.row_fwd, x + c * self.col_right)
-        cell_y = _outer_sum(c * self.row_fwd, y + s * self.col_right)
+        cell_x = _grass_cells(-s * self.row_fwd, x + c * self.col_right)
+        cell_y = _grass_cells(c * self.row_fwd, y + s * self.col_right)
         # Patches sit on cells with both indices even, and tile exactly the playfield.
         label = 2 - ((cell_x | cell_y) & 1)
         if self._near_edge(pose):
@@ -355,14 +363,15 @@ class _FastRenderer:
         return max(abs(x), abs(y)) + reach > PLAYFIELD
 
 
-_CELL_OFFSET = 64
+_CELL_OFFSET = 64  # even, and large enough to keep visible cell indices positive
 
 
-def _outer_sum(row_term: np.ndarray, col_term: np.ndarray) -> np.ndarray:
-    """Grass cell index per sub-pixel from world-coordinate terms of its row and column."""
+def _grass_cells(row_term: np.ndarray, col_term: np.ndarray) -> np.ndarray:
+    """Grass cell index (offset) per sub-pixel: world coordinate / GRASS_DIM is affine in
+    (row, column), so it is an outer sum; truncating a positive float is its floor."""
     rows = (row_term / GRASS_DIM + _CELL_OFFSET).astype(np.float32)
     cols = (col_term / GRASS_DIM).astype(np.float32)
-    return (rows[:, None] + cols[None, :]).astype(np.int32)
+    return (rows[:, None] + cols[None, :]).astype(np.int64)
 
 
 def _pack(colors: np.ndarray) -> np.ndarray:
@@ -379,15 +388,11 @@ def _car_frame(points: np.ndarray, pose: tuple) -> tuple[np.ndarray, np.ndarray]
     return c * dx + s * dy, -s * dx + c * dy
 
 
-def _hull_polys() -> list:
-    return [cd.HULL_POLY1, cd.HULL_POLY2, cd.HULL_POLY3, cd.HULL_POLY4]
-
-
 def _fill_convex(label: np.ndarray, polys: np.ndarray, ids: np.ndarray) -> None:
     """Paint convex polygons ``polys`` (K, V, 2) in pixel coordinates (x right, y down) into
-    ``label`` (H, W): a pixel whose centre lies inside takes the largest covering id."""
+    ``label`` (H, W) int64: a pixel whose centre lies inside takes the largest covering id."""
     h, w = label.shape
-    nxt = np.roll(polys, -1, axis=1)
+    nxt = polys[:, np.r_[1 : polys.shape[1], 0]]
     dx, dy = nxt[..., 0] - polys[..., 0], nxt[..., 1] - polys[..., 1]
     orient = np.sign(np.sum(polys[..., 0] * nxt[..., 1] - nxt[..., 0] * polys[..., 1], axis=1))
     # Edge half-planes a*x + b*y + c >= 0 hold inside, whatever the winding.
@@ -395,7 +400,9 @@ def _fill_convex(label: np.ndarray, polys: np.ndarray, ids: np.ndarray) -> None:
     c = (dy * polys[..., 0] - dx * polys[..., 1]) * orient[:, None]
     row0 = np.clip(np.ceil(polys[..., 1].min(axis=1) - 0.5), 0, h).astype(np.int64)
     row1 = np.clip(np.floor(polys[..., 1].max(axis=1) - 0.5), -1, h - 1).astype(np.int64)
-    poly, row = _expand(row0, np.maximum(row1 - row0 + 1, 0))
+    n_rows = np.maximum(row1 - row0 + 1, 0)
+    poly = np.repeat(np.arange(len(polys)), n_rows)
+    row = _runs(row0, n_rows)
     ak, rhs = a[poly], -(b[poly] * (row[:, None] + 0.5) + c[poly])  # inside: ak * x >= rhs
     with np.errstate(divide="ignore", invalid="ignore"):
         bound = rhs / ak
@@ -405,15 +412,13 @@ def _fill_convex(label: np.ndarray, polys: np.ndarray, ids: np.ndarray) -> None:
     col0 = np.clip(np.ceil(lo - 0.5), 0, w).astype(np.int64)
     col1 = np.clip(np.floor(hi - 0.5), -1, w - 1).astype(np.int64)
     span = np.where(feasible, np.maximum(col1 - col0 + 1, 0), 0)
-    run, col = _expand(col0, span)
-    np.maximum.at(label.reshape(-1), row[run] * w + col, ids[poly[run]].astype(label.dtype))
+    np.maximum.at(label.reshape(-1), _runs(row * w + col0, span), np.repeat(ids[poly], span))
 
 
-def _expand(start: np.ndarray, count: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-    """For runs of ``count`` integers from ``start``: each element's run index and value."""
-    run = np.repeat(np.arange(len(count)), count)
-    offset = np.arange(len(run)) - np.repeat(np.cumsum(count) - count, count)
-    return run, start[run] + offset
+def _runs(start: np.ndarray, count: np.ndarray) -> np.ndarray:
+    """Concatenated runs ``start[i], start[i] + 1, ...`` of ``count[i]`` integers each."""
+    ends = np.cumsum(count)
+    return np.repeat(start - (ends - count), count) + np.arange(ends[-1] if len(ends) else 0)
 
 
 def _gymnasium_frame(sim: CarRacing) -> np.ndarray:

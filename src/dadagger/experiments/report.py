@@ -1,0 +1,375 @@
+"""The report of a sweep directory: summary.csv, report.md and plots of return and success
+against iterations and against cumulative expert queries.
+
+Reading files is separate from the numbers: ``summarise``, ``table1`` and ``curves`` are pure
+functions of a list of run records (plain dicts), so they are tested without a sweep.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import math
+import re
+from pathlib import Path
+import numpy as np
+import yaml
+
+from dadagger.errors import UserError
+
+CAR_RACING = "dadagger/CarRacing-v0"
+# The paper's Table 1 (Car Racing): % of 5 seeds whose final policy completes a lap, each +-20.
+PAPER_TABLE1 = {"M=10": {0.1: 0, 0.2: 100, 0.4: 100}, "M=25": {0.1: 60, 0.2: 100, 0.4: 100},
+                "Random": {0.1: 40, 0.2: 40, 0.4: 100}}
+PAPER_TABLE1_STD = 20
+SUMMARY_COLUMNS = [
+    "configuration", "method", "members", "alpha", "seeds", "final_return_mean", "final_return_std",
+    "success_pct", "success_std_pct", "lap_success_pct", "lap_success_std_pct", "queries_mean",
+    "pct_of_dagger_return", "pct_of_dagger_queries", "pct_of_expert_return",
+]
+_INT_METRICS = {"iteration", "visited_states", "queries", "cumulative_queries", "dataset_size"}
+
+
+# --- reading ----------------------------------------------------------------------------
+
+def read_sweep_dir(sweep_dir: str | Path) -> tuple[dict, list[dict]]:
+    """``(sweep.yaml as a dict or {}, runs)``; a run record is ``{name, config, metrics, status,
+    detail}`` with ``status`` one of finished, partial, not started, unreadable."""
+    root = Path(sweep_dir)
+    if not root.is_dir():
+        raise UserError(f"report: {root} is not a directory")
+    meta = yaml.safe_load((root / "sweep.yaml").read_text()) or {} if (root / "sweep.yaml").exists() else {}
+    runs_dir = root / "runs" if (root / "runs").is_dir() else root
+    expected = dict(meta.get("runs") or {})
+    found = sorted(p.parent.name for p in runs_dir.glob("*/config.json"))
+    names = list(expected) + [n for n in found if n not in expected]
+    if not names:
+        raise UserError(f"report: {root} holds no sweep.yaml and no run directories")
+    return meta, [_read_run(runs_dir / name, name, expected.get(name)) for name in names]
+
+
+def _read_run(path: Path, name: str, config: dict | None) -> dict:
+    record = {"name": name, "config": config, "metrics": [], "status": "not started", "detail": ""}
+    try:
+        if (path / "config.json").exists():
+            record["config"] = json.loads((path / "config.json").read_text())
+        if (path / "metrics.csv").exists():
+            record["metrics"] = parse_metrics((path / "metrics.csv").read_text())
+    except (OSError, ValueError) as exc:
+        return {**record, "status": "unreadable", "detail": str(exc)}
+    if record["config"] is None:
+        return {**record, "status": "unreadable", "detail": "no config.json"}
+    return {**record, **run_status(record["config"], record["metrics"])}
+
+
+def parse_metrics(text: str) -> list[dict]:
+    """metrics.csv text -> rows of ints/floats (None where empty)."""
+    rows = []
+    for row in csv.DictReader(io.StringIO(text)):
+        rows.append({k: None if v in ("", None) else (int(v) if k in _INT_METRICS else float(v))
+                     for k, v in row.items()})
+    return rows
+
+
+def run_status(config: dict, metrics: list[dict]) -> dict:
+    """``{status, detail}``: finished when metrics reach iteration ``config['iterations']``."""
+    total = config["iterations"] + 1
+    if metrics and metrics[-1]["iteration"] == config["iterations"] and len(metrics) == total:
+        return {"status": "finished", "detail": ""}
+    if metrics:
+        return {"status": "partial", "detail": f"{len(metrics)} of {total} iterations"}
+    return {"status": "not started", "detail": ""}
+
+
+# --- numbers (pure) ---------------------------------------------------------------------
+
+def configuration_label(name: str) -> str:
+    """A run name without its seed token: ``dadagger-M10-a0.1-s3`` -> ``dadagger-M10-a0.1``."""
+    return re.sub(r"-s\d+$", "", name)
+
+
+def _group_key(config: dict) -> str:
+    return json.dumps({k: v for k, v in config.items() if k != "seed"}, sort_keys=True)
+
+
+def _dagger_key(config: dict) -> str:
+    """What a configuration shares with its DAgger reference: all but the query rule."""
+    drop = {"seed", "method", "alpha", "threshold"} | ({"members"} if config.get("uncertainty") == "dropout" else set())
+    return json.dumps({k: v for k, v in config.items() if k not in drop}, sort_keys=True)
+
+
+def _groups(runs: list[dict]) -> list[list[dict]]:
+    groups: dict[str, list[dict]] = {}
+    for run in runs:
+        if run["status"] == "finished":
+            groups.setdefault(_group_key(run["config"]), []).append(run)
+    return list(groups.values())
+
+
+def binomial_std_pct(p: float, n: int) -> float:
+    """Standard error of a success share ``p`` measured on ``n`` trials, in %."""
+    return 100.0 * math.sqrt(p * (1.0 - p) / n) if n else float("nan")
+
+
+def summarise(runs: list[dict], expert_return: float | None = None) -> list[dict]:
+    """One row per configuration (the config without its seed) over its finished seeds.
+
+    Final = the last iteration's evaluation. success: mean final success rate, binomial std over
+    all final evaluation episodes; lap success: share of seeds whose final policy succeeded on
+    every evaluation episode, binomial std over seeds. Stds over seeds are population stds.
+    """
+    rows = []
+    for group in _groups(runs):
+        cfg, finals = group[0]["config"], [r["metrics"][-1] for r in group]
+        returns = [f["eval_return_mean"] for f in finals]
+        rates = [f["eval_success_rate"] for f in finals]
+        row = {"configuration": configuration_label(group[0]["name"]), "method": cfg["method"],
+               "members": cfg["members"], "alpha": cfg["alpha"], "seeds": len(group),
+               "final_return_mean": _mean(returns), "final_return_std": _std(returns),
+               "queries_mean": float(np.mean([f["cumulative_queries"] for f in finals])),
+               "success_pct": None, "success_std_pct": None, "lap_success_pct": None,
+               "lap_success_std_pct": None, "_dagger_key": _dagger_key(cfg)}
+        if rates and all(r is not None for r in rates):
+            p, q = float(np.mean(rates)), float(np.mean([r == 1.0 for r in rates]))
+            episodes = sum(r["config"]["eval_episodes"] for r in group)
+            row |= {"success_pct": 100 * p, "success_std_pct": binomial_std_pct(p, episodes),
+                    "lap_success_pct": 100 * q, "lap_success_std_pct": binomial_std_pct(q, len(group))}
+        rows.append(row)
+    daggers = {r["_dagger_key"]: r for r in rows if r["method"] == "dagger"}
+    for row in rows:
+        ref = daggers.get(row.pop("_dagger_key"))
+        row["pct_of_dagger_return"] = _pct(row["final_return_mean"], ref and ref["final_return_mean"])
+        row["pct_of_dagger_queries"] = _pct(row["queries_mean"], ref and ref["queries_mean"])
+        row["pct_of_expert_return"] = _pct(row["final_return_mean"], expert_return)
+    return sorted(rows, key=_order)
+
+
+def _order(row: dict) -> tuple:
+    rank = {"dadagger": 0, "threshold": 1, "random": 2, "dagger": 3}.get(row["method"], 4)
+    return rank, row["members"], row["alpha"], row["configuration"]
+
+
+def table1(summary: list[dict]) -> dict | None:
+    """The paper's Table 1 beside ours: ``{"alphas": [...], "rows": [{label, cells: {alpha:
+    {ours, ours_std, seeds, queries, paper}}}]}``; rows M=<members> for DADAgger, Random, and a
+    DAgger row (alpha 1). None when a cell would hold two configurations."""
+    alphas = sorted(({r["alpha"] for r in summary if r["method"] in ("dadagger", "random")}
+                     | {a for cells in PAPER_TABLE1.values() for a in cells}) - {1.0})
+    rows: dict[str, dict] = {}
+    for r in summary:
+        if r["method"] not in ("dadagger", "random", "dagger"):
+            continue
+        label = {"dadagger": f"M={r['members']}", "random": "Random", "dagger": "DAgger"}[r["method"]]
+        cells = rows.setdefault(label, {"label": label, "cells": {}})["cells"]
+        alpha = 1.0 if r["method"] == "dagger" else r["alpha"]
+        if alpha in cells:
+            return None
+        cells[alpha] = {"ours": r["lap_success_pct"], "ours_std": r["lap_success_std_pct"],
+                        "seeds": r["seeds"], "queries": r["queries_mean"],
+                        "paper": PAPER_TABLE1.get(label, {}).get(alpha)}
+    members = sorted({int(k[2:]) for k in [*rows, *PAPER_TABLE1] if k.startswith("M=")})
+    order = [f"M={m}" for m in members] + ["Random"] + ["DAgger"] * ("DAgger" in rows)
+    for label in order:  # the paper's rows and cells stay, even where we ran nothing
+        cells = rows.setdefault(label, {"label": label, "cells": {}})["cells"]
+        for alpha, paper in PAPER_TABLE1.get(label, {}).items():
+            cells.setdefault(alpha, {"ours": None, "ours_std": None, "seeds": 0, "queries": None,
+                                     "paper": paper})
+    return {"alphas": alphas, "rows": [rows[k] for k in order]}
+
+
+def curves(runs: list[dict]) -> list[dict]:
+    """Per configuration, per iteration reached by all its finished seeds: mean and std over
+    seeds of the eval return and success rate (%), and the mean cumulative expert queries."""
+    out = []
+    for group in _groups(runs):
+        n = min(len(r["metrics"]) for r in group)
+        column = lambda key: np.array([[_nan(r["metrics"][i][key]) for i in range(n)] for r in group])  # noqa: E731
+        ret, succ = column("eval_return_mean"), 100 * column("eval_success_rate")
+        out.append({"configuration": configuration_label(group[0]["name"]),
+                    "method": group[0]["config"]["method"], "seeds": len(group),
+                    "members": group[0]["config"]["members"], "alpha": group[0]["config"]["alpha"],
+                    "iteration": [r["iteration"] for r in group[0]["metrics"][:n]],
+                    "queries": column("cumulative_queries").mean(axis=0).tolist(),
+                    "return_mean": ret.mean(axis=0).tolist(), "return_std": ret.std(axis=0).tolist(),
+                    "success_mean": succ.mean(axis=0).tolist(), "success_std": succ.std(axis=0).tolist()})
+    return sorted(out, key=_order)
+
+
+def _nan(x: float | None) -> float:
+    return float("nan") if x is None else float(x)
+
+
+def _mean(xs: list) -> float | None:
+    xs = [x for x in xs if x is not None]
+    return float(np.mean(xs)) if xs else None
+
+
+def _std(xs: list) -> float | None:
+    xs = [x for x in xs if x is not None]
+    return float(np.std(xs)) if xs else None
+
+
+def _pct(x: float | None, ref: float | None) -> float | None:
+    return None if x is None or not ref else 100.0 * x / ref
+
+
+# --- rendering --------------------------------------------------------------------------
+
+def _f(x: float | None, digits: int = 1) -> str:
+    return "" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:,.{digits}f}"
+
+
+def summary_csv(summary: list[dict]) -> str:
+    buf = io.StringIO()
+    writer = csv.DictWriter(buf, fieldnames=SUMMARY_COLUMNS, lineterminator="\n")
+    writer.writeheader()
+    for row in summary:
+        writer.writerow({k: "" if row.get(k) is None else (f"{row[k]:.6g}" if isinstance(row[k], float) else row[k])
+                         for k in SUMMARY_COLUMNS})
+    return buf.getvalue()
+
+
+def _md_table(header: list[str], rows: list[list[str]]) -> list[str]:
+    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + \
+        ["| " + " | ".join(r) + " |" for r in rows]
+
+
+def table1_markdown(table: dict) -> list[str]:
+    header = ["", *[f"α={a:g}" for a in table["alphas"]], "α=1"]
+    body = []
+    for row in table["rows"]:
+        cells = []
+        for alpha in [*table["alphas"], 1.0]:
+            c = row["cells"].get(alpha)
+            if c is None:
+                cells.append("")
+                continue
+            ours = "not run" if c["ours"] is None else f"{c['ours']:.0f} ± {c['ours_std']:.0f} (n={c['seeds']})"
+            paper = "" if c["paper"] is None else f"; paper {c['paper']} ± {PAPER_TABLE1_STD}"
+            queries = "" if c["queries"] is None else f"; {c['queries']:,.0f} queries"
+            cells.append(ours + paper + queries)
+        body.append([row["label"], *cells])
+    return _md_table(header, body)
+
+
+def summary_markdown(summary: list[dict], expert_known: bool) -> list[str]:
+    success = any(r["success_pct"] is not None for r in summary)
+    header = ["configuration", "seeds", "final return", "% of DAgger's return"]
+    header += ["% of expert's return"] * expert_known + ["total queries", "% of DAgger's queries"]
+    header += ["success %", "lap success %"] * success
+    body = []
+    for r in summary:
+        line = [r["configuration"], str(r["seeds"]), f"{_f(r['final_return_mean'])} ± {_f(r['final_return_std'])}",
+                _f(r["pct_of_dagger_return"])]
+        line += [_f(r["pct_of_expert_return"])] * expert_known
+        line += [_f(r["queries_mean"], 0), _f(r["pct_of_dagger_queries"])]
+        if success:
+            line += [f"{_f(r['success_pct'], 0)} ± {_f(r['success_std_pct'], 0)}" if r["success_pct"] is not None else "",
+                     f"{_f(r['lap_success_pct'], 0)} ± {_f(r['lap_success_std_pct'], 0)}" if r["lap_success_pct"] is not None else ""]
+        body.append(line)
+    return _md_table(header, body)
+
+
+DEFINITIONS = """\
+- *final*: the evaluation after the last iteration (the run's `eval_episodes` fixed-seed
+  episodes); returns are per-episode means, then mean ± std (population) over seeds.
+- *success %*: mean over seeds of the final success rate; ± is the binomial std
+  sqrt(p(1-p)/n)·100 with n = all final evaluation episodes of the configuration.
+- *lap success %*: share of seeds whose final policy succeeded on ALL its evaluation episodes
+  (the paper's Table 1: % of seeds whose final policy completes the lap); ± is
+  sqrt(q(1-q)/seeds)·100.
+- *queries*: expert labels bought in total (`cumulative_queries` of the last iteration,
+  the initial expert episodes included); *% of DAgger's* compares means with the DAgger
+  configuration that differs only in the query rule (a ratio of means: with negative
+  returns, below 100 is better).
+"""
+
+
+def render_markdown(meta: dict, runs: list[dict], summary: list[dict], sweep_dir: Path,
+                    expert_return: float | None, plots: list[str]) -> str:
+    source = meta.get("command", "").removeprefix("dadagger sweep ").split(" --out")[0] or "<preset-or-file>"
+    finished = [r for r in runs if r["status"] == "finished"]
+    lines = [f"# Sweep report: {source}", ""]
+    if meta.get("description"):
+        lines += [meta["description"], ""]
+    lines += [f"Produced by `dadagger sweep {source} --out {sweep_dir}` then `dadagger report {sweep_dir}`"
+              + (f" (expert return {expert_return:g})" if expert_return is not None else "") + ".", "",
+              f"Runs: {len(finished)} of {len(runs)} finished; tables and plots use finished runs only.", ""]
+    missing = [r for r in runs if r["status"] != "finished"]
+    if missing:
+        lines += ["Missing or unfinished runs:", ""]
+        lines += [f"- {r['name']}: {r['status']}" + (f" ({r['detail']})" if r["detail"] else "") for r in missing]
+        lines.append("")
+    lines += ["## Definitions", "", DEFINITIONS]
+    envs = {r["config"]["env"] for r in finished}
+    table = table1(summary) if envs == {CAR_RACING} else None
+    if table:
+        lines += ["## Car Racing: lap success % (the paper's Table 1)", "",
+                  "Ours: lap success % ± binomial std over seeds (n seeds); the paper's numbers "
+                  "beside ours; mean total expert queries per run.", ""]
+        lines += table1_markdown(table) + [""]
+    lines += ["## Summary (also in summary.csv)", ""]
+    lines += summary_markdown(summary, expert_return is not None) if summary else ["No finished runs yet."]
+    lines.append("")
+    for name in plots:
+        lines += [f"![{name}]({name})", ""]
+    return "\n".join(lines)
+
+
+def plot_curves(curve_list: list[dict], path: Path, metric: str, expert_return: float | None) -> None:
+    """Two panels: ``metric`` (return or success) vs iteration and vs cumulative expert queries;
+    mean line and std band per configuration, DAgger dashed, expert level dotted."""
+    import matplotlib
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.figure import Figure
+    from matplotlib.ticker import MaxNLocator
+
+    fig = Figure(figsize=(12, 4.5))  # no pyplot: Agg canvas, no global backend state
+    FigureCanvasAgg(fig)
+    axes = fig.subplots(1, 2, sharey=True)
+    colours = matplotlib.colormaps["tab10" if len(curve_list) <= 10 else "tab20"]
+    for k, c in enumerate(curve_list):
+        mean, std = np.array(c[f"{metric}_mean"]), np.array(c[f"{metric}_std"])
+        dagger = c["method"] == "dagger"
+        style = {"color": "black" if dagger else colours(k % colours.N), "ls": "--" if dagger else "-"}
+        for ax, x in zip(axes, (c["iteration"], c["queries"])):
+            ax.plot(x, mean, label=f"{c['configuration']} (n={c['seeds']})", lw=1.6, **style)
+            ax.fill_between(x, mean - std, mean + std, color=style["color"], alpha=0.15, lw=0)
+    if metric == "return" and expert_return is not None:
+        for ax in axes:
+            ax.axhline(expert_return, color="grey", ls=":", lw=1.5, label="expert")
+    queries = [q for c in curve_list for q in c["queries"]]
+    if queries and min(queries) > 0 and max(queries) >= 10 * min(queries):
+        axes[1].set_xscale("log")  # DAgger buys several times the labels of alpha=0.1
+    axes[0].xaxis.set_major_locator(MaxNLocator(integer=True))
+    ylabel = "eval return" if metric == "return" else "eval success rate (%)"
+    if metric == "success":
+        axes[0].set_ylim(-5, 105)
+    axes[0].set(xlabel="iteration", ylabel=ylabel)
+    axes[1].set(xlabel="cumulative expert queries")
+    axes[1].legend(fontsize=7, loc="best")
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.suptitle(f"{'Return' if metric == 'return' else 'Success rate'}: mean ± std over seeds")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
+def write_report(sweep_dir: str | Path, *, expert_return: float | None = None) -> list[Path]:
+    """Write report.md, summary.csv, return.png (and success.png where success is defined)."""
+    root = Path(sweep_dir)
+    meta, runs = read_sweep_dir(root)
+    if expert_return is None:
+        expert_return = (meta.get("report") or {}).get("expert_return")
+    summary = summarise(runs, expert_return)
+    curve_list = curves(runs)
+    written, plots = [root / "summary.csv"], []
+    written[0].write_text(summary_csv(summary))
+    if curve_list:
+        metrics = ["return"] + ["success"] * any(not np.isnan(c["success_mean"]).all() for c in curve_list)
+        for metric in metrics:
+            plot_curves(curve_list, root / f"{metric}.png", metric, expert_return)
+            plots.append(f"{metric}.png")
+    (root / "report.md").write_text(render_markdown(meta, runs, summary, root, expert_return, plots))
+    return [root / "report.md", *written, *(root / p for p in plots)]

@@ -1,0 +1,425 @@
+"""Sweeps: a grid of run configs expanded from a YAML/TOML file, named, and run by a backend.
+
+The sweep file is data and its expansion a pure function; the runner only hands each run to the
+engine (``dadagger.loop.run``, which resumes) on a local process pool or as Ray tasks.
+
+A sweep file::
+
+    description: one line for `dadagger sweep --list`
+    base: {env: dadagger/PointMass-v0, expert: point-mass, iterations: 2}   # RunConfig keys
+    grid:                                  # blocks; each is the cartesian product of its lists
+      - {method: [dadagger], members: [10, 25], alpha: [0.1, 0.2, 0.4]}
+      - {method: [random], alpha: [0.1, 0.2, 0.4]}
+      - {method: [dagger]}
+    seeds: [0, 1, 2, 3, 4]                 # every configuration of every block, once per seed
+    report: {expert_return: 900.0}         # optional, read by `dadagger report`
+
+A scalar in a block is a one-value list; a list-valued key (``hidden``) needs a list of lists.
+"""
+
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import os
+import re
+import sys
+import time
+import tomllib
+import traceback
+from collections import deque
+from collections.abc import Callable
+from dataclasses import dataclass, field
+from importlib import resources
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from dadagger.config import RunConfig
+from dadagger.errors import UserError
+
+SWEEP_KEYS = ("description", "base", "grid", "seeds", "report")
+ABBREVIATIONS = {"members": "M", "alpha": "a", "threshold": "t", "seed": "s"}
+BUSY = "another dadagger process"  # RunDir's message when a run directory is locked
+
+
+@dataclass(frozen=True)
+class Sweep:
+    """A resolved sweep: ``runs`` is the ordered list of ``(run_name, RunConfig)``."""
+
+    source: str
+    description: str
+    base: dict
+    grid: list
+    seeds: list
+    report: dict
+    runs: list[tuple[str, RunConfig]] = field(repr=False)
+
+
+# --- presets and files ----------------------------------------------------------------------
+
+def _presets_dir():
+    return resources.files("dadagger") / "presets"
+
+
+def list_presets() -> dict[str, str]:
+    """Preset name -> its one-line description."""
+    out = {}
+    for entry in sorted(_presets_dir().iterdir(), key=lambda e: e.name):
+        if entry.name.endswith(".yaml"):
+            data = yaml.safe_load(entry.read_text()) or {}
+            out[entry.name.removesuffix(".yaml")] = str(data.get("description", "")).strip()
+    return out
+
+
+def load_sweep(name_or_path: str | Path) -> Sweep:
+    """A preset by name (``dadagger sweep --list``) or a YAML/TOML/JSON sweep file."""
+    spec = str(name_or_path)
+    preset = _presets_dir() / f"{spec}.yaml"
+    if "/" not in spec and preset.is_file():
+        return parse_sweep(yaml.safe_load(preset.read_text()), source=spec)
+    path = Path(spec)
+    if not path.is_file():
+        raise UserError(f"sweep {spec!r}: neither a preset ({', '.join(list_presets())}) "
+                        "nor an existing file")
+    text = path.read_text()
+    try:
+        data = tomllib.loads(text) if path.suffix == ".toml" else yaml.safe_load(text)
+    except (ValueError, yaml.YAMLError) as exc:
+        raise UserError(f"sweep {path}: cannot parse: {exc}") from None
+    return parse_sweep(data, source=spec)
+
+
+def parse_sweep(data: Any, source: str = "sweep") -> Sweep:
+    """Validate a sweep mapping and expand it (pure)."""
+    if not isinstance(data, dict):
+        raise UserError(f"{source}: a sweep file is a mapping with keys {', '.join(SWEEP_KEYS)}")
+    unknown = sorted(set(data) - set(SWEEP_KEYS) - {"runs", "command"})  # sweep.yaml adds these
+    if unknown:
+        raise UserError(f"{source}: unknown key(s) {', '.join(unknown)} (expected {', '.join(SWEEP_KEYS)})")
+    base, grid = data.get("base") or {}, data.get("grid") or [{}]
+    grid = [grid] if isinstance(grid, dict) else grid
+    seeds, report = data.get("seeds", [0]), data.get("report") or {}
+    if not isinstance(base, dict) or not isinstance(grid, list) or not isinstance(report, dict):
+        raise UserError(f"{source}: base and report must be mappings, grid a list of mappings")
+    seeds = seeds if isinstance(seeds, list) else [seeds]
+    runs = expand(base, grid, seeds, source=source)
+    return Sweep(source=source, description=str(data.get("description", "")).strip(), base=base,
+                 grid=grid, seeds=seeds, report=report, runs=runs)
+
+
+# --- expansion and naming (pure) ------------------------------------------------------------
+
+def expand(base: dict, grid: list[dict], seeds: list[int], *, source: str = "sweep",
+           ) -> list[tuple[str, RunConfig]]:
+    """All ``(run_name, RunConfig)`` of a grid, seed-major (every configuration of seed 0 first,
+    so a sweep cut short still compares all configurations), duplicates removed.
+
+    Examples:
+        >>> runs = expand({"iterations": 1}, [{"method": ["dadagger"], "alpha": [0.1, 0.2]},
+        ...                                   {"method": ["dagger"], "alpha": [0.1, 0.2]}], [0])
+        >>> [name for name, _ in runs]
+        ['dadagger-a0.1-s0', 'dadagger-a0.2-s0', 'dagger-s0']
+    """
+    if "seed" in base or any("seed" in b for b in grid if isinstance(b, dict)):
+        raise UserError(f"{source}: give seeds with the top-level `seeds:` list, not as a config key")
+    if not seeds or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
+        raise UserError(f"{source}: seeds must be a non-empty list of integers, got {seeds!r}")
+    configs, key_order = [], list(base)
+    for b, block in enumerate(grid, 1):
+        if not isinstance(block, dict):
+            raise UserError(f"{source}: grid block {b} must be a mapping of config keys to lists")
+        values = {k: v if isinstance(v, list) else [v] for k, v in block.items()}
+        if any(len(v) == 0 for v in values.values()):
+            raise UserError(f"{source}: grid block {b} has an empty list of values")
+        key_order += [k for k in block if k not in key_order]
+        for combo in itertools.product(*values.values()):
+            configs.append((b, {**base, **dict(zip(values, combo))}))
+    runs, seen = [], set()
+    for seed in seeds:
+        for b, data in configs:
+            cfg = normalise(RunConfig.from_dict({**data, "seed": seed}, source=f"{source}: grid block {b}"))
+            key = _canonical(cfg.to_dict())
+            if key not in seen:
+                seen.add(key)
+                runs.append(cfg)
+    return list(zip(run_names(runs, key_order), runs))
+
+
+def normalise(cfg: RunConfig) -> RunConfig:
+    """Give keys a method ignores one fixed value, so configs that differ only there collapse:
+    DAgger labels everything (alpha=1); dagger/random never score, so with dropout M is moot
+    (M=1; an ensemble's M is its size, which shapes the policy); only threshold uses threshold,
+    which ignores alpha."""
+    changes: dict[str, Any] = {}
+    if cfg.method in ("dagger", "threshold"):
+        changes["alpha"] = 1.0
+    if cfg.method in ("dagger", "random") and cfg.uncertainty == "dropout":
+        changes["members"] = 1
+    if cfg.method != "threshold":
+        changes["threshold"] = None
+    return cfg.replace(**changes)
+
+
+def irrelevant_keys(cfg: RunConfig) -> set[str]:
+    """Keys ``normalise`` fixes for this config's method (left out of its run name)."""
+    keys = {"threshold"} if cfg.method != "threshold" else {"alpha"}
+    if cfg.method == "dagger":
+        keys.add("alpha")
+    if cfg.method in ("dagger", "random") and cfg.uncertainty == "dropout":
+        keys.add("members")
+    return keys
+
+
+def run_names(configs: list[RunConfig], key_order: list[str] | None = None) -> list[str]:
+    """``<method>-<token per varying key>-s<seed>``: a token for each key that matters to the
+    run's method and varies among the configs it matters to; raises if two configs share a name."""
+    dicts = [c.to_dict() for c in configs]
+    fields = list(dicts[0]) if dicts else []
+    order = [k for k in (key_order or []) if k in fields] + [k for k in fields if k not in (key_order or [])]
+    skips = [irrelevant_keys(c) for c in configs]
+    varying = [k for k in order if k not in ("method", "seed")
+               and len({_canonical(d[k]) for d, skip in zip(dicts, skips) if k not in skip}) > 1]
+    names = []
+    for cfg, d, skip in zip(configs, dicts, skips):
+        tokens = [cfg.method] + [_token(k, d[k]) for k in varying if k not in skip] + [f"s{cfg.seed}"]
+        names.append("-".join(_safe(t) for t in tokens))
+    dupes = sorted({n for n in names if names.count(n) > 1})
+    if dupes:
+        raise UserError(f"run names are not unique: {', '.join(dupes)} (configs that differ only "
+                        "in characters a file name cannot hold?)")
+    return names
+
+
+def _token(key: str, value: Any) -> str:
+    if isinstance(value, float):
+        text = f"{value:g}"
+    elif isinstance(value, list):
+        text = "x".join(str(v) for v in value)
+    elif isinstance(value, dict):
+        text = "_".join(f"{k}{v}" for k, v in sorted(value.items())) or "none"
+    else:
+        text = str(value)
+    if key == "uncertainty":
+        return text
+    return ABBREVIATIONS.get(key, key) + text
+
+
+def _safe(token: str) -> str:
+    return re.sub(r"[^A-Za-z0-9.+_-]+", "_", token).strip("_.-") or "_"
+
+
+def _canonical(value: Any) -> str:
+    return json.dumps(value, sort_keys=True)
+
+
+# --- the sweep directory --------------------------------------------------------------------
+
+def write_sweep_file(sweep: Sweep, out: Path) -> None:
+    """``out/sweep.yaml``: the sweep as given plus every resolved run config. Refuses a
+    directory whose runs of the same name have other configs."""
+    from dadagger.rundir import atomic_write_bytes
+
+    path = out / "sweep.yaml"
+    runs = {name: cfg.to_dict() for name, cfg in sweep.runs}
+    old = (yaml.safe_load(path.read_text()) or {}).get("runs", {}) if path.exists() else {}
+    for name, cfg in runs.items():
+        saved = out / "runs" / name / "config.json"
+        prev = old.get(name) or (json.loads(saved.read_text()) if saved.exists() else None)
+        if prev is not None and _canonical(prev) != _canonical(cfg):
+            diff = sorted(k for k in set(prev) | set(cfg) if prev.get(k) != cfg.get(k))
+            raise UserError(f"{out}: run {name} exists with another config ({', '.join(diff)}); "
+                            "use another --out for a changed sweep")
+    runs = {**{k: v for k, v in old.items() if k not in runs}, **runs}  # keep earlier runs listed
+    data = {"description": sweep.description, "command": f"dadagger sweep {sweep.source} --out {out}",
+            "base": sweep.base, "grid": sweep.grid, "seeds": sweep.seeds, "report": sweep.report,
+            "runs": runs}
+    out.mkdir(parents=True, exist_ok=True)
+    atomic_write_bytes(path, yaml.safe_dump(data, sort_keys=False).encode())
+
+
+def completed_iteration(path: Path) -> int:
+    """Last committed iteration of the run in ``path`` (-1: none, or unreadable state)."""
+    try:
+        return int(json.loads((path / "state.json").read_text())["completed"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return -1
+
+
+# --- running --------------------------------------------------------------------------------
+
+@dataclass
+class SweepOutcome:
+    finished: list[str] = field(default_factory=list)  # by this call
+    skipped: list[str] = field(default_factory=list)   # finished before
+    failed: dict[str, str] = field(default_factory=dict)  # name -> error
+
+
+def run_sweep(sweep: Sweep, out: str | Path, *, backend: str = "local", workers: int | None = None,
+              ray_address: str | None = None, progress: bool = True,
+              log: Callable[[str], None] | None = None) -> SweepOutcome:
+    """Run every unfinished run of ``sweep`` in ``out/runs/<name>`` (resuming partial ones);
+    one ``log`` line per run state change; a failed run is reported and the rest go on."""
+    from tqdm.auto import tqdm
+
+    if backend not in ("local", "ray"):
+        raise UserError(f"--backend must be local or ray, got {backend!r}")
+    if workers is not None and workers < 1:
+        raise UserError(f"--workers must be >= 1, got {workers}")
+    out = Path(out)
+    write_sweep_file(sweep, out)
+    outcome, todo = SweepOutcome(), deque()
+    bar = tqdm(total=len(sweep.runs), unit="run", desc="sweep", disable=not progress, file=sys.stderr,
+               dynamic_ncols=True)
+    say = log or (lambda line: bar.write(line, file=sys.stderr))
+    for name, cfg in sweep.runs:
+        done = completed_iteration(out / "runs" / name)
+        if done >= cfg.iterations:
+            outcome.skipped.append(name)
+            say(f"{name}: finished earlier, skipped")
+        else:
+            todo.append((name, cfg, done))
+            say(f"{name}: queued" + (f" (resumes after iteration {done})" if done >= 0 else ""))
+    bar.update(len(outcome.skipped))
+    if todo:
+        engine = (_LocalBackend if backend == "local" else _RayBackend)(workers, ray_address)
+        try:
+            _drive(engine, todo, out, outcome, say, bar)
+        finally:
+            engine.close()
+    bar.close()
+    return outcome
+
+
+def _drive(engine, todo: deque, out: Path, outcome: SweepOutcome, say, bar) -> None:
+    # At most `engine.slots` runs in flight, so "started" means started, not merely enqueued.
+    in_flight: dict[Any, tuple[str, float]] = {}
+    while todo or in_flight:
+        while todo and len(in_flight) < engine.slots:
+            name, cfg, _ = todo.popleft()
+            in_flight[engine.submit(cfg.to_dict(), str((out / "runs" / name).resolve()))] = (name, time.monotonic())
+            say(f"{name}: started")
+        for handle in engine.wait(list(in_flight)):
+            name, start = in_flight.pop(handle)
+            result = engine.result(handle)
+            if result["ok"]:
+                outcome.finished.append(name)
+                say(f"{name}: finished in {time.monotonic() - start:.0f} s, {result['queries']} "
+                    f"expert queries, final eval return {_fmt(result['return'])}")
+                (out / "errors" / f"{name}.log").unlink(missing_ok=True)
+            else:
+                outcome.failed[name] = result["error"]
+                say(f"{name}: failed: {_describe(name, result, out)}")
+            bar.update(1)
+
+
+def _describe(name: str, result: dict, out: Path) -> str:
+    if BUSY in result["error"]:
+        return f"{result['error']} (counted as failed for now; rerun the sweep once it is free)"
+    if result.get("traceback"):
+        log = out / "errors" / f"{name}.log"
+        log.parent.mkdir(exist_ok=True)
+        log.write_text(result["traceback"])
+        return f"{result['error']} (traceback in {log})"
+    return result["error"]
+
+
+def _fmt(x: float | None) -> str:
+    return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.4g}"
+
+
+def run_one(cfg_dict: dict, path: str) -> dict:
+    """Run or resume one run; never raises for a run's own failure (the result says so)."""
+    from dadagger.loop import run
+
+    try:
+        result = run(RunConfig.from_dict(cfg_dict), path, resume=True, progress=False)
+    except UserError as exc:
+        return {"ok": False, "error": str(exc)}
+    except Exception as exc:  # any other failure of one run must not stop the sweep
+        return {"ok": False, "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
+    last = result.metrics[-1] if result.metrics else {}
+    return {"ok": True, "queries": last.get("cumulative_queries"), "return": last.get("eval_return_mean")}
+
+
+def _die_with_parent(parent: int) -> None:
+    # A worker must not outlive a killed sweep: it would hold its run's lock and race the rerun.
+    if sys.platform.startswith("linux"):
+        import ctypes
+        import signal
+
+        try:
+            ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
+        except (OSError, AttributeError):
+            pass
+    if os.getppid() != parent:
+        os._exit(1)
+
+
+class _LocalBackend:
+    def __init__(self, workers: int | None, ray_address: str | None) -> None:
+        self.slots = workers or os.cpu_count() or 1
+        self._make_pool()
+
+    def _make_pool(self) -> None:
+        import multiprocessing
+        from concurrent.futures import ProcessPoolExecutor
+
+        self.pool = ProcessPoolExecutor(self.slots, mp_context=multiprocessing.get_context("spawn"),
+                                        initializer=_die_with_parent, initargs=(os.getpid(),))
+
+    def submit(self, cfg_dict: dict, path: str):
+        return self.pool.submit(run_one, cfg_dict, path)
+
+    def wait(self, handles: list) -> list:
+        from concurrent.futures import FIRST_COMPLETED, wait
+
+        return list(wait(handles, return_when=FIRST_COMPLETED).done)
+
+    def result(self, handle) -> dict:
+        from concurrent.futures.process import BrokenProcessPool
+
+        try:
+            return handle.result()
+        except BrokenProcessPool:  # a worker died (killed, out of memory): later runs get a new pool
+            self.pool.shutdown(wait=False)
+            self._make_pool()
+            return {"ok": False, "error": "its worker process died (killed or out of memory?)"}
+
+    def close(self) -> None:
+        self.pool.shutdown(wait=True, cancel_futures=True)
+
+
+class _RayBackend:
+    def __init__(self, workers: int | None, ray_address: str | None) -> None:
+        try:
+            import ray
+        except ImportError:
+            raise UserError("--backend ray needs Ray: pip install 'dadagger[ray]'") from None
+        self.ray, self._owns = ray, not ray.is_initialized()
+        if self._owns:
+            if ray_address:
+                ray.init(address=ray_address)
+            else:
+                ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False)
+        self.slots = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
+        # a crashed worker is reported like any failure; rerunning the sweep resumes the run
+        self._task = ray.remote(num_cpus=1, max_retries=0)(run_one)
+
+    def submit(self, cfg_dict: dict, path: str):
+        return self._task.remote(cfg_dict, path)
+
+    def wait(self, handles: list) -> list:
+        return self.ray.wait(handles, num_returns=1)[0]
+
+    def result(self, handle) -> dict:
+        try:
+            return self.ray.get(handle)
+        except Exception as exc:  # the task's worker or node died; run_one itself never raises
+            return {"ok": False, "error": f"Ray: {type(exc).__name__}: {exc}"}
+
+    def close(self) -> None:
+        if self._owns:
+            self.ray.shutdown()

@@ -1,0 +1,33 @@
+description: "Paper dataset construction: CarRacing from an EMPTY dataset, DADAgger M=10 alpha=0.1, 50 iterations x 3 seeds."
+base:
+  env: dadagger/CarRacing-v0
+  expert: car-racing-pid
+  # empty start: iteration 0 labels nothing; the untrained policy drives iteration 1
+  initial_episodes: 0
+  iterations: 50
+  rollout_episodes: 1
+  eval_episodes: 3
+  num_envs: 3
+  # learner as in car-racing-paper.yaml
+  head: classification
+  bins: 20
+  hidden: [64]
+  dropout: 0.5
+  cnn_channels: [24, 36, 48, 64]
+  class_weighting: true
+  optimizer: adam
+  lr: 0.001
+  batch_size: 256
+  epochs: 25
+  act: sample
+  uncertainty: dropout
+  method: dadagger
+  members: 10
+  alpha: 0.1
+grid:
+  - {}
+# The paper reports one run (746 samples at the end). 50 iterations retrain on a growing dataset
+# 50 times, so each seed costs ~5x a Table 1 run; 3 seeds show the spread at 3/5 of the cost.
+seeds: [0, 1, 2]
+report:
+  expert_return: null

@@ -1,0 +1,40 @@
+description: "Paper Half Cheetah: HalfCheetah-v5 with the SAC expert, DADAgger M in {10,25} x alpha in {0.1,0.2,0.4}, random, DAgger; 20 iterations x 5 seeds (50 runs)."
+base:
+  env: HalfCheetah-v5
+  expert: half-cheetah-sac
+  # The authors ran 30 iterations of 1 learner rollout each (1,000 steps). Each iteration
+  # retrains from scratch on a growing dataset, so cost grows with the square of the iteration
+  # count; 20 keeps 50 runs affordable on a few cores. Raise to 30 to match them exactly.
+  iterations: 20
+  # The authors started from 50 expert rollouts (50,000 samples); a small start (2 rollouts,
+  # 2,000 samples) leaves room for the querying rules to differ.
+  initial_episodes: 2
+  rollout_episodes: 1
+  # returns are means over 5 fixed evaluation episodes (the authors reported single episodes)
+  eval_episodes: 5
+  num_envs: 5
+  # The authors' learner: MLP 256-tanh-dropout-128-tanh-dropout-linear, MSE, from scratch each
+  # iteration. Their rate is not in the paper; 0.1 keeps the mean policy close to the trained
+  # one while M masks still disagree off the data (their code never trained with dropout on).
+  hidden: [256, 128]
+  activation: tanh
+  dropout: 0.1
+  head: regression
+  fit: scratch
+  # Adam rather than the authors' SGD lr 0.01: our start set is 25x smaller, so an epoch is
+  # 25x fewer steps, and SGD at 0.01 does not fit it in 30 epochs; Adam lr 1e-3 does.
+  # For their exact setting: optimizer sgd, lr 0.01 (batch 64 is theirs already).
+  optimizer: adam
+  lr: 0.001
+  batch_size: 64
+  epochs: 30
+  act: mean
+  uncertainty: dropout
+grid:
+  - {method: [dagger]}
+  - {method: [dadagger], members: [10, 25], alpha: [0.1, 0.2, 0.4]}
+  - {method: [random], alpha: [0.1, 0.2, 0.4]}
+seeds: [0, 1, 2, 3, 4]
+report:
+  # fill in from `dadagger expert eval --env HalfCheetah-v5 --expert half-cheetah-sac --episodes 10`
+  expert_return: null

@@ -1,0 +1,69 @@
+"""Integrity check of a run directory: config, state, dataset and checkpoints against each other."""
+
+from __future__ import annotations
+
+import csv
+import json
+from pathlib import Path
+
+import numpy as np
+
+from dadagger.config import RunConfig
+from dadagger.data import DatasetStore, content_sha256
+from dadagger.errors import UserError
+from dadagger.rundir import sha256_file
+
+
+def verify(path: str | Path) -> list[str]:
+    """Every problem found in the run directory ``path`` (empty: consistent)."""
+    path = Path(path)
+    if not path.is_dir():
+        return [f"{path}: not a directory"]
+    problems: list[str] = []
+    try:
+        RunConfig.from_dict(json.loads((path / "config.json").read_text()), source="config.json")
+    except (OSError, ValueError, UserError) as exc:
+        problems.append(f"config.json: {exc}")
+    try:
+        state = json.loads((path / "state.json").read_text())
+    except (OSError, ValueError) as exc:
+        return problems + [f"state.json: {exc}"]
+    problems += _check_dataset(path, state)
+    for entry in state["checkpoints"] + ([state["best"]] if "file" in state["best"] else []):
+        file = path / entry["file"]
+        if not file.exists():
+            problems.append(f"{entry['file']}: missing")
+        elif sha256_file(file) != entry["sha256"]:
+            problems.append(f"{entry['file']}: checksum mismatch (damaged or altered)")
+    problems += _check_metrics(path, state)
+    return problems
+
+
+def _check_dataset(path: Path, state: dict) -> list[str]:
+    try:
+        store = DatasetStore(path / "dataset.h5")
+    except UserError as exc:
+        return [str(exc)]
+    n = state["dataset_rows"]
+    if len(store) < n:
+        return [f"dataset.h5: {len(store)} rows, state.json records {n}"]
+    prefix = {k: v[:n] for k, v in store.columns.items()}
+    if content_sha256(prefix) != state["dataset_sha256"]:
+        return ["dataset.h5: the committed rows do not match the checksum in state.json"]
+    problems = []
+    for row in state["metrics"]:
+        labelled = int(np.sum(store["iteration"][:n] == row["iteration"])) if n else 0
+        if labelled != row["queries"]:
+            problems.append(f"iteration {row['iteration']}: {labelled} labels in dataset.h5, metrics say {row['queries']}")
+    return problems
+
+
+def _check_metrics(path: Path, state: dict) -> list[str]:
+    try:
+        with (path / "metrics.csv").open() as f:
+            rows = list(csv.DictReader(f))
+    except OSError as exc:
+        return [f"metrics.csv: {exc}"]
+    iterations = [int(r["iteration"]) for r in rows]
+    expected = [r["iteration"] for r in state["metrics"]]
+    return [] if iterations == expected else [f"metrics.csv: iterations {iterations}, state.json has {expected}"]
