@@ -17,7 +17,8 @@ from dadagger.experts.car_racing_pid import CarRacingPID
 # Nearest-colour classes for comparing frames: road greys, the two grass greens, the red of the
 # car body and kerbs, the kerbs' white, black (wheels, beyond the playfield).
 PALETTE = np.array(
-    [(104, 104, 104), (102, 204, 102), (102, 230, 102), (204, 0, 0), (255, 0, 0), (255, 255, 255), (0, 0, 0)]
+    [(104, 104, 104), (102, 204, 102), (102, 230, 102), (204, 0, 0), (255, 0, 0)]
+    + [(255, 255, 255), (0, 0, 0)]
 )
 PALETTE_CLASS = np.array([0, 1, 1, 2, 2, 3, 4])
 
@@ -28,11 +29,12 @@ def classify(image: np.ndarray) -> np.ndarray:
 
 
 def drive(env: CarRacingSteer, steer, seed: int, max_steps: int) -> tuple[list, dict, float]:
-    """Step with ``steer(info) -> float`` until the episode ends or ``max_steps``: frames, info, return."""
+    """Step with ``steer(info)`` until the episode ends or ``max_steps``: frames, info, return."""
     obs, info = env.reset(seed=seed)
     frames, total = [obs], 0.0
     for _ in range(max_steps):
-        obs, reward, terminated, truncated, info = env.step(np.array([steer(info)], dtype=np.float32))
+        action = np.array([steer(info)], dtype=np.float32)
+        obs, reward, terminated, truncated, info = env.step(action)
         frames.append(obs)
         total += reward
         if terminated or truncated:
@@ -103,7 +105,7 @@ def test_time_limit_truncates():
 
 def test_leaving_the_playfield_without_cross_track_limit():
     env = CarRacingSteer(max_cross_track=None)
-    frames, info, _ = drive(env, lambda info: 0.0, seed=0, max_steps=3000)
+    _, info, _ = drive(env, lambda info: 0.0, seed=0, max_steps=3000)
     assert info["termination"] == "off_playfield" and info["is_success"] is False
 
 
@@ -146,12 +148,12 @@ def test_fast_frames_match_gymnasium_frames():
                 agreements.append(np.mean(classify(fast) == classify(reference)))
                 mads.append(np.mean(np.abs(fast.astype(np.int64) - reference)))
             assert not (terminated or truncated)
-    print(f"pixel-class agreement min {min(agreements):.4f}, mean abs difference {np.mean(mads):.2f}")
+    print(f"pixel-class agreement min {min(agreements):.4f}, mean abs diff {np.mean(mads):.2f}")
     assert min(agreements) >= 0.98
 
 
 @pytest.mark.slow
 def test_expert_completes_laps():
     env = CarRacingSteer()
-    ends = [drive(env, expert_steer, seed, max_steps=env.max_steps)[1] for seed in range(1000, 1005)]
+    ends = [drive(env, expert_steer, seed, env.max_steps)[1] for seed in range(1000, 1005)]
     assert sum(info["is_success"] for info in ends) >= 4, [info["termination"] for info in ends]

@@ -92,7 +92,8 @@ def test_presets_are_listed_described_and_valid():
     assert car["dagger-s0"].env == "dadagger/CarRacing-v0" and car["dagger-s0"].bins == 20
     cheetah = dict(load_sweep("half-cheetah-paper").runs)
     assert len(cheetah) == 50 and cheetah["dagger-s0"].hidden == [256, 128]
-    assert [c.initial_episodes for c in dict(load_sweep("dataset-construction-paper").runs).values()] == [0, 0, 0]
+    empty_start = load_sweep("dataset-construction-paper").runs
+    assert [c.initial_episodes for _, c in empty_start] == [0, 0, 0]
 
 
 def test_unknown_sweep_name_is_a_clear_error(tmp_path):
@@ -120,7 +121,8 @@ def _check_finished_once(out: Path, names: list[str], iterations: int) -> None:
 def local_smoke(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("local")
     lines: list[str] = []
-    outcome = run_sweep(load_sweep("smoke"), out, backend="local", workers=2, progress=False, log=lines.append)
+    outcome = run_sweep(load_sweep("smoke"), out, backend="local", workers=2, progress=False,
+                        log=lines.append)
     assert not outcome.failed and len(outcome.finished) == 8
     assert sum(line.endswith(": queued") for line in lines) == 8
     assert sum(": started" in line for line in lines) == sum(": finished" in line for line in lines) == 8

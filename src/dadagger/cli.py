@@ -148,8 +148,8 @@ def sweep_cmd(
     sweep: Annotated[str | None, typer.Argument(help="A preset name (see --list) or a YAML/TOML sweep file.", show_default=False)] = None,
     out: Annotated[Path | None, typer.Option(help="Sweep directory: sweep.yaml and runs/<name>/; rerun the same command to resume.", show_default=False)] = None,
     backend: Annotated[str, typer.Option(help="local (a process pool here) or ray (tasks on a Ray cluster; --out must be on a filesystem every node sees).")] = "local",
-    workers: Annotated[int | None, typer.Option(help="Runs at once [default: CPU count; ray: the cluster's CPUs].", show_default=False)] = None,
-    ray_address: Annotated[str | None, typer.Option(help="Ray cluster to join (e.g. auto, ray://HOST:10001) [default: start a local Ray].", show_default=False)] = None,
+    workers: Annotated[int | None, typer.Option(help="Runs at once (default: the CPU count; with ray, the cluster's CPUs).", show_default=False)] = None,
+    ray_address: Annotated[str | None, typer.Option(help="Ray cluster to join, e.g. auto or ray://HOST:10001 (default: start a local Ray with --workers CPUs).", show_default=False)] = None,
     list_: Annotated[bool, typer.Option("--list", help="List the presets with their descriptions and exit.")] = False,
     dry_run: Annotated[bool, typer.Option(help="Print the run names and exit; runs nothing.")] = False,
     quiet: Annotated[bool, typer.Option(help="No overall progress bar (run state lines stay).")] = False,
@@ -181,7 +181,7 @@ def sweep_cmd(
 @app.command("report")
 def report_cmd(
     sweep_dir: Annotated[Path, typer.Argument(help="A sweep directory written by `dadagger sweep`.", show_default=False)],
-    expert_return: Annotated[float | None, typer.Option(help="Expert's return, drawn as a level line and used for '% of expert' [default: report.expert_return of sweep.yaml].", show_default=False)] = None,
+    expert_return: Annotated[float | None, typer.Option(help="Expert's return: a level line on the return plots and the '% of expert' column (default: report.expert_return in sweep.yaml).", show_default=False)] = None,
 ) -> None:
     """Write report.md, summary.csv and plots (return and success vs iteration and vs expert queries)."""
     from dadagger.experiments.report import write_report

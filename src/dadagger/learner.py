@@ -85,7 +85,7 @@ class ActionCoding:
         """Average over G (values, or class probabilities) and decode to env actions."""
         pred = self.split(outputs)
         if self.classes == 0:
-            flat = pred.mean(dim=0).numpy()
+            flat = (pred[0] if len(pred) == 1 else pred.mean(dim=0)).numpy()
             return np.clip(flat.reshape(-1, *self.action_shape), self.space.low, self.space.high)
         idx = pred.softmax(dim=-1).mean(dim=0).argmax(dim=-1).numpy()  # (N, D)
         if isinstance(self.space, gym.spaces.Discrete):
@@ -127,21 +127,25 @@ class Learner:
         return mlp(obs_dim=self.obs_space.shape[0], out_dim=self.coding.out_dim, hidden=c.hidden,
                    members=self.members, dropout=c.dropout, activation=c.activation)
 
-    @torch.no_grad()
+    @torch.inference_mode()
     def act(self, obs: np.ndarray) -> np.ndarray:
         """``mean``: dropout off, members averaged; ``sample``: one dropout mask, or member 0."""
         x = torch.as_tensor(obs)
         if self.cfg.act == "mean":
-            self.net.eval()
+            self._mode(train=False)
             return self.coding.actions(self.net(x))
-        self.net.train()
+        self._mode(train=True)
         out = self.net(x)[:1] if self.members > 1 else self.net.sample(x, 1)
         return self.coding.actions(out)
 
-    @torch.no_grad()
+    def _mode(self, *, train: bool) -> None:
+        if self.net.training != train:  # net.train() walks every module: skip it per step
+            self.net.train(train)
+
+    @torch.inference_mode()
     def scores(self, obs: np.ndarray, chunk: int = 1024) -> np.ndarray:
         """Disagreement per state ``(N,)`` from M dropout masks (dropout ON) or M members."""
-        self.net.train(self.members == 1)
+        self._mode(train=self.members == 1)
         parts = []
         for start in range(0, len(obs), chunk):
             x = torch.as_tensor(obs[start:start + chunk])

@@ -26,9 +26,10 @@ class EnsembleLinear(nn.Module):
         nn.init.uniform_(self.bias, -bound, bound)
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
-        return torch.baddbmm(self.bias, x, self.weight) if x.shape[0] == self.weight.shape[0] else (
-            torch.matmul(x, self.weight) + self.bias
-        )
+        if self.weight.shape[0] == 1:  # one net, G copies (dropout samples): a single GEMM
+            y = torch.addmm(self.bias[0], x.reshape(-1, x.shape[-1]), self.weight[0])
+            return y.reshape(*x.shape[:-1], y.shape[-1])
+        return torch.baddbmm(self.bias, x, self.weight)
 
 
 class EnsembleConv2d(nn.Module):

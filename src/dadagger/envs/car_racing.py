@@ -8,15 +8,18 @@ Design (every default is a constructor keyword of ``CarRacingSteer``):
   from a fixed proportional speed holder that is part of the environment: it holds
   ``target_speed=30`` units/s, the authors' value, which the car can hold through the
   sharpest generated bends (Gymnasium's tightest radius is ~11 units), so a lap is a pure
-  steering problem. Gas is capped at 0.2 so the rear-wheel-drive car does not spin its wheels.
+  steering problem. Gas (0.05 per unit/s of error) is capped at 0.2: it still reaches 29
+  units/s in 57 steps, where full gas spins the rear wheels (27 units/s of wheel slip against
+  4) to save 26 steps; brake (same gain) only above target + 2 units/s.
 - Step limit: a lap is 945-1,170 units, i.e. 32-40 s = 1,600-2,000 steps at 30 units/s and
   50 FPS, so Gymnasium's 1,000-step limit is replaced by ``max_steps=3000`` (``truncated``).
-- Episode end (``info["termination"]``, ``info["is_success"]`` only at the end):
+- Episode end (``info["termination"]``, ``info["is_success"]`` only at the end; every step's
+  ``info["progress"]`` is the fraction of tiles visited):
   ``lap_complete`` (Gymnasium's rule: back on tile 0 after visiting ``lap_complete_percent``
   of the tiles; the only success), ``off_playfield`` (Gymnasium's -100), ``off_track`` (car
   centre more than ``max_cross_track=10`` units from the centre line, the authors' threshold:
-  the road's half-width is 6.67, so 10 leaves a car-width of grass to recover on; no extra
-  penalty), ``time_limit`` (truncated at ``max_steps``).
+  the road's half-width is 6.67, so 10 leaves 3.3 units, ~1.4 car widths, of grass to recover
+  on; no extra penalty; ``None`` disables it), ``time_limit`` (truncated at ``max_steps``).
 - Observation: the 96x96x3 uint8 state image with Gymnasium's camera (car at 3/4 height facing
   up, zoom 16.2 px/unit in the 1000x800 window squeezed to 96x96) but, as in the authors' code,
   without the first-second zoom-in animation (those frames never recur later in an episode) and
@@ -32,11 +35,18 @@ Design (every default is a constructor keyword of ``CarRacingSteer``):
   ``EXPERT_INPUT_FIELDS``; signs are "steer right" positive throughout, so a stateless expert
   computes its steering from one record.
 
-Measured on this machine (2 cores, one busy with another job), 500 steps of expert driving:
-fast renderer ~? steps/s, gymnasium renderer ~? steps/s (Gymnasium CarRacing-v3: ~? steps/s).
-Expert ``car-racing-pid`` on reset seeds 1000..1019 with the defaults: ?/20 laps, return
-? +- ?, ? steps per episode (script: drive ``gym.make("dadagger/CarRacing-v0")`` with
-``CarRacingPID()(info["expert_input"][None])[0]`` until the episode ends, one seed per track).
+Measured on this machine (2 cores shared with other jobs, so the best of 5 interleaved rounds;
+a throwaway script, not in the repo): ``CarRacingSteer`` driven by ``CarRacingPID`` from reset
+seed 1000 (500 steps) runs at 1,148-1,205 steps/s with the fast renderer and 178-180 with
+``renderer="gymnasium"``; Gymnasium's own ``CarRacing`` (v3: zoom-in and bar; 200 steps of
+gas) at 146-157 steps/s, so ~7.7x. Physics and the expert record alone take ~0.25 ms a step,
+the fast frame ~0.5 ms. Both renderers on the same states (as in ``tests/test_car_racing.py``:
+noisy expert driving, 16 frames of seeds 1000-1001): >= 99.3% of pixels in the same colour
+class (road / grass / red / white / black); mean absolute difference 2.15 levels, ~1.96 of
+which is pygame's smoothscale darkening every colour by ~2.
+Expert ``CarRacingPID`` on reset seeds 1000-1019 with the defaults (``make_env(
+"dadagger/CarRacing-v0")``, one episode per seed, acting ``expert(info["expert_input"][None])[0]``
+until it ends): 20/20 laps, return 823.6 +- 14.0 (std), 1,764 steps per lap (1,557-2,140).
 """
 
 from __future__ import annotations
@@ -64,7 +74,7 @@ EXPERT_INPUT_FIELDS: tuple[str, ...] = (
     "cross_track",  # signed distance to the centre line, + = car left of it (units)
     "heading_error",  # car heading minus track heading, + = car points left of the track (rad)
     "cross_track_rate",  # d/dt of cross_track (units/s)
-    "heading_error_rate",  # d/dt of heading_error: yaw rate minus speed x track curvature (rad/s)
+    "heading_error_rate",  # d/dt of heading_error: yaw rate minus the track's turn rate (rad/s)
     "speed",  # |velocity| (units/s)
     "slip_right",  # velocity component along the car's right axis (units/s)
     "curvature",  # track curvature at the car, + = bends right (1/unit)
@@ -113,8 +123,9 @@ class CarRacingSteer(gym.Env):
         lap_complete_percent: float = 0.95,
         render_mode: str | None = None,
     ) -> None:
-        if renderer not in ("fast", "gymnasium"):
-            raise ValueError(f"renderer must be 'fast' or 'gymnasium', got {renderer!r}")
+        _check_renderer(renderer)
+        if max_steps < 1:
+            raise ValueError(f"max_steps must be positive, got {max_steps}")
         self.renderer = renderer
         self.target_speed = target_speed
         self.max_steps = max_steps
@@ -134,7 +145,9 @@ class CarRacingSteer(gym.Env):
     def track(self) -> list[tuple[float, float, float, float]]:
         return self.sim.track
 
-    def reset(self, *, seed: int | None = None, options: dict | None = None):
+    def reset(
+        self, *, seed: int | None = None, options: dict | None = None
+    ) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
         self.sim.reset(seed=seed, options=options)
         self._centre = _CentreLine(np.array(self.sim.track)[:, 2:4])
@@ -144,7 +157,7 @@ class CarRacingSteer(gym.Env):
         self._obs = self.frame()
         return self._obs, {"expert_input": record}
 
-    def step(self, action: np.ndarray):
+    def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         steer = float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0], -1.0, 1.0))
         gas, brake = self._hold_speed()
         _, reward, terminated, _, sim_info = self.sim.step(np.array([steer, gas, brake]))
@@ -170,7 +183,9 @@ class CarRacingSteer(gym.Env):
 
     def frame(self, renderer: str | None = None) -> np.ndarray:
         """The current state image drawn by ``renderer`` (default: this env's)."""
-        if (renderer or self.renderer) == "gymnasium":
+        renderer = renderer or self.renderer
+        _check_renderer(renderer)
+        if renderer == "gymnasium":
             return _gymnasium_frame(self.sim)
         hull = self.sim.car.hull
         wheels = np.array([(*w.position, w.angle) for w in self.sim.car.wheels])
@@ -208,6 +223,11 @@ class CarRacingSteer(gym.Env):
         return record, float(record[0])
 
 
+def _check_renderer(renderer: str) -> None:
+    if renderer not in ("fast", "gymnasium"):
+        raise ValueError(f"renderer must be 'fast' or 'gymnasium', got {renderer!r}")
+
+
 class _CentreLine:
     """The closed centre line of one track: nearest point, headings and points ahead."""
 
@@ -222,11 +242,11 @@ class _CentreLine:
         self.mid_s = self.s + lengths / 2
         self.cos_h, self.sin_h = np.cos(heading), np.sin(heading)
 
-    def heading(self, s: np.ndarray) -> np.ndarray:
+    def heading(self, s: np.ndarray) -> list[float]:
         """Track heading at arc lengths ``s``, interpolated between segment midpoints."""
         c = np.interp(s, self.mid_s, self.cos_h, period=self.length)
         sn = np.interp(s, self.mid_s, self.sin_h, period=self.length)
-        return np.arctan2(sn, c)
+        return np.arctan2(sn, c).tolist()
 
     def position(self, s: np.ndarray) -> np.ndarray:
         x = np.interp(s, self.s, self.points[:, 0], period=self.length)
@@ -241,37 +261,36 @@ class _CentreLine:
         return float(self.s[i] + t[i] * math.sqrt(self.seg_len2[i])), math.sqrt(d2[i])
 
     def record(self, pose: tuple, velocity: tuple, wheel_angle: float) -> np.ndarray:
-        """``EXPERT_INPUT_FIELDS`` for a car at ``pose`` (x, y, angle) with ``velocity``."""
-        p, angle = np.array(pose[:2]), pose[2]
-        v, yaw_rate = np.array(velocity[:2]), velocity[2]
-        s0, dist = self.nearest(p)
+        """``EXPERT_INPUT_FIELDS`` for a car at ``pose`` (x, y, angle) with ``velocity``
+        (vx, vy, yaw rate) and front wheels at ``wheel_angle``."""
+        x, y, angle = pose
+        vx, vy, yaw_rate = velocity
+        s0, dist = self.nearest(np.array([x, y]))
         ds = 1.75
         h_back, h0, h_fwd, h_ahead = self.heading(np.array([s0 - ds, s0, s0 + ds, s0 + 15.0]))
         curvature = -_wrap(h_fwd - h_back) / (2 * ds)
-        curvature_ahead = -_wrap(h_ahead - h0) / 15.0
-        track_right = np.array([math.cos(h0), math.sin(h0)])
-        points = self.position(s0 + np.array((0.0, *LOOKAHEAD))) - p  # nearest, then ahead
-        cross_track = math.copysign(dist, float(np.dot(points[0], track_right)))
-        car_right = np.array([math.cos(angle), math.sin(angle)])
-        car_fwd = np.array([-math.sin(angle), math.cos(angle)])
-        speed_along = float(np.dot(v, [-math.sin(h0), math.cos(h0)]))
-        ahead_car = np.stack([points[1:] @ car_right, points[1:] @ car_fwd], axis=1).reshape(-1)
+        c0, s0_ = math.cos(h0), math.sin(h0)  # track right (c0, s0_), forward (-s0_, c0)
+        points = self.position(s0 + np.array((0.0, *LOOKAHEAD)))  # nearest, then ahead
+        side = (points[0, 0] - x) * c0 + (points[0, 1] - y) * s0_
+        ahead_right, ahead_fwd = _car_frame(points[1:], pose)
+        c, s = math.cos(angle), math.sin(angle)
         head = [
-            cross_track,
+            math.copysign(dist, side),  # centre line to the car's right: car is left of it
             _wrap(angle - h0),
-            -float(np.dot(v, track_right)),
-            yaw_rate + speed_along * curvature,
-            float(np.hypot(*v)),
-            float(np.dot(v, car_right)),
+            -(vx * c0 + vy * s0_),
+            yaw_rate + (-vx * s0_ + vy * c0) * curvature,
+            math.hypot(vx, vy),
+            vx * c + vy * s,
             curvature,
-            curvature_ahead,
+            -_wrap(h_ahead - h0) / 15.0,
             wheel_angle,
         ]
-        return np.concatenate([head, ahead_car]).astype(np.float32)
+        ahead = np.stack([ahead_right, ahead_fwd], axis=1).reshape(-1)
+        return np.concatenate([head, ahead]).astype(np.float32)
 
 
-def _wrap(angle: float | np.ndarray) -> float | np.ndarray:
-    return (angle + np.pi) % (2 * np.pi) - np.pi
+def _wrap(angle: float) -> float:
+    return (angle + math.pi) % (2 * math.pi) - math.pi
 
 
 class _FastRenderer:

@@ -13,6 +13,7 @@ import json
 import math
 import re
 from pathlib import Path
+
 import numpy as np
 import yaml
 
@@ -39,7 +40,8 @@ def read_sweep_dir(sweep_dir: str | Path) -> tuple[dict, list[dict]]:
     root = Path(sweep_dir)
     if not root.is_dir():
         raise UserError(f"report: {root} is not a directory")
-    meta = yaml.safe_load((root / "sweep.yaml").read_text()) or {} if (root / "sweep.yaml").exists() else {}
+    sweep_file = root / "sweep.yaml"
+    meta = (yaml.safe_load(sweep_file.read_text()) or {}) if sweep_file.exists() else {}
     runs_dir = root / "runs" if (root / "runs").is_dir() else root
     expected = dict(meta.get("runs") or {})
     found = sorted(p.parent.name for p in runs_dir.glob("*/config.json"))
@@ -95,7 +97,9 @@ def _group_key(config: dict) -> str:
 
 def _dagger_key(config: dict) -> str:
     """What a configuration shares with its DAgger reference: all but the query rule."""
-    drop = {"seed", "method", "alpha", "threshold"} | ({"members"} if config.get("uncertainty") == "dropout" else set())
+    drop = {"seed", "method", "alpha", "threshold"}
+    if config.get("uncertainty") == "dropout":
+        drop.add("members")
     return json.dumps({k: v for k, v in config.items() if k not in drop}, sort_keys=True)
 
 
@@ -134,12 +138,14 @@ def summarise(runs: list[dict], expert_return: float | None = None) -> list[dict
             p, q = float(np.mean(rates)), float(np.mean([r == 1.0 for r in rates]))
             episodes = sum(r["config"]["eval_episodes"] for r in group)
             row |= {"success_pct": 100 * p, "success_std_pct": binomial_std_pct(p, episodes),
-                    "lap_success_pct": 100 * q, "lap_success_std_pct": binomial_std_pct(q, len(group))}
+                    "lap_success_pct": 100 * q,
+                    "lap_success_std_pct": binomial_std_pct(q, len(group))}
         rows.append(row)
     daggers = {r["_dagger_key"]: r for r in rows if r["method"] == "dagger"}
     for row in rows:
         ref = daggers.get(row.pop("_dagger_key"))
-        row["pct_of_dagger_return"] = _pct(row["final_return_mean"], ref and ref["final_return_mean"])
+        row["pct_of_dagger_return"] = _pct(row["final_return_mean"],
+                                           ref and ref["final_return_mean"])
         row["pct_of_dagger_queries"] = _pct(row["queries_mean"], ref and ref["queries_mean"])
         row["pct_of_expert_return"] = _pct(row["final_return_mean"], expert_return)
     return sorted(rows, key=_order)
@@ -160,7 +166,8 @@ def table1(summary: list[dict]) -> dict | None:
     for r in summary:
         if r["method"] not in ("dadagger", "random", "dagger"):
             continue
-        label = {"dadagger": f"M={r['members']}", "random": "Random", "dagger": "DAgger"}[r["method"]]
+        label = {"dadagger": f"M={r['members']}", "random": "Random",
+                 "dagger": "DAgger"}[r["method"]]
         cells = rows.setdefault(label, {"label": label, "cells": {}})["cells"]
         alpha = 1.0 if r["method"] == "dagger" else r["alpha"]
         if alpha in cells:
@@ -184,15 +191,19 @@ def curves(runs: list[dict]) -> list[dict]:
     out = []
     for group in _groups(runs):
         n = min(len(r["metrics"]) for r in group)
-        column = lambda key: np.array([[_nan(r["metrics"][i][key]) for i in range(n)] for r in group])  # noqa: E731
-        ret, succ = column("eval_return_mean"), 100 * column("eval_success_rate")
+        keys = ("eval_return_mean", "eval_success_rate", "cumulative_queries")
+        ret, succ, queries = (np.array([[_nan(row[k]) for row in r["metrics"][:n]] for r in group])
+                              for k in keys)
+        succ = 100 * succ
         out.append({"configuration": configuration_label(group[0]["name"]),
                     "method": group[0]["config"]["method"], "seeds": len(group),
                     "members": group[0]["config"]["members"], "alpha": group[0]["config"]["alpha"],
                     "iteration": [r["iteration"] for r in group[0]["metrics"][:n]],
-                    "queries": column("cumulative_queries").mean(axis=0).tolist(),
-                    "return_mean": ret.mean(axis=0).tolist(), "return_std": ret.std(axis=0).tolist(),
-                    "success_mean": succ.mean(axis=0).tolist(), "success_std": succ.std(axis=0).tolist()})
+                    "queries": queries.mean(axis=0).tolist(),
+                    "return_mean": ret.mean(axis=0).tolist(),
+                    "return_std": ret.std(axis=0).tolist(),
+                    "success_mean": succ.mean(axis=0).tolist(),
+                    "success_std": succ.std(axis=0).tolist()})
     return sorted(out, key=_order)
 
 
@@ -225,9 +236,12 @@ def summary_csv(summary: list[dict]) -> str:
     writer = csv.DictWriter(buf, fieldnames=SUMMARY_COLUMNS, lineterminator="\n")
     writer.writeheader()
     for row in summary:
-        writer.writerow({k: "" if row.get(k) is None else (f"{row[k]:.6g}" if isinstance(row[k], float) else row[k])
-                         for k in SUMMARY_COLUMNS})
+        writer.writerow({k: _csv_value(row.get(k)) for k in SUMMARY_COLUMNS})
     return buf.getvalue()
+
+
+def _csv_value(x) -> str:
+    return "" if x is None else f"{x:.6g}" if isinstance(x, float) else str(x)
 
 
 def _md_table(header: list[str], rows: list[list[str]]) -> list[str]:
@@ -245,12 +259,17 @@ def table1_markdown(table: dict) -> list[str]:
             if c is None:
                 cells.append("")
                 continue
-            ours = "not run" if c["ours"] is None else f"{c['ours']:.0f} ± {c['ours_std']:.0f} (n={c['seeds']})"
+            ours = "not run" if c["ours"] is None else \
+                f"{c['ours']:.0f} ± {c['ours_std']:.0f} (n={c['seeds']})"
             paper = "" if c["paper"] is None else f"; paper {c['paper']} ± {PAPER_TABLE1_STD}"
             queries = "" if c["queries"] is None else f"; {c['queries']:,.0f} queries"
             cells.append(ours + paper + queries)
         body.append([row["label"], *cells])
     return _md_table(header, body)
+
+
+def _pm(x: float | None, std: float | None, digits: int) -> str:
+    return "" if x is None else f"{_f(x, digits)} ± {_f(std, digits)}"
 
 
 def summary_markdown(summary: list[dict], expert_known: bool) -> list[str]:
@@ -260,13 +279,14 @@ def summary_markdown(summary: list[dict], expert_known: bool) -> list[str]:
     header += ["success %", "lap success %"] * success
     body = []
     for r in summary:
-        line = [r["configuration"], str(r["seeds"]), f"{_f(r['final_return_mean'])} ± {_f(r['final_return_std'])}",
+        line = [r["configuration"], str(r["seeds"]),
+                _pm(r["final_return_mean"], r["final_return_std"], 1),
                 _f(r["pct_of_dagger_return"])]
         line += [_f(r["pct_of_expert_return"])] * expert_known
         line += [_f(r["queries_mean"], 0), _f(r["pct_of_dagger_queries"])]
         if success:
-            line += [f"{_f(r['success_pct'], 0)} ± {_f(r['success_std_pct'], 0)}" if r["success_pct"] is not None else "",
-                     f"{_f(r['lap_success_pct'], 0)} ± {_f(r['lap_success_std_pct'], 0)}" if r["lap_success_pct"] is not None else ""]
+            line += [_pm(r["success_pct"], r["success_std_pct"], 0),
+                     _pm(r["lap_success_pct"], r["lap_success_std_pct"], 0)]
         body.append(line)
     return _md_table(header, body)
 
@@ -288,18 +308,22 @@ DEFINITIONS = """\
 
 def render_markdown(meta: dict, runs: list[dict], summary: list[dict], sweep_dir: Path,
                     expert_return: float | None, plots: list[str]) -> str:
-    source = meta.get("command", "").removeprefix("dadagger sweep ").split(" --out")[0] or "<preset-or-file>"
+    command = meta.get("command", "")
+    source = command.removeprefix("dadagger sweep ").split(" --out")[0] or "<preset-or-file>"
     finished = [r for r in runs if r["status"] == "finished"]
     lines = [f"# Sweep report: {source}", ""]
     if meta.get("description"):
         lines += [meta["description"], ""]
-    lines += [f"Produced by `dadagger sweep {source} --out {sweep_dir}` then `dadagger report {sweep_dir}`"
-              + (f" (expert return {expert_return:g})" if expert_return is not None else "") + ".", "",
-              f"Runs: {len(finished)} of {len(runs)} finished; tables and plots use finished runs only.", ""]
+    expert = f" (expert return {expert_return:g})" if expert_return is not None else ""
+    lines += [f"Produced by `dadagger sweep {source} --out {sweep_dir}` then "
+              f"`dadagger report {sweep_dir}`{expert}.", "",
+              f"Runs: {len(finished)} of {len(runs)} finished; tables and plots use finished runs "
+              "only.", ""]
     missing = [r for r in runs if r["status"] != "finished"]
     if missing:
         lines += ["Missing or unfinished runs:", ""]
-        lines += [f"- {r['name']}: {r['status']}" + (f" ({r['detail']})" if r["detail"] else "") for r in missing]
+        lines += [f"- {r['name']}: {r['status']}" + (f" ({r['detail']})" if r["detail"] else "")
+                  for r in missing]
         lines.append("")
     lines += ["## Definitions", "", DEFINITIONS]
     envs = {r["config"]["env"] for r in finished}
@@ -310,14 +334,16 @@ def render_markdown(meta: dict, runs: list[dict], summary: list[dict], sweep_dir
                   "beside ours; mean total expert queries per run.", ""]
         lines += table1_markdown(table) + [""]
     lines += ["## Summary (also in summary.csv)", ""]
-    lines += summary_markdown(summary, expert_return is not None) if summary else ["No finished runs yet."]
+    lines += summary_markdown(summary, expert_return is not None) if summary else \
+        ["No finished runs yet."]
     lines.append("")
     for name in plots:
         lines += [f"![{name}]({name})", ""]
     return "\n".join(lines)
 
 
-def plot_curves(curve_list: list[dict], path: Path, metric: str, expert_return: float | None) -> None:
+def plot_curves(curve_list: list[dict], path: Path, metric: str,
+                expert_return: float | None) -> None:
     """Two panels: ``metric`` (return or success) vs iteration and vs cumulative expert queries;
     mean line and std band per configuration, DAgger dashed, expert level dotted."""
     import matplotlib
@@ -332,7 +358,8 @@ def plot_curves(curve_list: list[dict], path: Path, metric: str, expert_return: 
     for k, c in enumerate(curve_list):
         mean, std = np.array(c[f"{metric}_mean"]), np.array(c[f"{metric}_std"])
         dagger = c["method"] == "dagger"
-        style = {"color": "black" if dagger else colours(k % colours.N), "ls": "--" if dagger else "-"}
+        style = {"color": "black" if dagger else colours(k % colours.N),
+                 "ls": "--" if dagger else "-"}
         for ax, x in zip(axes, (c["iteration"], c["queries"])):
             ax.plot(x, mean, label=f"{c['configuration']} (n={c['seeds']})", lw=1.6, **style)
             ax.fill_between(x, mean - std, mean + std, color=style["color"], alpha=0.15, lw=0)
@@ -367,9 +394,11 @@ def write_report(sweep_dir: str | Path, *, expert_return: float | None = None) -
     written, plots = [root / "summary.csv"], []
     written[0].write_text(summary_csv(summary))
     if curve_list:
-        metrics = ["return"] + ["success"] * any(not np.isnan(c["success_mean"]).all() for c in curve_list)
+        success = any(not np.isnan(c["success_mean"]).all() for c in curve_list)
+        metrics = ["return", "success"] if success else ["return"]
         for metric in metrics:
             plot_curves(curve_list, root / f"{metric}.png", metric, expert_return)
             plots.append(f"{metric}.png")
-    (root / "report.md").write_text(render_markdown(meta, runs, summary, root, expert_return, plots))
+    markdown = render_markdown(meta, runs, summary, root, expert_return, plots)
+    (root / "report.md").write_text(markdown)
     return [root / "report.md", *written, *(root / p for p in plots)]

@@ -98,7 +98,8 @@ def parse_sweep(data: Any, source: str = "sweep") -> Sweep:
         raise UserError(f"{source}: a sweep file is a mapping with keys {', '.join(SWEEP_KEYS)}")
     unknown = sorted(set(data) - set(SWEEP_KEYS) - {"runs", "command"})  # sweep.yaml adds these
     if unknown:
-        raise UserError(f"{source}: unknown key(s) {', '.join(unknown)} (expected {', '.join(SWEEP_KEYS)})")
+        raise UserError(f"{source}: unknown key(s) {', '.join(unknown)} "
+                        f"(expected {', '.join(SWEEP_KEYS)})")
     base, grid = data.get("base") or {}, data.get("grid") or [{}]
     grid = [grid] if isinstance(grid, dict) else grid
     seeds, report = data.get("seeds", [0]), data.get("report") or {}
@@ -124,7 +125,7 @@ def expand(base: dict, grid: list[dict], seeds: list[int], *, source: str = "swe
         ['dadagger-a0.1-s0', 'dadagger-a0.2-s0', 'dagger-s0']
     """
     if "seed" in base or any("seed" in b for b in grid if isinstance(b, dict)):
-        raise UserError(f"{source}: give seeds with the top-level `seeds:` list, not as a config key")
+        raise UserError(f"{source}: give seeds as the top-level `seeds:` list, not a config key")
     if not seeds or not all(isinstance(s, int) and not isinstance(s, bool) for s in seeds):
         raise UserError(f"{source}: seeds must be a non-empty list of integers, got {seeds!r}")
     configs, key_order = [], list(base)
@@ -140,7 +141,8 @@ def expand(base: dict, grid: list[dict], seeds: list[int], *, source: str = "swe
     runs, seen = [], set()
     for seed in seeds:
         for b, data in configs:
-            cfg = normalise(RunConfig.from_dict({**data, "seed": seed}, source=f"{source}: grid block {b}"))
+            cfg = RunConfig.from_dict({**data, "seed": seed}, source=f"{source}: grid block {b}")
+            cfg = normalise(cfg)
             key = _canonical(cfg.to_dict())
             if key not in seen:
                 seen.add(key)
@@ -178,13 +180,14 @@ def run_names(configs: list[RunConfig], key_order: list[str] | None = None) -> l
     run's method and varies among the configs it matters to; raises if two configs share a name."""
     dicts = [c.to_dict() for c in configs]
     fields = list(dicts[0]) if dicts else []
-    order = [k for k in (key_order or []) if k in fields] + [k for k in fields if k not in (key_order or [])]
+    first = [k for k in key_order or [] if k in fields]
+    order = first + [k for k in fields if k not in first]
     skips = [irrelevant_keys(c) for c in configs]
     varying = [k for k in order if k not in ("method", "seed")
                and len({_canonical(d[k]) for d, skip in zip(dicts, skips) if k not in skip}) > 1]
     names = []
     for cfg, d, skip in zip(configs, dicts, skips):
-        tokens = [cfg.method] + [_token(k, d[k]) for k in varying if k not in skip] + [f"s{cfg.seed}"]
+        tokens = [cfg.method, *(_token(k, d[k]) for k in varying if k not in skip), f"s{cfg.seed}"]
         names.append("-".join(_safe(t) for t in tokens))
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:
@@ -219,7 +222,7 @@ def _canonical(value: Any) -> str:
 
 def write_sweep_file(sweep: Sweep, out: Path) -> None:
     """``out/sweep.yaml``: the sweep as given plus every resolved run config. Refuses a
-    directory whose runs of the same name have other configs."""
+    directory whose runs of the same name have other configs (more iterations are fine)."""
     from dadagger.rundir import atomic_write_bytes
 
     path = out / "sweep.yaml"
@@ -228,13 +231,16 @@ def write_sweep_file(sweep: Sweep, out: Path) -> None:
     for name, cfg in runs.items():
         saved = out / "runs" / name / "config.json"
         prev = old.get(name) or (json.loads(saved.read_text()) if saved.exists() else None)
-        if prev is not None and _canonical(prev) != _canonical(cfg):
-            diff = sorted(k for k in set(prev) | set(cfg) if prev.get(k) != cfg.get(k))
+        diff = sorted(k for k in set(prev or {}) | set(cfg) if prev and prev.get(k) != cfg.get(k))
+        if diff == ["iterations"] and cfg["iterations"] > prev["iterations"]:
+            continue  # more iterations extend a run without changing its past
+        if diff:
             raise UserError(f"{out}: run {name} exists with another config ({', '.join(diff)}); "
                             "use another --out for a changed sweep")
     runs = {**{k: v for k, v in old.items() if k not in runs}, **runs}  # keep earlier runs listed
-    data = {"description": sweep.description, "command": f"dadagger sweep {sweep.source} --out {out}",
-            "base": sweep.base, "grid": sweep.grid, "seeds": sweep.seeds, "report": sweep.report,
+    data = {"description": sweep.description,
+            "command": f"dadagger sweep {sweep.source} --out {out}", "base": sweep.base,
+            "grid": sweep.grid, "seeds": sweep.seeds, "report": sweep.report,
             "runs": runs}
     out.mkdir(parents=True, exist_ok=True)
     atomic_write_bytes(path, yaml.safe_dump(data, sort_keys=False).encode())
@@ -271,8 +277,8 @@ def run_sweep(sweep: Sweep, out: str | Path, *, backend: str = "local", workers:
     out = Path(out)
     write_sweep_file(sweep, out)
     outcome, todo = SweepOutcome(), deque()
-    bar = tqdm(total=len(sweep.runs), unit="run", desc="sweep", disable=not progress, file=sys.stderr,
-               dynamic_ncols=True)
+    bar = tqdm(total=len(sweep.runs), unit="run", desc="sweep", disable=not progress,
+               file=sys.stderr, dynamic_ncols=True)
     say = log or (lambda line: bar.write(line, file=sys.stderr))
     for name, cfg in sweep.runs:
         done = completed_iteration(out / "runs" / name)
@@ -287,6 +293,9 @@ def run_sweep(sweep: Sweep, out: str | Path, *, backend: str = "local", workers:
         engine = (_LocalBackend if backend == "local" else _RayBackend)(workers, ray_address)
         try:
             _drive(engine, todo, out, outcome, say, bar)
+        except KeyboardInterrupt:
+            raise UserError("interrupted; committed iterations are kept: run the same command "
+                            "again to resume") from None
         finally:
             engine.close()
     bar.close()
@@ -299,7 +308,8 @@ def _drive(engine, todo: deque, out: Path, outcome: SweepOutcome, say, bar) -> N
     while todo or in_flight:
         while todo and len(in_flight) < engine.slots:
             name, cfg, _ = todo.popleft()
-            in_flight[engine.submit(cfg.to_dict(), str((out / "runs" / name).resolve()))] = (name, time.monotonic())
+            handle = engine.submit(cfg.to_dict(), str((out / "runs" / name).resolve()))
+            in_flight[handle] = (name, time.monotonic())
             say(f"{name}: started")
         for handle in engine.wait(list(in_flight)):
             name, start = in_flight.pop(handle)
@@ -339,21 +349,22 @@ def run_one(cfg_dict: dict, path: str) -> dict:
     except UserError as exc:
         return {"ok": False, "error": str(exc)}
     except Exception as exc:  # any other failure of one run must not stop the sweep
-        return {"ok": False, "error": f"{type(exc).__name__}: {exc}", "traceback": traceback.format_exc()}
+        return {"ok": False, "error": f"{type(exc).__name__}: {exc}",
+                "traceback": traceback.format_exc()}
     last = result.metrics[-1] if result.metrics else {}
-    return {"ok": True, "queries": last.get("cumulative_queries"), "return": last.get("eval_return_mean")}
+    return {"ok": True, "queries": last.get("cumulative_queries"),
+            "return": last.get("eval_return_mean")}
 
 
 def _die_with_parent(parent: int) -> None:
     # A worker must not outlive a killed sweep: it would hold its run's lock and race the rerun.
     if sys.platform.startswith("linux"):
+        import contextlib
         import ctypes
         import signal
 
-        try:
+        with contextlib.suppress(OSError, AttributeError):
             ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-        except (OSError, AttributeError):
-            pass
     if os.getppid() != parent:
         os._exit(1)
 
@@ -361,6 +372,7 @@ def _die_with_parent(parent: int) -> None:
 class _LocalBackend:
     def __init__(self, workers: int | None, ray_address: str | None) -> None:
         self.slots = workers or os.cpu_count() or 1
+        self._pool_of: dict = {}  # future -> the pool that ran it
         self._make_pool()
 
     def _make_pool(self) -> None:
@@ -371,7 +383,15 @@ class _LocalBackend:
                                         initializer=_die_with_parent, initargs=(os.getpid(),))
 
     def submit(self, cfg_dict: dict, path: str):
-        return self.pool.submit(run_one, cfg_dict, path)
+        from concurrent.futures.process import BrokenProcessPool
+
+        try:
+            future = self.pool.submit(run_one, cfg_dict, path)
+        except BrokenProcessPool:  # broken before its in-flight runs were reported
+            self._make_pool()
+            future = self.pool.submit(run_one, cfg_dict, path)
+        self._pool_of[future] = self.pool
+        return future
 
     def wait(self, handles: list) -> list:
         from concurrent.futures import FIRST_COMPLETED, wait
@@ -381,12 +401,15 @@ class _LocalBackend:
     def result(self, handle) -> dict:
         from concurrent.futures.process import BrokenProcessPool
 
+        pool = self._pool_of.pop(handle)
         try:
             return handle.result()
-        except BrokenProcessPool:  # a worker died (killed, out of memory): later runs get a new pool
-            self.pool.shutdown(wait=False)
-            self._make_pool()
-            return {"ok": False, "error": "its worker process died (killed or out of memory?)"}
+        except BrokenProcessPool:  # a worker died (killed, out of memory): a new pool goes on
+            if pool is self.pool:
+                pool.shutdown(wait=False)
+                self._make_pool()
+            return {"ok": False, "error": "a worker process of the pool died (killed, or out of "
+                                          "memory?); run the sweep again to resume this run"}
 
     def close(self) -> None:
         self.pool.shutdown(wait=True, cancel_futures=True)

@@ -15,7 +15,7 @@ WHEELBASE = 3.24  # front to rear axle of Gymnasium's car: (80 + 82) * SIZE unit
 
 
 class CarRacingPID:
-    """Steer toward the centre-line point ``lookahead`` units ahead, damped by the heading-error rate.
+    """Steer toward the centre-line point ``lookahead`` units ahead, plus heading-rate damping.
 
     Pure pursuit: the arc through the car and the target point has curvature
     ``2 * sin(alpha) / distance`` (``alpha``: the target's bearing from the car's heading);

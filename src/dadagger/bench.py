@@ -1,0 +1,152 @@
+"""Benchmarks: the cost of disagreement scoring, ensembles, the Car Racing renderer, and one loop
+iteration against its floor. ``python -m dadagger.bench [--json] [--quick]``; ratios come from one
+run on one machine, so they compare like with like.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import platform
+import tempfile
+import time
+from collections.abc import Callable
+
+import numpy as np
+import torch
+
+from dadagger.policies import Policy, cnn, mlp
+
+
+def naive_samples(net: Policy, obs: torch.Tensor, samples: int) -> torch.Tensor:
+    """The paper's way: M full forward passes of the net with dropout on (the baseline)."""
+    net.train()
+    return torch.cat([net(obs) for _ in range(samples)])
+
+
+def _best_of(fn: Callable[[], object], repeats: int) -> float:
+    fn()  # warm-up
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - start)
+    return min(times)
+
+
+@torch.inference_mode()
+def scoring(repeats: int) -> dict[str, float]:
+    frames = torch.randint(0, 256, (1000, 96, 96, 3), dtype=torch.uint8)
+    net = cnn(obs_shape=(96, 96, 3), out_dim=20, hidden=[64], dropout=0.5)
+    single = _best_of(lambda: net.eval()(frames), repeats)
+    ours = _best_of(lambda: net.train().sample(frames, 25), repeats)
+    naive = _best_of(lambda: naive_samples(net, frames, 25), max(1, repeats // 2))
+    states = torch.randn(1000, 17)
+    cheetah = mlp(obs_dim=17, out_dim=6, hidden=[256, 128], dropout=0.1)
+    mlp_ours = _best_of(lambda: cheetah.train().sample(states, 25), repeats * 5)
+    mlp_naive = _best_of(lambda: naive_samples(cheetah, states, 25), repeats * 5)
+    members = [mlp(obs_dim=17, out_dim=6, hidden=[256, 128]).eval() for _ in range(10)]
+    ensemble = mlp(obs_dim=17, out_dim=6, hidden=[256, 128], members=10).eval()
+    loop = _best_of(lambda: [m(states) for m in members], repeats * 5)
+    vectorised = _best_of(lambda: ensemble(states), repeats * 5)
+    return {
+        "cnn_single_pass_seconds": single, "cnn_m25_ours_seconds": ours, "cnn_m25_naive_seconds": naive,
+        "cnn_m25_ours_over_single_pass": ours / single, "cnn_m25_naive_over_ours": naive / ours,
+        "mlp_m25_ours_seconds": mlp_ours, "mlp_m25_naive_seconds": mlp_naive,
+        "mlp_m25_naive_over_ours": mlp_naive / mlp_ours,
+        "ensemble_m10_loop_seconds": loop, "ensemble_m10_vectorised_seconds": vectorised,
+        "ensemble_m10_loop_over_vectorised": loop / vectorised,
+    }
+
+
+def car_racing_steps(steps: int) -> dict[str, float]:
+    from dadagger.envs import make_env
+
+    rates = {}
+    for renderer in ("fast", "gymnasium"):
+        env = make_env("dadagger/CarRacing-v0", renderer=renderer)
+        env.reset(seed=0)
+        n, start = 0, time.perf_counter()
+        while n < steps:
+            _, _, terminated, truncated, _ = env.step(np.zeros(1, np.float32))
+            n += 1
+            if terminated or truncated:
+                env.reset(seed=n)
+        rates[renderer] = n / (time.perf_counter() - start)
+        env.close()
+    return {"car_racing_ours_steps_per_s": rates["fast"], "car_racing_gymnasium_steps_per_s": rates["gymnasium"],
+            "car_racing_ours_over_gymnasium_steps_per_s": rates["fast"] / rates["gymnasium"]}
+
+
+def zero_expert(obs: np.ndarray) -> np.ndarray:
+    """Timing only: label quality does not matter to the floor."""
+    return np.zeros(6, np.float32)
+
+
+def iteration_over_floor(name: str, cfg) -> dict[str, float]:
+    """One loop iteration's wall time over (simulator-only time for the same steps + fit time)."""
+    from dadagger import run
+
+    with tempfile.TemporaryDirectory() as out:
+        row = run(cfg, out, progress=False).metrics[-1]
+    phases = {k: row[f"{k}_seconds"] for k in ("rollout", "score", "query", "fit", "eval")}
+    steps = row["visited_states"] + cfg.eval_episodes * row["eval_episode_length"]
+    sim = _simulator_seconds(cfg, int(steps))
+    floor = sim + phases["fit"]
+    total = sum(phases.values())
+    return {f"{name}_iteration_seconds": total, f"{name}_floor_seconds": floor,
+            f"{name}_simulator_seconds": sim, f"{name}_iteration_over_floor": total / floor,
+            **{f"{name}_{k}_seconds": v for k, v in phases.items()}}
+
+
+def _simulator_seconds(cfg, steps: int) -> float:
+    from dadagger.envs import make_env
+
+    env = make_env(cfg.env, **cfg.env_kwargs)
+    action = np.zeros(env.action_space.shape, env.action_space.dtype)
+    env.reset(seed=0)
+    start = time.perf_counter()
+    for n in range(steps):
+        _, _, terminated, truncated, _ = env.step(action)
+        if terminated or truncated:
+            env.reset(seed=n)
+    return time.perf_counter() - start
+
+
+def main() -> None:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--json", action="store_true", help="print one JSON object")
+    parser.add_argument("--quick", action="store_true", help="fewer repeats and steps (a smoke check)")
+    parser.add_argument("--skip", nargs="*", default=[], choices=["scoring", "car-racing", "half-cheetah", "car-racing-iteration"])
+    args = parser.parse_args()
+    torch.set_num_threads(1)
+    from dadagger.config import RunConfig
+
+    results: dict[str, object] = {"date": time.strftime("%Y-%m-%d"), "machine": platform.machine(),
+                                  "cpu_threads": torch.get_num_threads(), "torch": torch.__version__}
+    if "scoring" not in args.skip:
+        results |= scoring(repeats=2 if args.quick else 5)
+    if "car-racing" not in args.skip:
+        results |= car_racing_steps(200 if args.quick else 1000)
+    if "half-cheetah" not in args.skip:
+        cheetah = RunConfig(env="HalfCheetah-v5", expert="dadagger.bench:zero_expert", members=25, alpha=0.1,
+                            iterations=1, initial_episodes=1 if args.quick else 5, rollout_episodes=1,
+                            eval_episodes=1 if args.quick else 2, num_envs=1, hidden=[256, 128],
+                            dropout=0.1, epochs=2 if args.quick else 10, optimizer="sgd", lr=0.01)
+        results |= iteration_over_floor("half_cheetah", cheetah)
+    if "car-racing-iteration" not in args.skip:
+        racing = RunConfig(env="dadagger/CarRacing-v0", expert="car-racing-pid", members=25, alpha=0.1,
+                           iterations=1, initial_episodes=1, rollout_episodes=1, eval_episodes=1,
+                           num_envs=1, head="classification", bins=20, hidden=[64], dropout=0.5,
+                           epochs=1 if args.quick else 5, batch_size=256, act="sample",
+                           max_episode_steps=200 if args.quick else None)
+        results |= iteration_over_floor("car_racing", racing)
+    if args.json:
+        print(json.dumps(results, indent=2))
+    else:
+        for key, value in results.items():
+            print(f"{key:48} {value:.4g}" if isinstance(value, float) else f"{key:48} {value}")
+
+
+if __name__ == "__main__":
+    main()
