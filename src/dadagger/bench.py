@@ -60,18 +60,20 @@ def scoring(repeats: int) -> dict[str, float]:
 
 
 def car_racing_steps(steps: int) -> dict[str, float]:
+    """Steps/s of our renderer and of Gymnasium's, the expert driving (a realistic mix of track)."""
     from dadagger.envs import make_env
+    from dadagger.experts.car_racing_pid import CarRacingPID
 
-    rates = {}
+    expert, rates = CarRacingPID(), {}
     for renderer in ("fast", "gymnasium"):
         env = make_env("dadagger/CarRacing-v0", renderer=renderer)
-        env.reset(seed=0)
+        _, info = env.reset(seed=0)
         n, start = 0, time.perf_counter()
         while n < steps:
-            _, _, terminated, truncated, _ = env.step(np.zeros(1, np.float32))
+            _, _, terminated, truncated, info = env.step(expert(info["expert_input"][None])[0])
             n += 1
             if terminated or truncated:
-                env.reset(seed=n)
+                _, info = env.reset(seed=n)
         rates[renderer] = n / (time.perf_counter() - start)
         env.close()
     return {"car_racing_ours_steps_per_s": rates["fast"], "car_racing_gymnasium_steps_per_s": rates["gymnasium"],

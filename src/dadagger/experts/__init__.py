@@ -42,7 +42,7 @@ BUILTINS: dict[str, tuple[Callable[[], Expert], str]] = {
     "point-mass": (_toy("point_mass_expert"), "proportional controller for dadagger/PointMass-v0"),
     "chain": (_toy("chain_expert"), "walks to the target in dadagger/Chain-v0"),
     "pixel-point": (_toy("pixel_point_expert", True), "privileged centring controller for dadagger/PixelPoint-v0"),
-    "car-racing-pid": (_car_racing_pid, "privileged PD steering on the true pose for dadagger/CarRacing-v0"),
+    "car-racing-pid": (_car_racing_pid, "privileged pure-pursuit steering on the true pose for dadagger/CarRacing-v0"),
     "half-cheetah-sac": (_half_cheetah_sac, "SAC actor trained by this project for HalfCheetah-v5"),
 }
 
