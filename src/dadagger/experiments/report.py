@@ -250,16 +250,17 @@ def _md_table(header: list[str], rows: list[list[str]]) -> list[str]:
 
 
 def table1_markdown(table: dict) -> list[str]:
-    header = ["", *[f"α={a:g}" for a in table["alphas"]], "α=1"]
+    alphas = table["alphas"] + [1.0] * any(1.0 in row["cells"] for row in table["rows"])
+    header = ["", *[f"α={a:g}" for a in alphas]]
     body = []
     for row in table["rows"]:
         cells = []
-        for alpha in [*table["alphas"], 1.0]:
+        for alpha in alphas:
             c = row["cells"].get(alpha)
             if c is None:
                 cells.append("")
                 continue
-            ours = "not run" if c["ours"] is None else \
+            ours = ("n/a" if c["seeds"] else "not run") if c["ours"] is None else \
                 f"{c['ours']:.0f} ± {c['ours_std']:.0f} (n={c['seeds']})"
             paper = "" if c["paper"] is None else f"; paper {c['paper']} ± {PAPER_TABLE1_STD}"
             queries = "" if c["queries"] is None else f"; {c['queries']:,.0f} queries"
@@ -328,6 +329,9 @@ def render_markdown(meta: dict, runs: list[dict], summary: list[dict], sweep_dir
     lines += ["## Definitions", "", DEFINITIONS]
     envs = {r["config"]["env"] for r in finished}
     table = table1(summary) if envs == {CAR_RACING} else None
+    if envs == {CAR_RACING} and not table:
+        lines += ["(The paper's Table 1 is left out: the sweep varies keys other than the query "
+                  "rule, M and alpha; see the summary.)", ""]
     if table:
         lines += ["## Car Racing: lap success % (the paper's Table 1)", "",
                   "Ours: lap success % ± binomial std over seeds (n seeds); the paper's numbers "
