@@ -115,6 +115,7 @@ def expert_eval(
     episodes: Annotated[int, typer.Option(help="Number of episodes.")] = 10,
     seed: Annotated[int, typer.Option(help="First reset seed; episodes use seed, seed+1, ...")] = 0,
     num_envs: Annotated[int, typer.Option(help="Environments stepped together.")] = 4,
+    env_kwargs: Annotated[str, typer.Option(help="JSON object of gymnasium.make keyword arguments, e.g. a preset's env_kwargs.")] = "{}",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
 ) -> None:
     """Measure an expert alone: return mean/std and success rate over seeded episodes."""
@@ -122,7 +123,13 @@ def expert_eval(
 
     if episodes < 1:
         raise UserError("--episodes must be >= 1")
-    report = evaluate_expert(env, expert, episodes=episodes, seed=seed, num_envs=num_envs)
+    try:
+        kwargs = json.loads(env_kwargs)
+    except ValueError as exc:
+        raise UserError(f"--env-kwargs: not JSON ({exc})") from None
+    if not isinstance(kwargs, dict):
+        raise UserError("--env-kwargs: expected a JSON object")
+    report = evaluate_expert(env, expert, episodes=episodes, seed=seed, num_envs=num_envs, env_kwargs=kwargs)
     if as_json:
         typer.echo(json.dumps(report))
     else:

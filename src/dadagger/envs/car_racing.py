@@ -12,7 +12,12 @@ Design (every default is a constructor keyword of ``CarRacingSteer``):
   units/s in 57 steps, where full gas spins the rear wheels (27 units/s of wheel slip against
   4) to save 26 steps; brake (same gain) only above target + 2 units/s.
 - Step limit: a lap is 945-1,170 units, i.e. 32-40 s = 1,600-2,000 steps at 30 units/s and
-  50 FPS, so Gymnasium's 1,000-step limit is replaced by ``max_steps=3000`` (``truncated``).
+  50 FPS, so Gymnasium's 1,000-step limit is replaced by ``max_steps=3000`` (``truncated``;
+  counted in physics steps).
+- ``action_repeat=k`` applies each steering command for k physics steps (speed holding still
+  runs every step; the episode ends at the first step that ends it) and draws one frame at the
+  end: a lap becomes ~1,764/k decisions. ``obs_size`` (a divisor of 96) area-averages the
+  96x96 image down, e.g. to 48x48. The presets say which they use; the defaults are k=1, 96.
 - Episode end (``info["termination"]``, ``info["is_success"]`` only at the end; every step's
   ``info["progress"]`` is the fraction of tiles visited):
   ``lap_complete`` (Gymnasium's rule: back on tile 0 after visiting ``lap_complete_percent``
@@ -121,11 +126,17 @@ class CarRacingSteer(gym.Env):
         max_steps: int = 3000,
         max_cross_track: float | None = 10.0,
         lap_complete_percent: float = 0.95,
+        action_repeat: int = 1,
+        obs_size: int = STATE_W,
         render_mode: str | None = None,
     ) -> None:
         _check_renderer(renderer)
         if max_steps < 1:
             raise ValueError(f"max_steps must be positive, got {max_steps}")
+        if action_repeat < 1 or obs_size < 1 or STATE_W % obs_size:
+            raise ValueError(f"need action_repeat >= 1 and obs_size dividing {STATE_W}, got "
+                             f"{action_repeat} and {obs_size}")
+        self.action_repeat, self.obs_size = action_repeat, obs_size
         self.renderer = renderer
         self.target_speed = target_speed
         self.max_steps = max_steps
@@ -133,7 +144,7 @@ class CarRacingSteer(gym.Env):
         self.render_mode = render_mode
         self.sim = _Simulator(lap_complete_percent=lap_complete_percent)
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
-        self.observation_space = spaces.Box(0, 255, shape=(STATE_H, STATE_W, 3), dtype=np.uint8)
+        self.observation_space = spaces.Box(0, 255, shape=(obs_size, obs_size, 3), dtype=np.uint8)
         self._raster = _FastRenderer(SUPERSAMPLE)
         self._obs: np.ndarray | None = None
 
@@ -154,23 +165,28 @@ class CarRacingSteer(gym.Env):
         self._raster.set_road(self.sim.road_poly)
         self._n_steps = 0
         record, _ = self._expert_input()
-        self._obs = self.frame()
+        self._obs = self._observe()
         return self._obs, {"expert_input": record}
 
     def step(self, action: np.ndarray) -> tuple[np.ndarray, float, bool, bool, dict]:
         steer = float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0], -1.0, 1.0))
-        gas, brake = self._hold_speed()
-        _, reward, terminated, _, sim_info = self.sim.step(np.array([steer, gas, brake]))
-        self._n_steps += 1
-        record, cross_track = self._expert_input()
+        total = 0.0
+        for _ in range(self.action_repeat):  # the frame is drawn once, after the last repeat
+            gas, brake = self._hold_speed()
+            _, reward, terminated, _, sim_info = self.sim.step(np.array([steer, gas, brake]))
+            total += float(reward)
+            self._n_steps += 1
+            record, cross_track = self._expert_input()
+            reason = self._termination(terminated, sim_info, cross_track)
+            if reason is not None:
+                break
         info: dict = {"expert_input": record, "progress": self._progress()}
-        reason = self._termination(terminated, sim_info, cross_track)
         if reason is not None:
             info["termination"] = reason
             info["is_success"] = reason == "lap_complete"
-        self._obs = self.frame()
+        self._obs = self._observe()
         truncated = reason == "time_limit"
-        return self._obs, float(reward), reason is not None and not truncated, truncated, info
+        return self._obs, total, reason is not None and not truncated, truncated, info
 
     def render(self) -> np.ndarray | None:
         """``rgb_array``: the current state image (the observation), else nothing."""
@@ -180,6 +196,14 @@ class CarRacingSteer(gym.Env):
 
     def close(self) -> None:
         self.sim.close()
+
+    def _observe(self) -> np.ndarray:
+        frame = self.frame()
+        f = STATE_W // self.obs_size
+        if f == 1:
+            return frame
+        blocks = frame.reshape(self.obs_size, f, self.obs_size, f, 3).mean(axis=(1, 3))
+        return np.rint(blocks).astype(np.uint8)  # area average, like Gymnasium's own downscale
 
     def frame(self, renderer: str | None = None) -> np.ndarray:
         """The current state image drawn by ``renderer`` (default: this env's)."""

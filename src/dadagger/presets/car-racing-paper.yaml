@@ -3,11 +3,13 @@ base:
   env: dadagger/CarRacing-v0
   expert: car-racing-pid
   iterations: 10
-  # The authors' initial expert set had 1,139 samples. One expert lap of dadagger/CarRacing-v0
-  # at their 30 units/s and 50 FPS is 1,600-2,000 steps (945-1,170 units of track), so one
-  # episode is the whole number of episodes nearest to ~1,100 samples (0 is the empty start of
-  # the dataset-construction preset); it gives ~1.5x the authors' start set.
-  initial_episodes: 1
+  # Each steering decision is held for 3 physics steps (50 FPS -> 16.7 decisions/s) and the
+  # learner sees the state image area-averaged to 48x48: consecutive 50 FPS frames are nearly
+  # identical, and at 96x96 the CNN fits ~8x slower (362 against ~3,000 images/s per core),
+  # which would make this preset days of compute on 2 cores. One expert lap is then ~570
+  # decisions, so 2 expert episodes give ~1,140 samples: the authors' start set had 1,139.
+  env_kwargs: {action_repeat: 3, obs_size: 48}
+  initial_episodes: 2
   # one learner lap per iteration, as the authors' loops roll out once per iteration
   rollout_episodes: 1
   # "lap success" (Table 1) = the final policy completes ALL evaluation laps; 3 fixed tracks
@@ -21,6 +23,7 @@ base:
   bins: 20
   hidden: [64]
   dropout: 0.5
+  # four 4x4 stride-2 convolutions: 48 -> 23 -> 10 -> 4 -> 1
   cnn_channels: [24, 36, 48, 64]
   class_weighting: true
   optimizer: adam

@@ -2,6 +2,8 @@ description: "Paper dataset construction: CarRacing from an EMPTY dataset, DADAg
 base:
   env: dadagger/CarRacing-v0
   expert: car-racing-pid
+  # as in car-racing-paper.yaml: steering held 3 physics steps, 48x48 observations
+  env_kwargs: {action_repeat: 3, obs_size: 48}
   # empty start: iteration 0 labels nothing; the untrained policy drives iteration 1
   initial_episodes: 0
   iterations: 50
