@@ -1,5 +1,6 @@
 """The loop's contract: honest queries, correct selection, determinism, resume."""
 
+import json
 import math
 
 import gymnasium as gym
@@ -117,10 +118,15 @@ def test_terminal_and_autoreset_states_are_never_labelled(tmp_path, spy):
     assert all(row["visited_states"] == 3 * 5 for row in result.metrics[1:])
 
 
-def test_empty_start_runs(tmp_path, spy):
-    result = run(tiny(initial_episodes=0, iterations=2), tmp_path, progress=False)
+def test_empty_start_runs_and_oneshot_refit_is_saved(tmp_path, spy):
+    result = run(tiny(initial_episodes=0, iterations=2, oneshot=True), tmp_path, progress=False)
     assert result.metrics[0]["dataset_size"] == 0 and result.metrics[0]["queries"] == 0
     assert result.metrics[-1]["dataset_size"] > 0
+    oneshot = json.loads((tmp_path / "oneshot.json").read_text())
+    assert oneshot["dataset_size"] == result.metrics[-1]["dataset_size"] and len(oneshot["eval_returns"]) == 2
+    n_calls = len(spy.batches)
+    run(tiny(initial_episodes=0, iterations=2, oneshot=True), tmp_path, resume=True, progress=False)
+    assert len(spy.batches) == n_calls and json.loads((tmp_path / "oneshot.json").read_text()) == oneshot
 
 
 def test_discrete_and_image_envs_run(tmp_path):

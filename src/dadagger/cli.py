@@ -6,6 +6,7 @@ User errors print one line (``error: ...``) and exit with code 2; no traceback.
 from __future__ import annotations
 
 import dataclasses
+import fnmatch
 import json
 import sys
 from pathlib import Path
@@ -158,6 +159,7 @@ def sweep_cmd(
     workers: Annotated[int | None, typer.Option(help="Runs at once (default: the CPU count; with ray, the cluster's CPUs).", show_default=False)] = None,
     ray_address: Annotated[str | None, typer.Option(help="Ray cluster to join, e.g. auto or ray://HOST:10001 (default: start a local Ray with --workers CPUs).", show_default=False)] = None,
     list_: Annotated[bool, typer.Option("--list", help="List the presets with their descriptions and exit.")] = False,
+    only: Annotated[str | None, typer.Option(help="Run only the runs whose name matches this glob, e.g. 'dadagger-M10-*-s0'.", show_default=False)] = None,
     dry_run: Annotated[bool, typer.Option(help="Print the run names and exit; runs nothing.")] = False,
     quiet: Annotated[bool, typer.Option(help="No overall progress bar (run state lines stay).")] = False,
 ) -> None:
@@ -171,6 +173,10 @@ def sweep_cmd(
     if sweep is None:
         raise UserError("give a preset name or a sweep file (presets: dadagger sweep --list)")
     resolved = sweeps.load_sweep(sweep)
+    if only is not None:
+        resolved = dataclasses.replace(resolved, runs=[r for r in resolved.runs if fnmatch.fnmatchcase(r[0], only)])
+        if not resolved.runs:
+            raise UserError(f"--only {only!r}: no run of {sweep} matches (see --dry-run)")
     if dry_run:
         for name, _ in resolved.runs:
             typer.echo(name)

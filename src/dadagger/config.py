@@ -63,6 +63,7 @@ class RunConfig:
     weight_decay: float = _f(0.0, "L2 weight decay.")
     class_weighting: bool = _f(False, "Weight the class loss by 1/(class count + 1), as the authors did.")
     val_fraction: float = _f(0.1, "Share of the dataset held out for validation (best epoch).")
+    oneshot: bool = _f(False, "After the last iteration, fit a FRESH learner once on the final dataset and evaluate it (the paper's dataset-construction check); saved in oneshot.json.")
     expert_timeout: float = _f(600.0, "Seconds one expert batch may take before the run stops.")
     seed: int = _f(0, "Run seed; all randomness derives from it and the iteration.")
     threads: int = _f(1, "torch threads (1 per run lets N runs share N cores).")

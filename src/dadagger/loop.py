@@ -48,6 +48,8 @@ def run(cfg: RunConfig, out: str | Path, *, resume: bool = False, progress: bool
                    initial=loop.next_iteration, total=cfg.iterations + 1, unit="iter")
         for i in bar:
             loop.iteration(i, bar)
+        if cfg.oneshot and "oneshot" not in loop.state:
+            loop.oneshot()
         return RunResult(run_dir.path, loop.state["metrics"], loop.state["best"]["iteration"])
     finally:
         run_dir.close()
@@ -102,6 +104,23 @@ class Loop:
             "train_loss": train_loss, "val_loss": val_loss, "mean_score": _nanmean(scores),
             "selected_mean_score": _nanmean(scores[picked]), **{f"{k}_seconds": v for k, v in seconds.items()},
         })
+
+    def oneshot(self) -> None:
+        """The paper's dataset-construction check: a fresh learner, fitted once on the final
+        dataset, evaluated on the evaluation seeds."""
+        cfg, fresh = self.cfg, Learner(self.cfg, self.envs[0].observation_space, self.envs[0].action_space)
+        start = time.perf_counter()
+        train_loss, val_loss = fit(fresh, self.store["obs"], self.store["action"], cfg,
+                                   _rng(cfg.seed, cfg.iterations + 1, "fit"))
+        torch.manual_seed(int(_rng(cfg.seed, cfg.iterations + 1, "eval").integers(2**63 - 1)))
+        ev = self._episodes(range(cfg.eval_seed, cfg.eval_seed + cfg.eval_episodes), lambda obs, _: fresh.act(obs))
+        self.state["oneshot"] = {
+            "dataset_size": len(self.store), "train_loss": train_loss, "val_loss": val_loss,
+            "eval_return_mean": _mean(ev.returns), "eval_return_std": float(np.std(ev.returns)),
+            "eval_success_rate": ev.success_rate, "eval_returns": [float(r) for r in ev.returns],
+            "seconds": time.perf_counter() - start}
+        atomic_write_json(self.dir.path / "oneshot.json", self.state["oneshot"])
+        self.dir.commit(self.state)
 
     def _select(self, scores: np.ndarray, i: int) -> np.ndarray:
         cfg, rng = self.cfg, _rng(self.cfg.seed, i, "select")

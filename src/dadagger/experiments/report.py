@@ -18,6 +18,7 @@ import numpy as np
 import yaml
 
 from dadagger.errors import UserError
+from dadagger.experiments.figures import plot_curves, write_histograms
 
 CAR_RACING = "dadagger/CarRacing-v0"
 # The paper's Table 1 (Car Racing): % of 5 seeds whose final policy completes a lap, each +-20.
@@ -28,15 +29,23 @@ SUMMARY_COLUMNS = [
     "configuration", "method", "members", "alpha", "seeds", "final_return_mean", "final_return_std",
     "success_pct", "success_std_pct", "lap_success_pct", "lap_success_std_pct", "queries_mean",
     "pct_of_dagger_return", "pct_of_dagger_queries", "pct_of_expert_return",
+    "oneshot_dataset_size", "oneshot_success_pct", "oneshot_return_mean",
 ]
+HALF_CHEETAH = "HalfCheetah-v5"
+CLAIM_ALPHA = 0.1  # the paper claims parity with DAgger at alpha = 0.1
+# The paper's dataset construction: final dataset size from an empty start; the initial expert
+# set of its other experiments
+PAPER_ONESHOT_SIZE, PAPER_INITIAL_SIZE = 746, 1139
+PHASE_NAMES = ("rollout", "score", "query", "fit", "eval")
 _INT_METRICS = {"iteration", "visited_states", "queries", "cumulative_queries", "dataset_size"}
 
 
 # --- reading ----------------------------------------------------------------------------
 
 def read_sweep_dir(sweep_dir: str | Path) -> tuple[dict, list[dict]]:
-    """``(sweep.yaml as a dict or {}, runs)``; a run record is ``{name, config, metrics, status,
-    detail}`` with ``status`` one of finished, partial, not started, unreadable."""
+    """``(sweep.yaml as a dict or {}, runs)``; a run record is ``{name, path, config, metrics,
+    oneshot, status, detail}`` with ``status`` one of finished, partial, not started,
+    unreadable, and ``oneshot`` the run's oneshot.json or None."""
     root = Path(sweep_dir)
     if not root.is_dir():
         raise UserError(f"report: {root} is not a directory")
@@ -52,12 +61,15 @@ def read_sweep_dir(sweep_dir: str | Path) -> tuple[dict, list[dict]]:
 
 
 def _read_run(path: Path, name: str, config: dict | None) -> dict:
-    record = {"name": name, "config": config, "metrics": [], "status": "not started", "detail": ""}
+    record = {"name": name, "path": str(path), "config": config, "metrics": [], "oneshot": None,
+              "status": "not started", "detail": ""}
     try:
         if (path / "config.json").exists():
             record["config"] = json.loads((path / "config.json").read_text())
         if (path / "metrics.csv").exists():
             record["metrics"] = parse_metrics((path / "metrics.csv").read_text())
+        if (path / "oneshot.json").exists():
+            record["oneshot"] = json.loads((path / "oneshot.json").read_text())
     except (OSError, ValueError) as exc:
         return {**record, "status": "unreadable", "detail": str(exc)}
     if record["config"] is None:
@@ -122,6 +134,7 @@ def summarise(runs: list[dict], expert_return: float | None = None) -> list[dict
     Final = the last iteration's evaluation. success: mean final success rate, binomial std over
     all final evaluation episodes; lap success: share of seeds whose final policy succeeded on
     every evaluation episode, binomial std over seeds. Stds over seeds are population stds.
+    ``oneshot_*``: the same over the seeds that have a oneshot.json (see ``oneshot_numbers``).
     """
     rows = []
     for group in _groups(runs):
@@ -133,7 +146,9 @@ def summarise(runs: list[dict], expert_return: float | None = None) -> list[dict
                "final_return_mean": _mean(returns), "final_return_std": _std(returns),
                "queries_mean": float(np.mean([f["cumulative_queries"] for f in finals])),
                "success_pct": None, "success_std_pct": None, "lap_success_pct": None,
-               "lap_success_std_pct": None, "_dagger_key": _dagger_key(cfg)}
+               "lap_success_std_pct": None, "env": cfg["env"],
+               "initial_episodes": cfg["initial_episodes"], "_dagger_key": _dagger_key(cfg),
+               **oneshot_numbers([r["oneshot"] for r in group if r.get("oneshot")])}
         if rates and all(r is not None for r in rates):
             p, q = float(np.mean(rates)), float(np.mean([r == 1.0 for r in rates]))
             episodes = sum(r["config"]["eval_episodes"] for r in group)
@@ -142,13 +157,30 @@ def summarise(runs: list[dict], expert_return: float | None = None) -> list[dict
                     "lap_success_std_pct": binomial_std_pct(q, len(group))}
         rows.append(row)
     daggers = {r["_dagger_key"]: r for r in rows if r["method"] == "dagger"}
-    for row in rows:
-        ref = daggers.get(row.pop("_dagger_key"))
+    for row in rows:  # _dagger_key stays: the claim section pairs rows by it
+        ref = daggers.get(row["_dagger_key"])
         row["pct_of_dagger_return"] = _pct(row["final_return_mean"],
                                            ref and ref["final_return_mean"])
         row["pct_of_dagger_queries"] = _pct(row["queries_mean"], ref and ref["queries_mean"])
         row["pct_of_expert_return"] = _pct(row["final_return_mean"], expert_return)
     return sorted(rows, key=_order)
+
+
+def oneshot_numbers(shots: list[dict]) -> dict:
+    """Over seeds' oneshot.json: mean dataset size, return mean/std of the per-seed means, and
+    success % = share of seeds whose fresh policy succeeded on every evaluation episode, with
+    the binomial std over seeds."""
+    returns = [s["eval_return_mean"] for s in shots]
+    out = {"oneshot_seeds": len(shots), "oneshot_return_mean": _mean(returns),
+           "oneshot_return_std": _std(returns), "oneshot_success_pct": None,
+           "oneshot_success_std_pct": None,
+           "oneshot_dataset_size": _mean([s["dataset_size"] for s in shots])}
+    rates = [s.get("eval_success_rate") for s in shots]
+    if shots and all(r is not None for r in rates):
+        q = float(np.mean([r == 1.0 for r in rates]))
+        out |= {"oneshot_success_pct": 100 * q,
+                "oneshot_success_std_pct": binomial_std_pct(q, len(shots))}
+    return out
 
 
 def _order(row: dict) -> tuple:
@@ -205,6 +237,29 @@ def curves(runs: list[dict]) -> list[dict]:
                     "success_mean": succ.mean(axis=0).tolist(),
                     "success_std": succ.std(axis=0).tolist()})
     return sorted(out, key=_order)
+
+
+def phase_times(runs: list[dict]) -> dict:
+    """Mean per-run seconds of each loop phase (summed over iterations; the one-shot refit
+    where there is one) per configuration of finished runs, and the sweep's total hours over
+    every run with metrics, unfinished ones included."""
+    def seconds(run: dict) -> dict:
+        out = {p: sum(row.get(f"{p}_seconds") or 0.0 for row in run["metrics"])
+               for p in PHASE_NAMES}
+        out["oneshot"] = (run.get("oneshot") or {}).get("seconds") or 0.0
+        return out | {"total": sum(out.values())}
+
+    rows = []
+    for group in _groups(runs):
+        per_run = [seconds(r) for r in group]
+        rows.append({"configuration": configuration_label(group[0]["name"]), "runs": len(group),
+                     "method": group[0]["config"]["method"],
+                     "members": group[0]["config"]["members"],
+                     "alpha": group[0]["config"]["alpha"],
+                     **{k: float(np.mean([s[k] for s in per_run])) for k in per_run[0]}})
+    counted = [seconds(r) for r in runs if r["metrics"]]
+    return {"rows": sorted(rows, key=_order), "runs_counted": len(counted),
+            "sweep_hours": sum(s["total"] for s in counted) / 3600}
 
 
 def _nan(x: float | None) -> float:
@@ -344,47 +399,6 @@ def render_markdown(meta: dict, runs: list[dict], summary: list[dict], sweep_dir
     for name in plots:
         lines += [f"![{name}]({name})", ""]
     return "\n".join(lines)
-
-
-def plot_curves(curve_list: list[dict], path: Path, metric: str,
-                expert_return: float | None) -> None:
-    """Two panels: ``metric`` (return or success) vs iteration and vs cumulative expert queries;
-    mean line and std band per configuration, DAgger dashed, expert level dotted."""
-    import matplotlib
-    from matplotlib.backends.backend_agg import FigureCanvasAgg
-    from matplotlib.figure import Figure
-    from matplotlib.ticker import MaxNLocator
-
-    fig = Figure(figsize=(12, 4.5))  # no pyplot: Agg canvas, no global backend state
-    FigureCanvasAgg(fig)
-    axes = fig.subplots(1, 2, sharey=True)
-    colours = matplotlib.colormaps["tab10" if len(curve_list) <= 10 else "tab20"]
-    for k, c in enumerate(curve_list):
-        mean, std = np.array(c[f"{metric}_mean"]), np.array(c[f"{metric}_std"])
-        dagger = c["method"] == "dagger"
-        style = {"color": "black" if dagger else colours(k % colours.N),
-                 "ls": "--" if dagger else "-"}
-        for ax, x in zip(axes, (c["iteration"], c["queries"])):
-            ax.plot(x, mean, label=f"{c['configuration']} (n={c['seeds']})", lw=1.6, **style)
-            ax.fill_between(x, mean - std, mean + std, color=style["color"], alpha=0.15, lw=0)
-    if metric == "return" and expert_return is not None:
-        for ax in axes:
-            ax.axhline(expert_return, color="grey", ls=":", lw=1.5, label="expert")
-    queries = [q for c in curve_list for q in c["queries"]]
-    if queries and min(queries) > 0 and max(queries) >= 10 * min(queries):
-        axes[1].set_xscale("log")  # DAgger buys several times the labels of alpha=0.1
-    axes[0].xaxis.set_major_locator(MaxNLocator(integer=True))
-    ylabel = "eval return" if metric == "return" else "eval success rate (%)"
-    if metric == "success":
-        axes[0].set_ylim(-5, 105)
-    axes[0].set(xlabel="iteration", ylabel=ylabel)
-    axes[1].set(xlabel="cumulative expert queries")
-    axes[1].legend(fontsize=7, loc="best")
-    for ax in axes:
-        ax.grid(alpha=0.3)
-    fig.suptitle(f"{'Return' if metric == 'return' else 'Success rate'}: mean ± std over seeds")
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
 
 
 def write_report(sweep_dir: str | Path, *, expert_return: float | None = None) -> list[Path]:

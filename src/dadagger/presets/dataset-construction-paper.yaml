@@ -26,6 +26,8 @@ base:
   method: dadagger
   members: 10
   alpha: 0.1
+  # then a FRESH learner trained once on the final dataset and evaluated (oneshot.json)
+  oneshot: true
 grid:
   - {}
 # The paper reports one run (746 samples at the end). 50 iterations retrain on a growing dataset
