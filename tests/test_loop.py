@@ -149,3 +149,12 @@ def test_existing_run_needs_resume_and_resume_of_finished_run_does_nothing(tmp_p
     assert before == ((tmp_path / "metrics.csv").read_bytes(), (tmp_path / "dataset.h5").stat().st_mtime_ns)
     with pytest.raises(UserError, match="differs"):
         run(tiny(alpha=0.5), tmp_path, resume=True, progress=False)
+
+
+def test_a_run_from_before_a_new_config_key_still_resumes(tmp_path):
+    run(tiny(iterations=1), tmp_path, progress=False)
+    saved = json.loads((tmp_path / "config.json").read_text())
+    del saved["oneshot"]  # as written by a version without that key
+    (tmp_path / "config.json").write_text(json.dumps(saved))
+    result = run(tiny(iterations=2), tmp_path, resume=True, progress=False)
+    assert [r["iteration"] for r in result.metrics] == [0, 1, 2]

@@ -8,15 +8,21 @@ import math
 import shutil
 from pathlib import Path
 
+import numpy as np
 import pytest
 from typer.testing import CliRunner
 
 from dadagger.cli import app
 from dadagger.config import RunConfig
+from dadagger.data import DatasetStore
+from dadagger.experiments.figures import histogram_panels, histogram_runs, read_labels
 from dadagger.experiments.report import (
     PAPER_TABLE1,
+    car_racing_claim,
     curves,
+    half_cheetah_claim,
     parse_metrics,
+    phase_times,
     read_sweep_dir,
     summarise,
     table1,
@@ -26,11 +32,15 @@ from dadagger.experiments.sweep import load_sweep, parse_sweep, run_sweep
 from dadagger.rundir import METRIC_COLUMNS
 
 
+CAR = "dadagger/CarRacing-v0"
+
+
 def _run(name: str, method: str, alpha: float, members: int, finals: list[tuple], *,
-         env: str = "dadagger/PointMass-v0", eval_episodes: int = 4, iterations: int = 1) -> dict:
+         env: str = "dadagger/PointMass-v0", eval_episodes: int = 4, iterations: int = 1,
+         **config_keys) -> dict:
     """A finished run record; ``finals`` = (return, success rate, cumulative queries) per iteration."""
     config = RunConfig(env=env, method=method, alpha=alpha, members=members, seed=int(name[-1]),
-                       iterations=iterations, eval_episodes=eval_episodes).to_dict()
+                       iterations=iterations, eval_episodes=eval_episodes, **config_keys).to_dict()
     metrics = [{"iteration": i, "eval_return_mean": r, "eval_success_rate": s, "cumulative_queries": q}
                for i, (r, s, q) in enumerate(finals)]
     return {"name": name, "config": config, "metrics": metrics, "status": "finished", "detail": ""}
@@ -139,3 +149,130 @@ def test_report_of_a_small_sweep_matches_its_metrics(tmp_path):
     assert "Runs: 5 of 6 finished" in md and "| dadagger | 3 |" in md
     meta, runs = read_sweep_dir(tmp_path)
     assert meta["report"]["expert_return"] == -1.0 and len(runs) == 6
+
+
+def _with_dataset(root: Path, run: dict, actions: list[float], n_initial: int) -> dict:
+    """Write ``run`` and a dataset.h5 of 1-D labels, the first ``n_initial`` from iteration 0."""
+    _write_run(root, run)
+    n = len(actions)
+    DatasetStore(root / "runs" / run["name"] / "dataset.h5").append(
+        obs=np.zeros((n, 2), np.float32), action=np.array(actions, np.float32).reshape(n, 1),
+        iteration=np.array([0] * n_initial + [1] * (n - n_initial), np.int32), score=np.zeros(n),
+        source=np.array([0] * n_initial + [1] * (n - n_initial), np.uint8))
+    return {**run, "path": str(root / "runs" / run["name"])}
+
+
+def test_label_histograms_pool_seeds_and_skip_missing_datasets(tmp_path):
+    finals = [(0, 0.0, 4), (800.0, 1.0, 6)]
+    runs = [_with_dataset(tmp_path, _run("dagger-s0", "dagger", 1.0, 1, finals, env=CAR),
+                          [0.0, 0.05, -0.5, 0.95, -1.0, 0.3], n_initial=4),
+            _with_dataset(tmp_path, _run("dagger-s1", "dagger", 1.0, 1, finals, env=CAR),
+                          [0.0, 0.0, 0.5, 0.5], n_initial=3),
+            _with_dataset(tmp_path, _run("dadagger-M10-a0.4-s0", "dadagger", 0.4, 10, finals,
+                                         env=CAR), [0.2] * 5, n_initial=4),
+            _with_dataset(tmp_path, _run("dadagger-M25-a0.4-s0", "dadagger", 0.4, 25, finals,
+                                         env=CAR), [0.2] * 5, n_initial=4)]
+    lost = _run("dadagger-M10-a0.1-s0", "dadagger", 0.1, 10, finals, env=CAR)
+    _write_run(tmp_path, lost)  # finished, but its dataset.h5 is gone
+    runs.append({**lost, "path": str(tmp_path / "runs" / lost["name"])})
+    names = histogram_runs(runs)
+    assert "dadagger-M25-a0.4-s0" not in names  # the paper shows M=10 only
+    labels, missing = read_labels(runs, names)
+    assert missing == ["dadagger-M10-a0.1-s0: no dataset.h5"]
+    initial, dagger, ours = histogram_panels(runs, labels)
+    assert initial["title"] == "initial set (dagger-s0)" and sum(initial["counts"]) == 4
+    assert initial["near_straight"] == 0.5 and initial["counts"][0] == 1  # -1.0: first bin
+    assert initial["counts"][19] == 1 and initial["counts"][10] == 2  # 0.95; 0.0 and 0.05
+    assert dagger["title"] == "DAgger" and dagger["seeds"] == 2 and dagger["size_per_seed"] == 5
+    assert dagger["near_straight"] == pytest.approx(4 / 10) and sum(dagger["counts"]) == 10
+    assert ours["title"] == "DADAgger M=10 α=0.4" and ours["near_straight"] == 0.0
+    assert ours["counts"][12] == 5  # 0.2 falls in [0.2, 0.3)
+    written = write_report(tmp_path)
+    assert tmp_path / "label_histograms.png" in written
+    md = (tmp_path / "report.md").read_text()
+    assert "![label_histograms.png](label_histograms.png)" in md
+    assert "| DAgger | 2 | 5 | 40.0 |" in md and "- dadagger-M10-a0.1-s0: no dataset.h5" in md
+
+
+def test_empty_start_panel_and_no_histogram_for_wider_actions(tmp_path):
+    run = _with_dataset(tmp_path, _run("dadagger-s0", "dadagger", 0.1, 10, [(0, 0.0, 0), (1, 0.0, 3)],
+                                       env=CAR, initial_episodes=0), [0.5, -0.5, 0.0], n_initial=0)
+    (panel,) = histogram_panels([run], read_labels([run], histogram_runs([run]))[0])
+    assert panel["title"] == "empty start: DADAgger M=10 α=0.1" and panel["size_per_seed"] == 3
+    wide = {**_run("dagger-s0", "dagger", 1.0, 1, [(0, 0.0, 2)]),
+            "path": str(tmp_path / "wide")}
+    Path(wide["path"]).mkdir()
+    DatasetStore(Path(wide["path"]) / "dataset.h5").append(
+        obs=np.zeros((2, 2)), action=np.zeros((2, 2)), iteration=np.zeros(2, np.int32),
+        score=np.zeros(2), source=np.zeros(2, np.uint8))
+    assert read_labels([wide], ["dagger-s0"]) is None  # 2-D actions: not steering
+
+
+def _shot(size: int, ret: float, rate: float | None) -> dict:
+    return {"dataset_size": size, "eval_return_mean": ret, "eval_success_rate": rate,
+            "eval_return_std": 0.0, "eval_returns": [ret], "seconds": 30.0}
+
+
+def test_oneshot_numbers_and_the_empty_start_claim(tmp_path):
+    finals = [(0, 0.0, 0), (10.0, 0.0, 50)]
+    for seed, shot in enumerate([_shot(700, 900.0, 1.0), _shot(800, 500.0, 2 / 3), None]):
+        run = _run(f"dadagger-s{seed}", "dadagger", 0.1, 10, finals, env=CAR, initial_episodes=0,
+                   oneshot=True)
+        _write_run(tmp_path, run)
+        if shot:
+            (tmp_path / "runs" / run["name"] / "oneshot.json").write_text(json.dumps(shot))
+    write_report(tmp_path)
+    with open(tmp_path / "summary.csv") as fh:
+        (row,) = csv.DictReader(fh)
+    assert row["oneshot_dataset_size"] == "750" and row["oneshot_return_mean"] == "700"
+    assert row["oneshot_success_pct"] == "50"  # one of two seeds succeeded on every episode
+    md = (tmp_path / "report.md").read_text()
+    assert "| dadagger | 2 | 750 | 50 ± 35 | 700.0 ± 200.0 |" in md
+    assert "Finished but without oneshot.json yet: dadagger-s2." in md
+    assert "746 samples" in md and "completed all its evaluation laps in 1 of 2 seeds" in md
+    assert "the paper's Table 1" not in md  # an empty start is not Table 1's experiment
+    assert "one-shot" in md.split("## Phase timings")[1]  # the refit's time is counted
+
+
+def test_phase_times_sum_iterations_and_the_sweep(tmp_path):
+    runs = [_run(f"dagger-s{s}", "dagger", 1.0, 1, [(0, None, 1), (1, None, 2)]) for s in (0, 1)]
+    runs.append({**_run("dagger-s2", "dagger", 1.0, 1, [(0, None, 1)]), "status": "partial"})
+    for run, k in zip(runs, (1, 2, 3)):
+        for row in run["metrics"]:
+            row |= {"rollout_seconds": 10.0 * k, "fit_seconds": 100.0 * k, "eval_seconds": None}
+    (row,) = phase_times(runs)["rows"]
+    assert row["runs"] == 2 and row["rollout"] == 30.0 and row["fit"] == 300.0
+    assert row["eval"] == 0.0 and row["total"] == 330.0
+    assert phase_times(runs)["sweep_hours"] == pytest.approx((220 + 440 + 330) / 3600)
+
+
+def test_half_cheetah_claim_is_computed_from_the_summary():
+    cheetah = "HalfCheetah-v5"
+    runs = [_run(f"dagger-s{s}", "dagger", 1.0, 1, [(r, None, 20000)], env=cheetah)
+            for s, r in enumerate([4000.0, 5000.0])]  # mean 4500, std 500: the bar is 4000
+    runs += [_run("dadagger-M10-a0.1-s0", "dadagger", 0.1, 10, [(4100.0, None, 2000)],
+                  env=cheetah),
+             _run("dadagger-M25-a0.1-s0", "dadagger", 0.1, 25, [(3000.0, None, 2000)],
+                  env=cheetah),
+             _run("random-a0.1-s0", "random", 0.1, 1, [(4200.0, None, 2000)], env=cheetah),
+                  iterations=0)]
+    lines = "\n".join(half_cheetah_claim(summarise(runs), expert_return=9000.0))
+    assert "**dadagger-M10-a0.1**: final return 4,100 ± 0 (n=1) = 91.1% of DAgger's" in lines
+    assert "with 10.0% of its queries" in lines and "claim **holds** (4,100 ≥ 4,000)" in lines
+    assert "claim **does not hold** (3,000 < 4,000)" in lines
+    assert "(**random-a0.1**)" in lines and "it **does** reach DAgger's return" in lines
+    assert "do not show that choosing by disagreement matters" in lines
+    assert "none reaches it" in lines
+    alone = "\n".join(half_cheetah_claim(summarise(runs[:2])))
+    assert "No finished DADAgger configuration at α=0.1" in alone
+
+
+def test_car_racing_claim_compares_with_random_beside_the_paper():
+    runs = [_run(f"dadagger-M10-a0.1-s{s}", "dadagger", 0.1, 10, [(1.0, ok, 10)], env=CAR)
+            for s, ok in enumerate([1.0, 0.0])]
+    runs += [_run("random-a0.1-s0", "random", 0.1, 1, [(1.0, 0.0, 10)], env=CAR)]
+    bullets = {line[:8]: line for line in car_racing_claim(table1(summarise(runs)))}
+    assert bullets["- α=0.1:"].startswith("- α=0.1: ours M=10 50 ± 35 (n=2), M=25 not run, random "
+                                          "0 ± 0 (n=1); paper M=10 0, M=25 60, Random 40.")
+    assert "M=10 is above random (paper: below; differs); M=25 not run." in bullets["- α=0.1:"]
+    assert "Random querying at this α did not finish" in bullets["- α=0.2:"]

@@ -11,7 +11,9 @@ import platform
 import tempfile
 import time
 from collections.abc import Callable
+from unittest import mock
 
+import gymnasium as gym
 import numpy as np
 import torch
 
@@ -49,6 +51,9 @@ def scoring(repeats: int) -> dict[str, float]:
     ensemble = mlp(obs_dim=17, out_dim=6, hidden=[256, 128], members=10).eval()
     loop = _best_of(lambda: [m(states) for m in members], repeats * 5)
     vectorised = _best_of(lambda: ensemble(states), repeats * 5)
+    step = states[:4]  # a roll-out step over 4 environments: overhead-bound, not compute-bound
+    loop_small = _best_of(lambda: [m(step) for m in members], repeats * 50)
+    vectorised_small = _best_of(lambda: ensemble(step), repeats * 50)
     return {
         "cnn_single_pass_seconds": single, "cnn_m25_ours_seconds": ours, "cnn_m25_naive_seconds": naive,
         "cnn_m25_ours_over_single_pass": ours / single, "cnn_m25_naive_over_ours": naive / ours,
@@ -56,6 +61,7 @@ def scoring(repeats: int) -> dict[str, float]:
         "mlp_m25_naive_over_ours": mlp_naive / mlp_ours,
         "ensemble_m10_loop_seconds": loop, "ensemble_m10_vectorised_seconds": vectorised,
         "ensemble_m10_loop_over_vectorised": loop / vectorised,
+        "ensemble_m10_batch4_loop_over_vectorised": loop_small / vectorised_small,
     }
 
 
@@ -80,20 +86,43 @@ def car_racing_steps(steps: int) -> dict[str, float]:
             "car_racing_ours_over_gymnasium_steps_per_s": rates["fast"] / rates["gymnasium"]}
 
 
-def zero_expert(obs: np.ndarray) -> np.ndarray:
-    """Timing only: label quality does not matter to the floor."""
-    return np.zeros(6, np.float32)
+class _EnvClock(gym.Wrapper):
+    """Accumulates the time spent inside the simulator (step and reset)."""
+
+    seconds = 0.0
+
+    def step(self, action):
+        start = time.perf_counter()
+        out = self.env.step(action)
+        _EnvClock.seconds += time.perf_counter() - start
+        return out
+
+    def reset(self, **kwargs):
+        start = time.perf_counter()
+        out = self.env.reset(**kwargs)
+        _EnvClock.seconds += time.perf_counter() - start
+        return out
 
 
 def iteration_over_floor(name: str, cfg) -> dict[str, float]:
-    """One loop iteration's wall time over (simulator-only time for the same steps + fit time)."""
-    from dadagger import run
+    """The last iteration's wall time over (its simulator-only time + its fit time).
 
-    with tempfile.TemporaryDirectory() as out:
+    Simulator time is measured inside env.step/reset during that iteration's roll-out and
+    evaluation; iteration 1 has the smallest dataset and so the shortest fit: the worst case."""
+    from dadagger import loop, run
+
+    real_make, real_iteration = loop.make_env, loop.Loop.iteration
+
+    def iteration(self, i, bar):
+        _EnvClock.seconds = 0.0  # count the last iteration only
+        return real_iteration(self, i, bar)
+
+    with (tempfile.TemporaryDirectory() as out,
+          mock.patch.object(loop, "make_env", lambda *a, **k: _EnvClock(real_make(*a, **k))),
+          mock.patch.object(loop.Loop, "iteration", iteration)):
         row = run(cfg, out, progress=False).metrics[-1]
     phases = {k: row[f"{k}_seconds"] for k in ("rollout", "score", "query", "fit", "eval")}
-    steps = row["visited_states"] + cfg.eval_episodes * row["eval_episode_length"]
-    sim = _simulator_seconds(cfg, int(steps))
+    sim = _EnvClock.seconds
     floor = sim + phases["fit"]
     total = sum(phases.values())
     return {f"{name}_iteration_seconds": total, f"{name}_floor_seconds": floor,
@@ -101,18 +130,16 @@ def iteration_over_floor(name: str, cfg) -> dict[str, float]:
             **{f"{name}_{k}_seconds": v for k, v in phases.items()}}
 
 
-def _simulator_seconds(cfg, steps: int) -> float:
-    from dadagger.envs import make_env
+def _preset_run(preset: str, name: str, quick: bool):
+    """Iteration 1 of a preset's run, as the preset configures it (quick: shorter episodes)."""
+    from dadagger.experiments.sweep import load_sweep
 
-    env = make_env(cfg.env, **cfg.env_kwargs)
-    action = np.zeros(env.action_space.shape, env.action_space.dtype)
-    env.reset(seed=0)
-    start = time.perf_counter()
-    for n in range(steps):
-        _, _, terminated, truncated, _ = env.step(action)
-        if terminated or truncated:
-            env.reset(seed=n)
-    return time.perf_counter() - start
+    cfg = dict(load_sweep(preset).runs)[name].replace(iterations=1)
+    if not quick:
+        return cfg
+    if cfg.env == "dadagger/CarRacing-v0":
+        return cfg.replace(env_kwargs={**cfg.env_kwargs, "max_steps": 300}, epochs=2)
+    return cfg.replace(max_episode_steps=200, epochs=2)
 
 
 def main() -> None:
@@ -122,8 +149,6 @@ def main() -> None:
     parser.add_argument("--skip", nargs="*", default=[], choices=["scoring", "car-racing", "half-cheetah", "car-racing-iteration"])
     args = parser.parse_args()
     torch.set_num_threads(1)
-    from dadagger.config import RunConfig
-
     results: dict[str, object] = {"date": time.strftime("%Y-%m-%d"), "machine": platform.machine(),
                                   "cpu_threads": torch.get_num_threads(), "torch": torch.__version__}
     if "scoring" not in args.skip:
@@ -131,18 +156,9 @@ def main() -> None:
     if "car-racing" not in args.skip:
         results |= car_racing_steps(200 if args.quick else 1000)
     if "half-cheetah" not in args.skip:
-        cheetah = RunConfig(env="HalfCheetah-v5", expert="dadagger.bench:zero_expert", members=25, alpha=0.1,
-                            iterations=1, initial_episodes=1 if args.quick else 5, rollout_episodes=1,
-                            eval_episodes=1 if args.quick else 2, num_envs=1, hidden=[256, 128],
-                            dropout=0.1, epochs=2 if args.quick else 10, optimizer="sgd", lr=0.01)
-        results |= iteration_over_floor("half_cheetah", cheetah)
+        results |= iteration_over_floor("half_cheetah", _preset_run("half-cheetah-paper", "dadagger-M25-a0.1-s0", args.quick))
     if "car-racing-iteration" not in args.skip:
-        racing = RunConfig(env="dadagger/CarRacing-v0", expert="car-racing-pid", members=25, alpha=0.1,
-                           iterations=1, initial_episodes=1, rollout_episodes=1, eval_episodes=1,
-                           num_envs=1, head="classification", bins=20, hidden=[64], dropout=0.5,
-                           epochs=1 if args.quick else 5, batch_size=256, act="sample",
-                           max_episode_steps=200 if args.quick else None)
-        results |= iteration_over_floor("car_racing", racing)
+        results |= iteration_over_floor("car_racing", _preset_run("car-racing-paper", "dadagger-M25-a0.1-s0", args.quick))
     if args.json:
         print(json.dumps(results, indent=2))
     else:

@@ -186,7 +186,8 @@ def _restore(cfg: RunConfig, run_dir: RunDir, resume: bool) -> dict:
     if (run_dir.config_path.exists() or run_dir.dataset_path.exists()) and not resume:
         raise UserError(f"{run_dir.path} already holds a run: pass --resume to continue it, or another --out")
     if run_dir.config_path.exists():
-        old = json.loads(run_dir.config_path.read_text())
+        # through RunConfig, so keys added to it since the run started take their defaults
+        old = RunConfig.from_dict(json.loads(run_dir.config_path.read_text()), str(run_dir.config_path)).to_dict()
         diff = sorted(k for k in set(old) | set(cfg.to_dict()) if old.get(k) != cfg.to_dict().get(k))
         if set(diff) - {"iterations"}:  # more iterations extend a run without changing its past
             raise UserError(f"{run_dir.config_path}: the saved config differs from the given one in {', '.join(diff)}")

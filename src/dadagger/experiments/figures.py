@@ -179,7 +179,8 @@ def plot_histograms(panels: list[dict], path: Path) -> None:
             f" samples/seed (n={p['seeds']})"
         near = "" if p["near_straight"] is None else f"; near-straight {100 * p['near_straight']:.0f}%"
         ax.set_title(f"{p['title']}\n{size}{per}{near}", fontsize=9)
-        ax.set(xlim=(-1, 1), xlabel="expert steering label", ylabel="count")
+        ax.set(xlim=(-1, 1), xticks=np.linspace(-1, 1, 5), xlabel="expert steering label",
+               ylabel="count")
         ax.grid(alpha=0.3, axis="y")
     for ax in axes[len(panels):]:
         ax.set_visible(False)

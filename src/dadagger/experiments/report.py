@@ -362,8 +362,186 @@ DEFINITIONS = """\
 """
 
 
+CLAIM_RULE = ("A configuration *reaches DAgger's return* when its final return mean is at "
+              "least DAgger's final return mean minus one std of DAgger's over seeds.")
+
+
+def _reaches(row: dict, ref: dict) -> tuple[bool, float]:
+    bar = ref["final_return_mean"] - (ref["final_return_std"] or 0.0)
+    return row["final_return_mean"] >= bar, bar
+
+
+def _versus_dagger(row: dict, ref: dict) -> str:
+    return (f"final return {_pm(row['final_return_mean'], row['final_return_std'], 0)} "
+            f"(n={row['seeds']}) = {_f(row['pct_of_dagger_return'])}% of DAgger's "
+            f"{_pm(ref['final_return_mean'], ref['final_return_std'], 0)} (n={ref['seeds']}), "
+            f"with {_f(row['pct_of_dagger_queries'])}% of its queries "
+            f"({_f(row['queries_mean'], 0)} vs {_f(ref['queries_mean'], 0)})")
+
+
+def half_cheetah_claim(summary: list[dict], expert_return: float | None = None) -> list[str]:
+    """Bullets: does DADAgger at alpha 0.1 reach DAgger's return (``CLAIM_RULE``), and does
+    random querying at the same alpha; computed from ``summarise`` rows."""
+    rows = [r for r in summary if r["env"] == HALF_CHEETAH]
+    daggers = {r["_dagger_key"]: r for r in rows if r["method"] == "dagger"}
+    ours = [r for r in rows if r["method"] == "dadagger" and r["alpha"] == CLAIM_ALPHA]
+    randoms = {r["_dagger_key"]: r for r in rows
+               if r["method"] == "random" and r["alpha"] == CLAIM_ALPHA}
+    a = f"α={CLAIM_ALPHA:g}"
+    lines = [f"Paper: DADAgger at {a} (10% of DAgger's queries) reaches DAgger's return. "
+             + CLAIM_RULE, ""]
+    if not ours:
+        lines.append(f"- No finished DADAgger configuration at {a}: the claim cannot be checked.")
+    verdicts: dict[str, list[bool]] = {}
+    for r in ours:
+        ref = daggers.get(r["_dagger_key"])
+        if ref is None:
+            lines.append(f"- {r['configuration']}: no finished DAgger configuration to compare.")
+            continue
+        ok, bar = _reaches(r, ref)
+        verdicts.setdefault(r["_dagger_key"], []).append(ok)
+        rule = f"{_f(r['final_return_mean'], 0)} {'≥' if ok else '<'} {_f(bar, 0)}"
+        lines.append(f"- **{r['configuration']}**: {_versus_dagger(r, ref)}. The claim "
+                     f"**{'holds' if ok else 'does not hold'}** ({rule}).")
+    for key, oks in verdicts.items():
+        rnd = randoms.get(key)
+        if rnd is None:
+            lines.append(f"- Random querying at {a} did not finish: whether disagreement "
+                         "matters cannot be told from this sweep.")
+            continue
+        ok, bar = _reaches(rnd, daggers[key])
+        then = ("so these runs do not show that choosing by disagreement matters" if ok and
+                any(oks) else "so choosing by disagreement is what reaches DAgger here" if
+                any(oks) else "where DADAgger does not" if ok else
+                "and neither reaches DAgger's return")
+        lines.append(f"- Random querying at {a} (**{rnd['configuration']}**): "
+                     f"{_versus_dagger(rnd, daggers[key])}: it "
+                     f"**{'does' if ok else 'does not'}** reach DAgger's return by the same "
+                     f"rule, {then}.")
+    best = max(rows, key=lambda r: r["final_return_mean"], default=None)
+    if best is not None and expert_return is not None:
+        reached = best["final_return_mean"] >= expert_return
+        lines.append(f"- Paper: no variant reaches the expert. Here the best, "
+                     f"{best['configuration']}, has {_f(best['pct_of_expert_return'])}% of the "
+                     f"expert's return {expert_return:,.0f}: {'it reaches' if reached else 'none reaches'} it.")
+    return lines + [""]
+
+
+def _lap(cell: dict | None) -> str:
+    if cell is None or cell["ours"] is None:
+        return "not run" if not cell or not cell["seeds"] else "n/a"
+    return f"{cell['ours']:.0f} ± {cell['ours_std']:.0f} (n={cell['seeds']})"
+
+
+def _than(x: float | None, y: float | None) -> str | None:
+    return None if x is None or y is None else "above" if x > y else "below" if x < y else "equal to"
+
+
+def car_racing_claim(table: dict | None) -> list[str]:
+    """One bullet per alpha: DADAgger M=10 / M=25 lap success against random's, ours and the
+    paper's (Table 1), and whether the ordering agrees."""
+    if table is None:
+        return ["- The sweep varies keys other than the query rule, M and alpha: no comparison.",
+                ""]
+    rows = {r["label"]: r["cells"] for r in table["rows"]}
+    lines = ["Lap success % of seeds (± binomial std over seeds); the paper's Table 1 beside "
+             f"ours (each ± {PAPER_TABLE1_STD}: one seed of five is 20 points).", ""]
+    for alpha in table["alphas"]:
+        rnd = rows.get("Random", {}).get(alpha)
+        ms = [k for k in rows if k.startswith("M=")]
+        ours = ", ".join(f"{m} {_lap(rows[m].get(alpha))}" for m in ms)
+        paper = ", ".join(f"{m} {_f(rows[m].get(alpha, {}).get('paper'), 0) or '–'}"
+                          for m in [*ms, "Random"])
+        line = f"- α={alpha:g}: ours {ours}, random {_lap(rnd)}; paper {paper}."
+        if rnd is None or rnd["ours"] is None:
+            lines.append(line + " Random querying at this α did not finish: no comparison.")
+            continue
+        parts = []
+        for m in ms:
+            cell = rows[m].get(alpha) or {}
+            mine = _than(cell.get("ours"), rnd["ours"])
+            if mine is None:
+                parts.append(f"{m} not run")
+                continue
+            theirs = _than(cell.get("paper"), rnd["paper"])
+            agree = "" if theirs is None else \
+                f" (paper: {theirs}; {'agrees' if theirs == mine else 'differs'})"
+            parts.append(f"{m} is {mine} random{agree}")
+        lines.append(line + " Ours: " + "; ".join(parts) + ".")
+    return lines + [""]
+
+
+def empty_start_claim(summary: list[dict]) -> list[str]:
+    """The dataset-construction claim: from an empty start, a small dataset on which a fresh
+    policy, trained once, completes the lap."""
+    lines = []
+    for r in summary:
+        if r["initial_episodes"] != 0:
+            continue
+        head = (f"- Empty start (**{r['configuration']}**): paper: the final dataset had "
+                f"{PAPER_ONESHOT_SIZE} samples (the initial set of the other experiments: "
+                f"{PAPER_INITIAL_SIZE:,}) and a fresh policy trained once on it completes the lap.")
+        if not r["oneshot_seeds"]:
+            lines.append(head + " Ours: no oneshot.json yet (the run config needs `oneshot: "
+                         "true`).")
+        elif r["oneshot_success_pct"] is None:
+            lines.append(head + " Ours: the environment defines no success.")
+        else:
+            k = round(r["oneshot_success_pct"] * r["oneshot_seeds"] / 100)
+            lines.append(head + f" Ours: {_f(r['oneshot_dataset_size'], 0)} samples on average;"
+                         f" the fresh policy completed all its evaluation laps in {k} of "
+                         f"{r['oneshot_seeds']} seeds ({_pm(r['oneshot_success_pct'], r['oneshot_success_std_pct'], 0)}%).")
+    return lines + [""] * bool(lines)
+
+
+def oneshot_markdown(summary: list[dict], runs: list[dict]) -> list[str]:
+    rows = [r for r in summary if r["oneshot_seeds"]]
+    waiting = [r["name"] for r in runs if r["status"] == "finished"
+               and r["config"].get("oneshot") and not r.get("oneshot")]
+    if not rows and not waiting:
+        return []
+    lines = ["## One-shot: a fresh policy trained once on the final dataset", "",
+             f"Paper (empty start): final dataset {PAPER_ONESHOT_SIZE} samples (the authors' "
+             f"initial set: {PAPER_INITIAL_SIZE:,}); the fresh policy completes the lap. "
+             "*success %*: share of seeds whose fresh policy succeeded on ALL its evaluation "
+             "episodes, ± sqrt(p(1-p)/seeds)·100; return: mean ± std over seeds.", ""]
+    lines += _md_table(["configuration", "seeds", "final dataset size", "one-shot success %",
+                        "one-shot return"],
+                       [[r["configuration"], str(r["oneshot_seeds"]),
+                         _f(r["oneshot_dataset_size"], 0),
+                         _pm(r["oneshot_success_pct"], r["oneshot_success_std_pct"], 0),
+                         _pm(r["oneshot_return_mean"], r["oneshot_return_std"], 1)]
+                        for r in rows])
+    if waiting:
+        lines += ["", "Finished but without oneshot.json yet: " + ", ".join(waiting) + "."]
+    return lines + [""]
+
+
+def _dur(seconds: float) -> str:
+    return f"{seconds:.1f} s" if seconds < 120 else f"{seconds / 60:.1f} min" \
+        if seconds < 7200 else f"{seconds / 3600:.2f} h"
+
+
+def timing_markdown(times: dict) -> list[str]:
+    oneshot = any(r["oneshot"] for r in times["rows"])
+    phases = [*PHASE_NAMES, *["oneshot"] * oneshot]
+    lines = ["## Phase timings", "",
+             "Mean wall time per run of each phase of the loop, summed over its iterations "
+             "(`*_seconds` in metrics.csv" + ("; one-shot: the refit and its evaluation" *
+                                              oneshot) + "), over finished runs; start-up and "
+             "checkpoint writing are not timed.", ""]
+    lines += _md_table(["configuration", "runs", *phases, "total"],
+                       [[r["configuration"], str(r["runs"]),
+                         *[_dur(r[p]) for p in [*phases, "total"]]] for r in times["rows"]])
+    return lines + ["", f"Total compute of the sweep: {times['sweep_hours']:.3g} h (the sum of "
+                    f"these phases over all {times['runs_counted']} runs with metrics, "
+                    "unfinished included).", ""]
+
+
 def render_markdown(meta: dict, runs: list[dict], summary: list[dict], sweep_dir: Path,
-                    expert_return: float | None, plots: list[str]) -> str:
+                    expert_return: float | None, plots: list[str],
+                    histograms: list[str] = ()) -> str:
+    """report.md; ``histograms`` is the label-histogram section (figures.write_histograms)."""
     command = meta.get("command", "")
     source = command.removeprefix("dadagger sweep ").split(" --out")[0] or "<preset-or-file>"
     finished = [r for r in runs if r["status"] == "finished"]
@@ -383,8 +561,9 @@ def render_markdown(meta: dict, runs: list[dict], summary: list[dict], sweep_dir
         lines.append("")
     lines += ["## Definitions", "", DEFINITIONS]
     envs = {r["config"]["env"] for r in finished}
-    table = table1(summary) if envs == {CAR_RACING} else None
-    if envs == {CAR_RACING} and not table:
+    started = [r for r in summary if r["initial_episodes"] > 0]  # Table 1 had an initial set
+    table = table1(started) if envs == {CAR_RACING} and started else None
+    if envs == {CAR_RACING} and started and not table:
         lines += ["(The paper's Table 1 is left out: the sweep varies keys other than the query "
                   "rule, M and alpha; see the summary.)", ""]
     if table:
@@ -398,11 +577,26 @@ def render_markdown(meta: dict, runs: list[dict], summary: list[dict], sweep_dir
     lines.append("")
     for name in plots:
         lines += [f"![{name}]({name})", ""]
+    lines += claim_markdown(summary, envs, table, expert_return)
+    lines += oneshot_markdown(summary, runs) + list(histograms)
+    if finished:
+        lines += timing_markdown(phase_times(runs))
     return "\n".join(lines)
 
 
+def claim_markdown(summary: list[dict], envs: set[str], table: dict | None,
+                   expert_return: float | None) -> list[str]:
+    body = half_cheetah_claim(summary, expert_return) if HALF_CHEETAH in envs else []
+    if CAR_RACING in envs and any(r["initial_episodes"] > 0 for r in summary):
+        body += car_racing_claim(table)
+    if CAR_RACING in envs:
+        body += empty_start_claim(summary)
+    return ["## Does the paper's claim hold?", "", *body] if body else []
+
+
 def write_report(sweep_dir: str | Path, *, expert_return: float | None = None) -> list[Path]:
-    """Write report.md, summary.csv, return.png (and success.png where success is defined)."""
+    """Write report.md, summary.csv, return.png (and success.png where success is defined, and
+    label_histograms.png where the action is 1-D steering)."""
     root = Path(sweep_dir)
     meta, runs = read_sweep_dir(root)
     if expert_return is None:
@@ -417,6 +611,9 @@ def write_report(sweep_dir: str | Path, *, expert_return: float | None = None) -
         for metric in metrics:
             plot_curves(curve_list, root / f"{metric}.png", metric, expert_return)
             plots.append(f"{metric}.png")
-    markdown = render_markdown(meta, runs, summary, root, expert_return, plots)
+    histograms = write_histograms(runs, root / "label_histograms.png")
+    if any("label_histograms.png" in line for line in histograms):
+        written.append(root / "label_histograms.png")
+    markdown = render_markdown(meta, runs, summary, root, expert_return, plots, histograms)
     (root / "report.md").write_text(markdown)
     return [root / "report.md", *written, *(root / p for p in plots)]

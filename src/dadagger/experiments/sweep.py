@@ -231,6 +231,7 @@ def write_sweep_file(sweep: Sweep, out: Path) -> None:
     for name, cfg in runs.items():
         saved = out / "runs" / name / "config.json"
         prev = old.get(name) or (json.loads(saved.read_text()) if saved.exists() else None)
+        prev = RunConfig.from_dict(prev, str(saved)).to_dict() if prev else None  # new keys: defaults
         diff = sorted(k for k in set(prev or {}) | set(cfg) if prev and prev.get(k) != cfg.get(k))
         if diff == ["iterations"] and cfg["iterations"] > prev["iterations"]:
             continue  # more iterations extend a run without changing its past
