@@ -80,9 +80,9 @@ def test_dropout_is_on_while_training_and_scoring(tmp_path, monkeypatch):
 
     real_scores = Learner.scores
 
-    def spying_scores(self, obs, chunk=1024):
+    def spying_scores(self, obs):
         seen.clear()
-        out = real_scores(self, obs, chunk)
+        out = real_scores(self, obs)
         phases.setdefault("score", []).extend(seen)
         return out
 

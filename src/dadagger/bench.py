@@ -17,7 +17,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from dadagger.policies import Policy, cnn, mlp
+from dadagger.policies import Policy, mlp
 
 
 def naive_samples(net: Policy, obs: torch.Tensor, samples: int) -> torch.Tensor:
@@ -36,22 +36,38 @@ def _best_of(fn: Callable[[], object], repeats: int) -> float:
     return min(times)
 
 
+def _learner(obs_space: gym.spaces.Box, action_space: gym.spaces.Box, **cfg):
+    from dadagger.config import RunConfig
+    from dadagger.learner import Learner
+
+    return Learner(RunConfig(members=25, **cfg), obs_space, action_space)
+
+
 @torch.inference_mode()
 def scoring(repeats: int) -> dict[str, float]:
-    frames = torch.randint(0, 256, (1000, 96, 96, 3), dtype=torch.uint8)
-    net = cnn(obs_shape=(96, 96, 3), out_dim=20, hidden=[64], dropout=0.5)
-    single = _best_of(lambda: net.eval()(frames), repeats)
-    ours = _best_of(lambda: net.train().sample(frames, 25), repeats)
-    naive = _best_of(lambda: naive_samples(net, frames, 25), max(1, repeats // 2))
-    states = torch.randn(1000, 17)
-    cheetah = mlp(obs_dim=17, out_dim=6, hidden=[256, 128], dropout=0.1)
-    mlp_ours = _best_of(lambda: cheetah.train().sample(states, 25), repeats * 5)
-    mlp_naive = _best_of(lambda: naive_samples(cheetah, states, 25), repeats * 5)
+    """The library's scoring (Learner.scores) against one plain pass and the paper's M passes."""
+    steer = gym.spaces.Box(-1, 1, (1,), np.float32)
+    car = _learner(gym.spaces.Box(0, 255, (96, 96, 3), np.uint8), steer, head="classification",
+                   bins=20, hidden=[64], dropout=0.5)
+    frames = np.random.default_rng(0).integers(0, 256, (1000, 96, 96, 3), dtype=np.uint8)
+    x = torch.as_tensor(frames)
+    single = _best_of(lambda: car.net.eval()(x), repeats)
+    ours = _best_of(lambda: car.scores(frames), repeats)
+    naive = _best_of(lambda: car.coding.disagreement(naive_samples(car.net, x, 25), "entropy"),
+                     max(1, repeats // 2))
+    cheetah = _learner(gym.spaces.Box(-np.inf, np.inf, (17,), np.float64), gym.spaces.Box(-1, 1, (6,), np.float32),
+                       hidden=[256, 128], dropout=0.1)
+    states = np.random.default_rng(0).normal(size=(1000, 17))
+    s = torch.as_tensor(states)
+    mlp_ours = _best_of(lambda: cheetah.scores(states), repeats * 5)
+    mlp_naive = _best_of(lambda: cheetah.coding.disagreement(naive_samples(cheetah.net, s, 25), "variance"),
+                         repeats * 5)
     members = [mlp(obs_dim=17, out_dim=6, hidden=[256, 128]).eval() for _ in range(10)]
     ensemble = mlp(obs_dim=17, out_dim=6, hidden=[256, 128], members=10).eval()
-    loop = _best_of(lambda: [m(states) for m in members], repeats * 5)
-    vectorised = _best_of(lambda: ensemble(states), repeats * 5)
-    step = states[:4]  # a roll-out step over 4 environments: overhead-bound, not compute-bound
+    s32 = s.float()
+    loop = _best_of(lambda: [m(s32) for m in members], repeats * 5)
+    vectorised = _best_of(lambda: ensemble(s32), repeats * 5)
+    step = s32[:4]  # a roll-out step over 4 environments: overhead-bound, not compute-bound
     loop_small = _best_of(lambda: [m(step) for m in members], repeats * 50)
     vectorised_small = _best_of(lambda: ensemble(step), repeats * 50)
     return {
