@@ -73,10 +73,10 @@ def _write_atomic(path: Path, columns: dict[str, np.ndarray]) -> None:
         f.attrs["rows"] = len(columns["obs"])
         f.attrs["sha256"] = content_sha256(columns)
         f.attrs["sources"] = "initial=0,queried=1"
-    fsync_file(tmp)
+    fsync(tmp)
     crash_point("write")
     os.replace(tmp, path)
-    fsync_dir(path.parent)
+    fsync(path.parent)
 
 
 def _read(path: Path) -> dict[str, np.ndarray]:
@@ -91,15 +91,8 @@ def _read(path: Path) -> dict[str, np.ndarray]:
     return columns
 
 
-def fsync_file(path: Path) -> None:
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def fsync_dir(path: Path) -> None:
+def fsync(path: Path) -> None:
+    """Flush a file's (or a directory's entries') bytes to the disk."""
     fd = os.open(path, os.O_RDONLY)
     try:
         os.fsync(fd)

@@ -18,7 +18,7 @@ from typing import Any
 
 import torch
 
-from dadagger.data import fsync_dir, fsync_file
+from dadagger.data import fsync
 from dadagger.errors import UserError
 
 METRIC_COLUMNS = [
@@ -32,9 +32,9 @@ METRIC_COLUMNS = [
 def atomic_write_bytes(path: Path, data: bytes) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_bytes(data)
-    fsync_file(tmp)
+    fsync(tmp)
     os.replace(tmp, path)
-    fsync_dir(path.parent)
+    fsync(path.parent)
 
 
 def atomic_write_json(path: Path, obj: Any) -> None:
