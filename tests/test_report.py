@@ -16,16 +16,13 @@ from dadagger.cli import app
 from dadagger.config import RunConfig
 from dadagger.data import DatasetStore
 from dadagger.experiments.figures import histogram_panels, histogram_runs, read_labels
+from dadagger.experiments.paper import PAPER_TABLE1, car_racing_claim, half_cheetah_claim, table1
 from dadagger.experiments.report import (
-    PAPER_TABLE1,
-    car_racing_claim,
     curves,
-    half_cheetah_claim,
     parse_metrics,
     phase_times,
     read_sweep_dir,
     summarise,
-    table1,
     write_report,
 )
 from dadagger.experiments.sweep import load_sweep, parse_sweep, run_sweep
@@ -112,13 +109,15 @@ def test_car_racing_report_has_table1_and_lists_what_is_missing(tmp_path):
     md = (tmp_path / "report.md").read_text()
     assert "the paper's Table 1" in md and "100 ± 0 (n=1); paper 100 ± 20; 99 queries" in md
     assert "- dagger-s0: partial (1 of 2 iterations)" in md
+    claim = md.split("## Does the paper's claim hold?")[1]
+    assert "- α=0.4: ours M=10 100 ± 0 (n=1), M=25 not run, random not run" in claim
     assert "then `dadagger report" in md
 
 
 def test_report_of_a_small_sweep_matches_its_metrics(tmp_path):
     smoke = load_sweep("smoke")
     grid = [{"method": ["dadagger"], "members": [5], "alpha": [0.5]}, {"method": ["dagger"]}]
-    sweep = parse_sweep({"base": smoke.base, "grid": grid,
+    sweep = parse_sweep({"base": {**smoke.base, "oneshot": True}, "grid": grid,
                          "seeds": [0, 1, 2], "report": {"expert_return": -1.0}}, source="mini.yaml")
     outcome = run_sweep(sweep, tmp_path, workers=2, progress=False, log=lambda _: None)
     assert len(outcome.finished) == 6
@@ -144,7 +143,16 @@ def test_report_of_a_small_sweep_matches_its_metrics(tmp_path):
         100 * mean(ours, "cumulative_queries") / mean(daggers, "cumulative_queries"), rel=1e-5)
     assert float(row["pct_of_expert_return"]) == pytest.approx(
         -100 * mean(ours, "eval_return_mean"), rel=1e-5)
+    shots = [json.loads((tmp_path / "runs" / n / "oneshot.json").read_text()) for n in finals]
+    assert float(row["oneshot_dataset_size"]) == pytest.approx(mean(shots[:3], "dataset_size"))
+    assert float(row["oneshot_return_mean"]) == pytest.approx(mean(shots[:3], "eval_return_mean"),
+                                                              rel=1e-5)
+    seconds = sum(sum(r[k] for r in parse_metrics((tmp_path / "runs" / n / "metrics.csv")
+                                                  .read_text()) for k in r if k.endswith("_seconds"))
+                  for n in finals) + sum(s["seconds"] for s in shots)
     md = (tmp_path / "report.md").read_text()
+    assert f"Total compute of the sweep: {seconds / 3600:.3g} h" in md and "over all 5 runs" in md
+    assert "## One-shot" in md and "Steering labels" not in md  # PointMass actions are 2-D
     assert "dadagger sweep mini.yaml --out" in md and "- dagger-s2: not started" in md
     assert "Runs: 5 of 6 finished" in md and "| dadagger | 3 |" in md
     meta, runs = read_sweep_dir(tmp_path)
@@ -181,10 +189,11 @@ def test_label_histograms_pool_seeds_and_skip_missing_datasets(tmp_path):
     assert missing == ["dadagger-M10-a0.1-s0: no dataset.h5"]
     initial, dagger, ours = histogram_panels(runs, labels)
     assert initial["title"] == "initial set (dagger-s0)" and sum(initial["counts"]) == 4
-    assert initial["near_straight"] == 0.5 and initial["counts"][0] == 1  # -1.0: first bin
+    assert initial["near_straight"] == 0.5 and initial["counts"][5] == 1  # -0.5: [-0.5, -0.4)
     assert initial["counts"][19] == 1 and initial["counts"][10] == 2  # 0.95; 0.0 and 0.05
     assert dagger["title"] == "DAgger" and dagger["seeds"] == 2 and dagger["size_per_seed"] == 5
     assert dagger["near_straight"] == pytest.approx(4 / 10) and sum(dagger["counts"]) == 10
+    assert dagger["counts"][0] == 1 and dagger["counts"][19] == 1  # -1.0 and 0.95: the end bins
     assert ours["title"] == "DADAgger M=10 α=0.4" and ours["near_straight"] == 0.0
     assert ours["counts"][12] == 5  # 0.2 falls in [0.2, 0.3)
     written = write_report(tmp_path)
@@ -195,8 +204,9 @@ def test_label_histograms_pool_seeds_and_skip_missing_datasets(tmp_path):
 
 
 def test_empty_start_panel_and_no_histogram_for_wider_actions(tmp_path):
-    run = _with_dataset(tmp_path, _run("dadagger-s0", "dadagger", 0.1, 10, [(0, 0.0, 0), (1, 0.0, 3)],
-                                       env=CAR, initial_episodes=0), [0.5, -0.5, 0.0], n_initial=0)
+    empty = _run("dadagger-s0", "dadagger", 0.1, 10, [(0, 0.0, 0), (1, 0.0, 3)], env=CAR,
+                 initial_episodes=0)
+    run = _with_dataset(tmp_path, empty, [0.5, -0.5, 0.0], n_initial=0)
     (panel,) = histogram_panels([run], read_labels([run], histogram_runs([run]))[0])
     assert panel["title"] == "empty start: DADAgger M=10 α=0.1" and panel["size_per_seed"] == 3
     wide = {**_run("dagger-s0", "dagger", 1.0, 1, [(0, 0.0, 2)]),
@@ -230,8 +240,19 @@ def test_oneshot_numbers_and_the_empty_start_claim(tmp_path):
     assert "| dadagger | 2 | 750 | 50 ± 35 | 700.0 ± 200.0 |" in md
     assert "Finished but without oneshot.json yet: dadagger-s2." in md
     assert "746 samples" in md and "completed all its evaluation laps in 1 of 2 seeds" in md
-    assert "the paper's Table 1" not in md  # an empty start is not Table 1's experiment
-    assert "one-shot" in md.split("## Phase timings")[1]  # the refit's time is counted
+    assert "## Car Racing: lap success" not in md  # an empty start is not Table 1's experiment
+    assert "| fit | eval | oneshot | total |" in md  # the refit's time is counted
+
+
+def test_configs_saved_before_a_key_existed_group_with_new_ones(tmp_path):
+    for seed in (0, 1):
+        run = _run(f"dagger-s{seed}", "dagger", 1.0, 1, [(0, None, 1), (1.0, None, 2)])
+        if seed == 0:
+            del run["config"]["oneshot"]  # written by an older version
+        _write_run(tmp_path, run)
+    _, runs = read_sweep_dir(tmp_path)
+    (row,) = summarise(runs)
+    assert row["seeds"] == 2
 
 
 def test_phase_times_sum_iterations_and_the_sweep(tmp_path):
@@ -246,25 +267,32 @@ def test_phase_times_sum_iterations_and_the_sweep(tmp_path):
     assert phase_times(runs)["sweep_hours"] == pytest.approx((220 + 440 + 330) / 3600)
 
 
-def test_half_cheetah_claim_is_computed_from_the_summary():
+def test_half_cheetah_claim_is_computed_from_the_summary(tmp_path):
     cheetah = "HalfCheetah-v5"
-    runs = [_run(f"dagger-s{s}", "dagger", 1.0, 1, [(r, None, 20000)], env=cheetah)
+
+    def final(name: str, method: str, alpha: float, members: int, ret: float, queries: int):
+        return _run(name, method, alpha, members, [(0, None, 1000), (ret, None, queries)],
+                    env=cheetah)
+
+    runs = [final(f"dagger-s{s}", "dagger", 1.0, 1, r, 20000)
             for s, r in enumerate([4000.0, 5000.0])]  # mean 4500, std 500: the bar is 4000
-    runs += [_run("dadagger-M10-a0.1-s0", "dadagger", 0.1, 10, [(4100.0, None, 2000)],
-                  env=cheetah),
-             _run("dadagger-M25-a0.1-s0", "dadagger", 0.1, 25, [(3000.0, None, 2000)],
-                  env=cheetah),
-             _run("random-a0.1-s0", "random", 0.1, 1, [(4200.0, None, 2000)], env=cheetah),
-                  iterations=0)]
+    runs += [final("dadagger-M10-a0.1-s0", "dadagger", 0.1, 10, 4100.0, 2000),
+             final("dadagger-M25-a0.1-s0", "dadagger", 0.1, 25, 3000.0, 2000),
+             final("random-a0.1-s0", "random", 0.1, 1, 4200.0, 2000)]
     lines = "\n".join(half_cheetah_claim(summarise(runs), expert_return=9000.0))
     assert "**dadagger-M10-a0.1**: final return 4,100 ± 0 (n=1) = 91.1% of DAgger's" in lines
-    assert "with 10.0% of its queries" in lines and "claim **holds** (4,100 ≥ 4,000)" in lines
-    assert "claim **does not hold** (3,000 < 4,000)" in lines
+    assert "with 10.0% of its queries" in lines and "4,100 ≥ 4,000: the claim **holds**" in lines
+    assert "3,000 < 4,000: the claim **does not hold**" in lines
     assert "(**random-a0.1**)" in lines and "it **does** reach DAgger's return" in lines
     assert "do not show that choosing by disagreement matters" in lines
     assert "none reaches it" in lines
     alone = "\n".join(half_cheetah_claim(summarise(runs[:2])))
     assert "No finished DADAgger configuration at α=0.1" in alone
+    for run in runs[:3]:
+        _write_run(tmp_path, run)
+    write_report(tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    assert "Random querying at α=0.1 did not finish: whether disagreement matters" in md
 
 
 def test_car_racing_claim_compares_with_random_beside_the_paper():
@@ -272,7 +300,8 @@ def test_car_racing_claim_compares_with_random_beside_the_paper():
             for s, ok in enumerate([1.0, 0.0])]
     runs += [_run("random-a0.1-s0", "random", 0.1, 1, [(1.0, 0.0, 10)], env=CAR)]
     bullets = {line[:8]: line for line in car_racing_claim(table1(summarise(runs)))}
-    assert bullets["- α=0.1:"].startswith("- α=0.1: ours M=10 50 ± 35 (n=2), M=25 not run, random "
-                                          "0 ± 0 (n=1); paper M=10 0, M=25 60, Random 40.")
+    assert bullets["- α=0.1:"].startswith(
+        "- α=0.1: ours M=10 50 ± 35 (n=2), M=25 not run, random 0 ± 0 (n=1); "
+        "paper M=10 0, M=25 60, Random 40.")
     assert "M=10 is above random (paper: below; differs); M=25 not run." in bullets["- α=0.1:"]
     assert "Random querying at this α did not finish" in bullets["- α=0.2:"]

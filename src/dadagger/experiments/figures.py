@@ -13,6 +13,7 @@ import numpy as np
 
 from dadagger.data import SOURCES, DatasetStore
 from dadagger.errors import UserError
+from dadagger.experiments.paper import CAR_RACING
 
 HIST_BINS = 20  # the paper's 20 steering classes
 NEAR_STRAIGHT = 0.1  # |steering| below this counts as driving straight
@@ -167,7 +168,7 @@ def plot_histograms(panels: list[dict], path: Path) -> None:
     """One count histogram per panel, each with its own y scale; the near-straight band shaded."""
     ncols = min(len(panels), 3)
     nrows = -(-len(panels) // ncols)
-    fig = _new_figure((4.4 * ncols, 3.4 * nrows))
+    fig = _new_figure((max(4.4 * ncols, 6.0), 3.4 * nrows))  # room for the title of one panel
     axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel()
     for ax, p in zip(axes, panels):
         edges = np.array(p["edges"])
@@ -177,15 +178,16 @@ def plot_histograms(panels: list[dict], path: Path) -> None:
         size = "" if p["size_per_seed"] is None else f"{p['size_per_seed']:,.0f}"
         per = " samples" if p["configuration"] == "initial set" else \
             f" samples/seed (n={p['seeds']})"
-        near = "" if p["near_straight"] is None else f"; near-straight {100 * p['near_straight']:.0f}%"
+        near = "" if p["near_straight"] is None else \
+            f"; near-straight {100 * p['near_straight']:.0f}%"
         ax.set_title(f"{p['title']}\n{size}{per}{near}", fontsize=9)
         ax.set(xlim=(-1, 1), xticks=np.linspace(-1, 1, 5), xlabel="expert steering label",
                ylabel="count")
         ax.grid(alpha=0.3, axis="y")
     for ax in axes[len(panels):]:
         ax.set_visible(False)
-    fig.suptitle(f"Steering labels in the final datasets ({HIST_BINS} bins; shaded: "
-                 f"|steering| < {NEAR_STRAIGHT:g})", fontsize=10)
+    fig.suptitle(f"Expert steering labels ({HIST_BINS} bins; shaded: |steering| < "
+                 f"{NEAR_STRAIGHT:g})", fontsize=10)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -195,8 +197,9 @@ def histogram_markdown(panels: list[dict], missing: list[str], figure: str) -> l
              f"Expert steering labels, {HIST_BINS} equal bins over [-1, 1] (the number of steering "
              "classes); each configuration pools the final `dataset.h5` of its finished seeds, "
              "each panel has its own y scale. *near-straight*: share of labels with "
-             f"|steering| < {NEAR_STRAIGHT:g}. The initial set is the iteration-0 expert data "
-             "of one run.", "", f"![{figure}]({figure})", "",
+             f"|steering| < {NEAR_STRAIGHT:g}." + (" The initial set is the iteration-0 expert "
+             "data of one run." if panels[0]["configuration"] == "initial set" else ""), "",
+             f"![{figure}]({figure})", "",
              "| configuration | seeds | mean dataset size | near-straight % |", "|---|---|---|---|"]
     for p in panels:
         size = "" if p["size_per_seed"] is None else f"{p['size_per_seed']:,.0f}"
@@ -214,8 +217,6 @@ def write_histograms(runs: list[dict], path: Path) -> list[str]:
     loaded = read_labels(runs, histogram_runs(runs))
     if loaded is None:
         return []
-    from dadagger.experiments.report import CAR_RACING
-
     labels, missing = loaded
     panels = histogram_panels(runs, labels)
     if not panels:  # nothing read: the action's size is unknown, so only where it is steering

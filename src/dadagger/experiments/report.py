@@ -1,8 +1,9 @@
-"""The report of a sweep directory: summary.csv, report.md and plots of return and success
-against iterations and against cumulative expert queries.
+"""The report of a sweep directory: summary.csv, report.md with the paper's claims checked, and
+plots of return and success against iterations and against cumulative expert queries.
 
-Reading files is separate from the numbers: ``summarise``, ``table1`` and ``curves`` are pure
-functions of a list of run records (plain dicts), so they are tested without a sweep.
+Reading files is separate from the numbers: ``summarise``, ``curves`` and ``phase_times`` are
+pure functions of run records (plain dicts), so they are tested without a sweep. The figures
+are in ``figures``; the paper's Table 1 and the ``*_claim`` checks are in ``paper``.
 """
 
 from __future__ import annotations
@@ -17,25 +18,27 @@ from pathlib import Path
 import numpy as np
 import yaml
 
+from dadagger.config import RunConfig
 from dadagger.errors import UserError
 from dadagger.experiments.figures import plot_curves, write_histograms
+from dadagger.experiments.paper import (
+    CAR_RACING,
+    PAPER_INITIAL_SIZE,
+    PAPER_ONESHOT_SIZE,
+    _f,
+    _md_table,
+    _pm,
+    claim_markdown,
+    table1,
+    table1_markdown,
+)
 
-CAR_RACING = "dadagger/CarRacing-v0"
-# The paper's Table 1 (Car Racing): % of 5 seeds whose final policy completes a lap, each +-20.
-PAPER_TABLE1 = {"M=10": {0.1: 0, 0.2: 100, 0.4: 100}, "M=25": {0.1: 60, 0.2: 100, 0.4: 100},
-                "Random": {0.1: 40, 0.2: 40, 0.4: 100}}
-PAPER_TABLE1_STD = 20
 SUMMARY_COLUMNS = [
     "configuration", "method", "members", "alpha", "seeds", "final_return_mean", "final_return_std",
     "success_pct", "success_std_pct", "lap_success_pct", "lap_success_std_pct", "queries_mean",
     "pct_of_dagger_return", "pct_of_dagger_queries", "pct_of_expert_return",
     "oneshot_dataset_size", "oneshot_success_pct", "oneshot_return_mean",
 ]
-HALF_CHEETAH = "HalfCheetah-v5"
-CLAIM_ALPHA = 0.1  # the paper claims parity with DAgger at alpha = 0.1
-# The paper's dataset construction: final dataset size from an empty start; the initial expert
-# set of its other experiments
-PAPER_ONESHOT_SIZE, PAPER_INITIAL_SIZE = 746, 1139
 PHASE_NAMES = ("rollout", "score", "query", "fit", "eval")
 _INT_METRICS = {"iteration", "visited_states", "queries", "cumulative_queries", "dataset_size"}
 
@@ -74,6 +77,10 @@ def _read_run(path: Path, name: str, config: dict | None) -> dict:
         return {**record, "status": "unreadable", "detail": str(exc)}
     if record["config"] is None:
         return {**record, "status": "unreadable", "detail": "no config.json"}
+    try:  # keys added to RunConfig since the run started take their defaults, as on resume
+        record["config"] = RunConfig.from_dict(record["config"]).to_dict()
+    except (UserError, TypeError):
+        pass  # from a newer version: group it as it is
     return {**record, **run_status(record["config"], record["metrics"])}
 
 
@@ -188,35 +195,6 @@ def _order(row: dict) -> tuple:
     return rank, row["members"], row["alpha"], row["configuration"]
 
 
-def table1(summary: list[dict]) -> dict | None:
-    """The paper's Table 1 beside ours: ``{"alphas": [...], "rows": [{label, cells: {alpha:
-    {ours, ours_std, seeds, queries, paper}}}]}``; rows M=<members> for DADAgger, Random, and a
-    DAgger row (alpha 1). None when a cell would hold two configurations."""
-    alphas = sorted(({r["alpha"] for r in summary if r["method"] in ("dadagger", "random")}
-                     | {a for cells in PAPER_TABLE1.values() for a in cells}) - {1.0})
-    rows: dict[str, dict] = {}
-    for r in summary:
-        if r["method"] not in ("dadagger", "random", "dagger"):
-            continue
-        label = {"dadagger": f"M={r['members']}", "random": "Random",
-                 "dagger": "DAgger"}[r["method"]]
-        cells = rows.setdefault(label, {"label": label, "cells": {}})["cells"]
-        alpha = 1.0 if r["method"] == "dagger" else r["alpha"]
-        if alpha in cells:
-            return None
-        cells[alpha] = {"ours": r["lap_success_pct"], "ours_std": r["lap_success_std_pct"],
-                        "seeds": r["seeds"], "queries": r["queries_mean"],
-                        "paper": PAPER_TABLE1.get(label, {}).get(alpha)}
-    members = sorted({int(k[2:]) for k in [*rows, *PAPER_TABLE1] if k.startswith("M=")})
-    order = [f"M={m}" for m in members] + ["Random"] + ["DAgger"] * ("DAgger" in rows)
-    for label in order:  # the paper's rows and cells stay, even where we ran nothing
-        cells = rows.setdefault(label, {"label": label, "cells": {}})["cells"]
-        for alpha, paper in PAPER_TABLE1.get(label, {}).items():
-            cells.setdefault(alpha, {"ours": None, "ours_std": None, "seeds": 0, "queries": None,
-                                     "paper": paper})
-    return {"alphas": alphas, "rows": [rows[k] for k in order]}
-
-
 def curves(runs: list[dict]) -> list[dict]:
     """Per configuration, per iteration reached by all its finished seeds: mean and std over
     seeds of the eval return and success rate (%), and the mean cumulative expert queries."""
@@ -282,10 +260,6 @@ def _pct(x: float | None, ref: float | None) -> float | None:
 
 # --- rendering --------------------------------------------------------------------------
 
-def _f(x: float | None, digits: int = 1) -> str:
-    return "" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:,.{digits}f}"
-
-
 def summary_csv(summary: list[dict]) -> str:
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=SUMMARY_COLUMNS, lineterminator="\n")
@@ -297,35 +271,6 @@ def summary_csv(summary: list[dict]) -> str:
 
 def _csv_value(x) -> str:
     return "" if x is None else f"{x:.6g}" if isinstance(x, float) else str(x)
-
-
-def _md_table(header: list[str], rows: list[list[str]]) -> list[str]:
-    return ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)] + \
-        ["| " + " | ".join(r) + " |" for r in rows]
-
-
-def table1_markdown(table: dict) -> list[str]:
-    alphas = table["alphas"] + [1.0] * any(1.0 in row["cells"] for row in table["rows"])
-    header = ["", *[f"α={a:g}" for a in alphas]]
-    body = []
-    for row in table["rows"]:
-        cells = []
-        for alpha in alphas:
-            c = row["cells"].get(alpha)
-            if c is None:
-                cells.append("")
-                continue
-            ours = ("n/a" if c["seeds"] else "not run") if c["ours"] is None else \
-                f"{c['ours']:.0f} ± {c['ours_std']:.0f} (n={c['seeds']})"
-            paper = "" if c["paper"] is None else f"; paper {c['paper']} ± {PAPER_TABLE1_STD}"
-            queries = "" if c["queries"] is None else f"; {c['queries']:,.0f} queries"
-            cells.append(ours + paper + queries)
-        body.append([row["label"], *cells])
-    return _md_table(header, body)
-
-
-def _pm(x: float | None, std: float | None, digits: int) -> str:
-    return "" if x is None else f"{_f(x, digits)} ± {_f(std, digits)}"
 
 
 def summary_markdown(summary: list[dict], expert_known: bool) -> list[str]:
@@ -362,138 +307,6 @@ DEFINITIONS = """\
 """
 
 
-CLAIM_RULE = ("A configuration *reaches DAgger's return* when its final return mean is at "
-              "least DAgger's final return mean minus one std of DAgger's over seeds.")
-
-
-def _reaches(row: dict, ref: dict) -> tuple[bool, float]:
-    bar = ref["final_return_mean"] - (ref["final_return_std"] or 0.0)
-    return row["final_return_mean"] >= bar, bar
-
-
-def _versus_dagger(row: dict, ref: dict) -> str:
-    return (f"final return {_pm(row['final_return_mean'], row['final_return_std'], 0)} "
-            f"(n={row['seeds']}) = {_f(row['pct_of_dagger_return'])}% of DAgger's "
-            f"{_pm(ref['final_return_mean'], ref['final_return_std'], 0)} (n={ref['seeds']}), "
-            f"with {_f(row['pct_of_dagger_queries'])}% of its queries "
-            f"({_f(row['queries_mean'], 0)} vs {_f(ref['queries_mean'], 0)})")
-
-
-def half_cheetah_claim(summary: list[dict], expert_return: float | None = None) -> list[str]:
-    """Bullets: does DADAgger at alpha 0.1 reach DAgger's return (``CLAIM_RULE``), and does
-    random querying at the same alpha; computed from ``summarise`` rows."""
-    rows = [r for r in summary if r["env"] == HALF_CHEETAH]
-    daggers = {r["_dagger_key"]: r for r in rows if r["method"] == "dagger"}
-    ours = [r for r in rows if r["method"] == "dadagger" and r["alpha"] == CLAIM_ALPHA]
-    randoms = {r["_dagger_key"]: r for r in rows
-               if r["method"] == "random" and r["alpha"] == CLAIM_ALPHA}
-    a = f"α={CLAIM_ALPHA:g}"
-    lines = [f"Paper: DADAgger at {a} (10% of DAgger's queries) reaches DAgger's return. "
-             + CLAIM_RULE, ""]
-    if not ours:
-        lines.append(f"- No finished DADAgger configuration at {a}: the claim cannot be checked.")
-    verdicts: dict[str, list[bool]] = {}
-    for r in ours:
-        ref = daggers.get(r["_dagger_key"])
-        if ref is None:
-            lines.append(f"- {r['configuration']}: no finished DAgger configuration to compare.")
-            continue
-        ok, bar = _reaches(r, ref)
-        verdicts.setdefault(r["_dagger_key"], []).append(ok)
-        rule = f"{_f(r['final_return_mean'], 0)} {'≥' if ok else '<'} {_f(bar, 0)}"
-        lines.append(f"- **{r['configuration']}**: {_versus_dagger(r, ref)}. The claim "
-                     f"**{'holds' if ok else 'does not hold'}** ({rule}).")
-    for key, oks in verdicts.items():
-        rnd = randoms.get(key)
-        if rnd is None:
-            lines.append(f"- Random querying at {a} did not finish: whether disagreement "
-                         "matters cannot be told from this sweep.")
-            continue
-        ok, bar = _reaches(rnd, daggers[key])
-        then = ("so these runs do not show that choosing by disagreement matters" if ok and
-                any(oks) else "so choosing by disagreement is what reaches DAgger here" if
-                any(oks) else "where DADAgger does not" if ok else
-                "and neither reaches DAgger's return")
-        lines.append(f"- Random querying at {a} (**{rnd['configuration']}**): "
-                     f"{_versus_dagger(rnd, daggers[key])}: it "
-                     f"**{'does' if ok else 'does not'}** reach DAgger's return by the same "
-                     f"rule, {then}.")
-    best = max(rows, key=lambda r: r["final_return_mean"], default=None)
-    if best is not None and expert_return is not None:
-        reached = best["final_return_mean"] >= expert_return
-        lines.append(f"- Paper: no variant reaches the expert. Here the best, "
-                     f"{best['configuration']}, has {_f(best['pct_of_expert_return'])}% of the "
-                     f"expert's return {expert_return:,.0f}: {'it reaches' if reached else 'none reaches'} it.")
-    return lines + [""]
-
-
-def _lap(cell: dict | None) -> str:
-    if cell is None or cell["ours"] is None:
-        return "not run" if not cell or not cell["seeds"] else "n/a"
-    return f"{cell['ours']:.0f} ± {cell['ours_std']:.0f} (n={cell['seeds']})"
-
-
-def _than(x: float | None, y: float | None) -> str | None:
-    return None if x is None or y is None else "above" if x > y else "below" if x < y else "equal to"
-
-
-def car_racing_claim(table: dict | None) -> list[str]:
-    """One bullet per alpha: DADAgger M=10 / M=25 lap success against random's, ours and the
-    paper's (Table 1), and whether the ordering agrees."""
-    if table is None:
-        return ["- The sweep varies keys other than the query rule, M and alpha: no comparison.",
-                ""]
-    rows = {r["label"]: r["cells"] for r in table["rows"]}
-    lines = ["Lap success % of seeds (± binomial std over seeds); the paper's Table 1 beside "
-             f"ours (each ± {PAPER_TABLE1_STD}: one seed of five is 20 points).", ""]
-    for alpha in table["alphas"]:
-        rnd = rows.get("Random", {}).get(alpha)
-        ms = [k for k in rows if k.startswith("M=")]
-        ours = ", ".join(f"{m} {_lap(rows[m].get(alpha))}" for m in ms)
-        paper = ", ".join(f"{m} {_f(rows[m].get(alpha, {}).get('paper'), 0) or '–'}"
-                          for m in [*ms, "Random"])
-        line = f"- α={alpha:g}: ours {ours}, random {_lap(rnd)}; paper {paper}."
-        if rnd is None or rnd["ours"] is None:
-            lines.append(line + " Random querying at this α did not finish: no comparison.")
-            continue
-        parts = []
-        for m in ms:
-            cell = rows[m].get(alpha) or {}
-            mine = _than(cell.get("ours"), rnd["ours"])
-            if mine is None:
-                parts.append(f"{m} not run")
-                continue
-            theirs = _than(cell.get("paper"), rnd["paper"])
-            agree = "" if theirs is None else \
-                f" (paper: {theirs}; {'agrees' if theirs == mine else 'differs'})"
-            parts.append(f"{m} is {mine} random{agree}")
-        lines.append(line + " Ours: " + "; ".join(parts) + ".")
-    return lines + [""]
-
-
-def empty_start_claim(summary: list[dict]) -> list[str]:
-    """The dataset-construction claim: from an empty start, a small dataset on which a fresh
-    policy, trained once, completes the lap."""
-    lines = []
-    for r in summary:
-        if r["initial_episodes"] != 0:
-            continue
-        head = (f"- Empty start (**{r['configuration']}**): paper: the final dataset had "
-                f"{PAPER_ONESHOT_SIZE} samples (the initial set of the other experiments: "
-                f"{PAPER_INITIAL_SIZE:,}) and a fresh policy trained once on it completes the lap.")
-        if not r["oneshot_seeds"]:
-            lines.append(head + " Ours: no oneshot.json yet (the run config needs `oneshot: "
-                         "true`).")
-        elif r["oneshot_success_pct"] is None:
-            lines.append(head + " Ours: the environment defines no success.")
-        else:
-            k = round(r["oneshot_success_pct"] * r["oneshot_seeds"] / 100)
-            lines.append(head + f" Ours: {_f(r['oneshot_dataset_size'], 0)} samples on average;"
-                         f" the fresh policy completed all its evaluation laps in {k} of "
-                         f"{r['oneshot_seeds']} seeds ({_pm(r['oneshot_success_pct'], r['oneshot_success_std_pct'], 0)}%).")
-    return lines + [""] * bool(lines)
-
-
 def oneshot_markdown(summary: list[dict], runs: list[dict]) -> list[str]:
     rows = [r for r in summary if r["oneshot_seeds"]]
     waiting = [r["name"] for r in runs if r["status"] == "finished"
@@ -505,13 +318,11 @@ def oneshot_markdown(summary: list[dict], runs: list[dict]) -> list[str]:
              f"initial set: {PAPER_INITIAL_SIZE:,}); the fresh policy completes the lap. "
              "*success %*: share of seeds whose fresh policy succeeded on ALL its evaluation "
              "episodes, ± sqrt(p(1-p)/seeds)·100; return: mean ± std over seeds.", ""]
-    lines += _md_table(["configuration", "seeds", "final dataset size", "one-shot success %",
-                        "one-shot return"],
-                       [[r["configuration"], str(r["oneshot_seeds"]),
-                         _f(r["oneshot_dataset_size"], 0),
-                         _pm(r["oneshot_success_pct"], r["oneshot_success_std_pct"], 0),
-                         _pm(r["oneshot_return_mean"], r["oneshot_return_std"], 1)]
-                        for r in rows])
+    lines += _md_table(
+        ["configuration", "seeds", "final dataset size", "one-shot success %", "one-shot return"],
+        [[r["configuration"], str(r["oneshot_seeds"]), _f(r["oneshot_dataset_size"], 0),
+          _pm(r["oneshot_success_pct"], r["oneshot_success_std_pct"], 0),
+          _pm(r["oneshot_return_mean"], r["oneshot_return_std"], 1)] for r in rows])
     if waiting:
         lines += ["", "Finished but without oneshot.json yet: " + ", ".join(waiting) + "."]
     return lines + [""]
@@ -523,13 +334,11 @@ def _dur(seconds: float) -> str:
 
 
 def timing_markdown(times: dict) -> list[str]:
-    oneshot = any(r["oneshot"] for r in times["rows"])
-    phases = [*PHASE_NAMES, *["oneshot"] * oneshot]
+    phases = [*PHASE_NAMES, *["oneshot"] * any(r["oneshot"] for r in times["rows"])]
     lines = ["## Phase timings", "",
              "Mean wall time per run of each phase of the loop, summed over its iterations "
-             "(`*_seconds` in metrics.csv" + ("; one-shot: the refit and its evaluation" *
-                                              oneshot) + "), over finished runs; start-up and "
-             "checkpoint writing are not timed.", ""]
+             "(`*_seconds` in metrics.csv; oneshot: the one-shot refit and its evaluation), "
+             "over finished runs; start-up and checkpoint writing are not timed.", ""]
     lines += _md_table(["configuration", "runs", *phases, "total"],
                        [[r["configuration"], str(r["runs"]),
                          *[_dur(r[p]) for p in [*phases, "total"]]] for r in times["rows"]])
@@ -582,16 +391,6 @@ def render_markdown(meta: dict, runs: list[dict], summary: list[dict], sweep_dir
     if finished:
         lines += timing_markdown(phase_times(runs))
     return "\n".join(lines)
-
-
-def claim_markdown(summary: list[dict], envs: set[str], table: dict | None,
-                   expert_return: float | None) -> list[str]:
-    body = half_cheetah_claim(summary, expert_return) if HALF_CHEETAH in envs else []
-    if CAR_RACING in envs and any(r["initial_episodes"] > 0 for r in summary):
-        body += car_racing_claim(table)
-    if CAR_RACING in envs:
-        body += empty_start_claim(summary)
-    return ["## Does the paper's claim hold?", "", *body] if body else []
 
 
 def write_report(sweep_dir: str | Path, *, expert_return: float | None = None) -> list[Path]:
