@@ -42,5 +42,5 @@ grid:
   - {method: [dagger]}
 seeds: [0, 1, 2, 3, 4]
 report:
-  # fill in from `dadagger expert eval --env dadagger/CarRacing-v0 --expert car-racing-pid`
-  expert_return: null
+  # the expert's mean return over 20 (Car Racing) or 10 (Half Cheetah) seeded episodes: results/car-racing-expert/preset-env.json
+  expert_return: 823.4

@@ -34,4 +34,5 @@ grid:
 # 50 times, so each seed costs ~5x a Table 1 run; 3 seeds show the spread at 3/5 of the cost.
 seeds: [0, 1, 2]
 report:
-  expert_return: null
+  # the expert's mean return over 20 (Car Racing) or 10 (Half Cheetah) seeded episodes: results/car-racing-expert/preset-env.json
+  expert_return: 823.4

@@ -36,5 +36,5 @@ grid:
   - {method: [random], alpha: [0.1, 0.2, 0.4]}
 seeds: [0, 1, 2, 3, 4]
 report:
-  # fill in from `dadagger expert eval --env HalfCheetah-v5 --expert half-cheetah-sac --episodes 10`
-  expert_return: null
+  # the expert's mean return over 20 (Car Racing) or 10 (Half Cheetah) seeded episodes: results/half-cheetah-expert/eval.json
+  expert_return: 6204.2
