@@ -214,3 +214,12 @@ def test_a_killed_sweep_finishes_every_run_exactly_once_when_restarted(tmp_path)
     assert again.returncode == 0, again.stderr
     assert again.stderr.count("finished earlier, skipped") == len(done)
     _check_finished_once(tmp_path, names, 2)
+
+
+def test_only_selects_runs_by_name():
+    done = subprocess.run([sys.executable, "-m", "dadagger.cli", "sweep", "smoke", "--dry-run", "--only", "dagger-*"],
+                          capture_output=True, text=True, timeout=60)
+    assert done.returncode == 0 and done.stdout.split() == ["dagger-s0", "dagger-s1"]
+    none = subprocess.run([sys.executable, "-m", "dadagger.cli", "sweep", "smoke", "--dry-run", "--only", "nope"],
+                          capture_output=True, text=True, timeout=60)
+    assert none.returncode == 2 and "no run of smoke matches" in none.stderr
