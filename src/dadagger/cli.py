@@ -28,7 +28,7 @@ _FIELDS = {f.name: f for f in dataclasses.fields(RunConfig)}
 def _help(name: str) -> str:
     f = _FIELDS[name]
     default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-    return f"{f.metadata['help']} [default: {default}]"
+    return f"{f.metadata['help']} (default: {default})"
 
 
 def _opt(name: str, flag: str | None = None) -> Any:
