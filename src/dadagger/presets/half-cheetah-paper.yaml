@@ -4,7 +4,8 @@ base:
   expert: half-cheetah-sac
   # The authors ran 30 iterations of 1 learner rollout each (1,000 steps). Each iteration
   # retrains from scratch on a growing dataset, so cost grows with the square of the iteration
-  # count; 20 keeps 50 runs affordable on a few cores. Raise to 30 to match them exactly.
+  # count. 20 is where DAgger has plateaued: its mean return over 5 seeds was 5,505 at
+  # iteration 10, 5,727 at 12, 5,743 at 15, 5,867 at 18 and 5,863 at 20 (results/half-cheetah-paper).
   iterations: 20
   # The authors started from 50 expert rollouts (50,000 samples); a small start (2 rollouts,
   # 2,000 samples) leaves room for the querying rules to differ.
