@@ -21,7 +21,6 @@ from dadagger.errors import UserError
 from dadagger.faults import crash_point
 
 SOURCES = {"initial": 0, "queried": 1}
-COLUMNS = ("obs", "action", "iteration", "score", "source", "expert_input")
 
 
 class DatasetStore:
