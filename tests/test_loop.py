@@ -129,6 +129,28 @@ def test_empty_start_runs_and_oneshot_refit_is_saved(tmp_path, spy):
     assert len(spy.batches) == n_calls and json.loads((tmp_path / "oneshot.json").read_text()) == oneshot
 
 
+def test_test_episodes_evaluate_the_final_policy_on_unseen_seeds(tmp_path, monkeypatch, spy):
+    import dadagger.loop as loop
+
+    seeds = []
+    real = loop.run_episodes
+    monkeypatch.setattr(loop, "run_episodes", lambda envs, driver, s, **kw: (seeds.append(list(s)), real(envs, driver, s, **kw))[1])
+    cfg = tiny(iterations=1, test_episodes=3, eval_seed=100, oneshot=True)
+    result = run(cfg, tmp_path, progress=False)
+    test, oneshot = (json.loads((tmp_path / f"{n}.json").read_text()) for n in ("test", "oneshot"))
+    assert [97, 98, 99] in seeds and all(s not in seeds[0] for s in (97, 98, 99))  # unseen
+    assert test["iteration"] == 1 and len(test["returns"]) == 3 and len(oneshot["test_returns"]) == 3
+    assert test["return_mean"] != result.metrics[-1]["eval_return_mean"]  # other episodes
+    n_calls = len(spy.batches)
+    run(cfg, tmp_path, resume=True, progress=False)  # finished: nothing is redone
+    assert len(spy.batches) == n_calls and json.loads((tmp_path / "test.json").read_text()) == test
+    run(cfg.replace(iterations=2), tmp_path, resume=True, progress=False)  # extended: redone
+    assert json.loads((tmp_path / "test.json").read_text())["iteration"] == 2
+    assert json.loads((tmp_path / "oneshot.json").read_text())["iteration"] == 2
+    with pytest.raises(UserError, match="below eval_seed"):
+        tiny(test_episodes=5, eval_seed=4)
+
+
 def test_discrete_and_image_envs_run(tmp_path):
     run(tiny(env="dadagger/Chain-v0", expert="chain"), tmp_path / "chain", progress=False)
     res = run(tiny(env="dadagger/PixelPoint-v0", expert="pixel-point", hidden=[8], cnn_channels=[4, 4]),

@@ -84,8 +84,20 @@ def test_table1_puts_the_papers_numbers_beside_ours():
     assert cell["ours"] == pytest.approx(200 / 3) and cell["seeds"] == 3 and cell["queries"] == 500
     assert cell["ours_std"] == pytest.approx(100 * math.sqrt(2 / 9 / 3))
     assert cell["paper"] == PAPER_TABLE1["M=25"][0.2] == 100
-    assert rows["M=10"][0.1] == {"ours": None, "ours_std": None, "seeds": 0, "queries": None, "paper": 0}
+    assert rows["M=10"][0.1] == {"ours": None, "ours_std": None, "seeds": 0, "queries": None,
+                                 "test": None, "test_std": None, "paper": 0}
     assert rows["Random"][0.1]["ours"] == 0.0 and rows["DAgger"][1.0]["ours"] == 100.0
+
+
+def test_test_success_pools_the_test_episodes_of_the_seeds_that_have_them():
+    runs = [_run(f"dagger-s{s}", "dagger", 1.0, 1, [(1.0, 1.0, 3)], env=CAR) for s in range(3)]
+    for run, rate in zip(runs[:2], [0.25, 0.75]):
+        run["test"] = {"return_mean": 100 * rate, "success_rate": rate, "returns": [0.0] * 4}
+    (row,) = summarise(runs)
+    assert row["test_seeds"] == 2 and row["test_success_pct"] == pytest.approx(50.0)
+    assert row["test_success_std_pct"] == pytest.approx(100 * math.sqrt(0.25 / 8))  # 8 episodes
+    assert row["test_return_mean"] == pytest.approx(50.0) and row["test_return_std"] == pytest.approx(25.0)
+    assert table1(summarise(runs))["rows"][-1]["cells"][1.0]["test"] == pytest.approx(50.0)
 
 
 def _write_run(root: Path, run: dict) -> None:

@@ -92,6 +92,9 @@ def test_presets_are_listed_described_and_valid():
     assert car["dagger-s0"].env == "dadagger/CarRacing-v0" and car["dagger-s0"].bins == 20
     cheetah = dict(load_sweep("half-cheetah-paper").runs)
     assert len(cheetah) == 50 and cheetah["dagger-s0"].hidden == [256, 128]
+    tuned = dict(load_sweep("car-racing-tuned").runs)
+    assert set(tuned) == set(car) and tuned["dagger-s0"].test_episodes == 20
+    assert not tuned["dagger-s0"].class_weighting and car["dagger-s0"].class_weighting
     empty_start = load_sweep("dataset-construction-paper").runs
     assert [c.initial_episodes for _, c in empty_start] == [0, 0, 0]
 

@@ -45,6 +45,7 @@ class RunConfig:
     rollout_episodes: int = _f(2, "Learner episodes rolled out per iteration.")
     eval_episodes: int = _f(5, "Evaluation episodes per iteration (fixed seeds, separate from roll-outs).")
     eval_seed: int = _f(1_000_000, "First evaluation reset seed; episodes use eval_seed, eval_seed+1, ...")
+    test_episodes: int = _f(0, "After the last iteration, evaluate the final policy (and the one-shot learner) on this many further unseen episodes, seeds eval_seed-K .. eval_seed-1; saved in test.json.")
     num_envs: int = _f(4, "Environments stepped together for batched inference.")
     max_episode_steps: int | None = _f(None, "Cap on episode length (None: the env's own limit).")
     act: str = _f("mean", "How the learner acts: mean (dropout off / ensemble mean) or sample (one dropout mask / member 0, as in the paper).")
@@ -146,11 +147,13 @@ def _problems(c: RunConfig):
     for name in ("iterations", "num_envs", "epochs", "batch_size", "bins", "threads"):
         if getattr(c, name) < 1:
             yield f"{name} must be >= 1, got {getattr(c, name)}"
-    for name in ("initial_episodes", "rollout_episodes", "eval_episodes"):
+    for name in ("initial_episodes", "rollout_episodes", "eval_episodes", "test_episodes"):
         if getattr(c, name) < 0:
             yield f"{name} must be >= 0, got {getattr(c, name)}"
     if c.rollout_episodes < 1:
         yield "rollout_episodes must be >= 1"
+    if c.test_episodes > c.eval_seed:
+        yield f"test_episodes ({c.test_episodes}) uses the seeds below eval_seed ({c.eval_seed}): lower it or raise eval_seed"
     if c.initial_episodes == 0 and c.iterations < 1:
         yield "an empty start needs at least one iteration"
     if c.disagreement not in ("auto", "variance", "entropy"):

@@ -29,7 +29,7 @@ from dadagger.rollout import Episodes, run_episodes
 from dadagger.rundir import RunDir, atomic_write_json
 from dadagger.training import fit
 
-PHASES = {"rollout": 1, "select": 2, "fit": 3, "score": 4, "eval": 5, "query": 6}
+PHASES = {"rollout": 1, "select": 2, "fit": 3, "score": 4, "eval": 5, "query": 6, "test": 7}
 
 
 @dataclass(frozen=True)
@@ -48,7 +48,10 @@ def run(cfg: RunConfig, out: str | Path, *, resume: bool = False, progress: bool
                    initial=loop.next_iteration, total=cfg.iterations + 1, unit="iter")
         for i in bar:
             loop.iteration(i, bar)
-        if cfg.oneshot and "oneshot" not in loop.state:
+        done = cfg.iterations  # test.json and oneshot.json belong to the final iteration
+        if cfg.test_episodes and loop.state.get("test", {}).get("iteration") != done:
+            loop.test()
+        if cfg.oneshot and loop.state.get("oneshot", {}).get("iteration") != done:
             loop.oneshot()
         return RunResult(run_dir.path, loop.state["metrics"], loop.state["best"]["iteration"])
     finally:
@@ -94,7 +97,7 @@ class Loop:
             train_loss, val_loss = fit(self.learner, self.store["obs"], self.store["action"], cfg,
                                        _rng(cfg.seed, i, "fit")) if len(self.store) else (np.nan, np.nan)
         with timed("eval"):
-            ev = self._episodes(range(cfg.eval_seed, cfg.eval_seed + cfg.eval_episodes), self._learner_drives)
+            ev = self._episodes(self._eval_seeds(), self._learner_drives)
         self._commit(i, {
             "iteration": i, "visited_states": n_visited, "queries": n_queries,
             "cumulative_queries": sum(r["queries"] for r in self.state["metrics"]) + n_queries,
@@ -105,22 +108,42 @@ class Loop:
             "selected_mean_score": _nanmean(scores[picked]), **{f"{k}_seconds": v for k, v in seconds.items()},
         })
 
+    def test(self) -> None:
+        """The final policy on ``test_episodes`` further unseen episodes (seeds below eval_seed)."""
+        cfg, start = self.cfg, time.perf_counter()
+        torch.manual_seed(int(_rng(cfg.seed, cfg.iterations, "test").integers(2**63 - 1)))
+        ev = self._episodes(self._test_seeds(), self._learner_drives)
+        self._finish("test", {"iteration": cfg.iterations, **_numbers(ev, ""),
+                              "seconds": time.perf_counter() - start})
+
     def oneshot(self) -> None:
         """The paper's dataset-construction check: a fresh learner, fitted once on the final
-        dataset, evaluated on the evaluation seeds."""
-        cfg, fresh = self.cfg, Learner(self.cfg, self.envs[0].observation_space, self.envs[0].action_space)
-        start = time.perf_counter()
+        dataset, evaluated on the evaluation seeds (and on the test seeds, if any)."""
+        cfg, start = self.cfg, time.perf_counter()
+        torch.manual_seed(int(_rng(cfg.seed, cfg.iterations + 1, "rollout").integers(2**63 - 1)))  # its init
+        fresh = Learner(cfg, self.envs[0].observation_space, self.envs[0].action_space)
         train_loss, val_loss = fit(fresh, self.store["obs"], self.store["action"], cfg,
                                    _rng(cfg.seed, cfg.iterations + 1, "fit"))
         torch.manual_seed(int(_rng(cfg.seed, cfg.iterations + 1, "eval").integers(2**63 - 1)))
-        ev = self._episodes(range(cfg.eval_seed, cfg.eval_seed + cfg.eval_episodes), lambda obs, _: fresh.act(obs))
-        self.state["oneshot"] = {
-            "dataset_size": len(self.store), "train_loss": train_loss, "val_loss": val_loss,
-            "eval_return_mean": _mean(ev.returns), "eval_return_std": float(np.std(ev.returns)),
-            "eval_success_rate": ev.success_rate, "eval_returns": [float(r) for r in ev.returns],
-            "seconds": time.perf_counter() - start}
-        atomic_write_json(self.dir.path / "oneshot.json", self.state["oneshot"])
+        drives = lambda obs, _: fresh.act(obs)  # noqa: E731
+        record = {"iteration": cfg.iterations, "dataset_size": len(self.store), "train_loss": train_loss,
+                  "val_loss": val_loss, **_numbers(self._episodes(self._eval_seeds(), drives), "eval_")}
+        if cfg.test_episodes:
+            torch.manual_seed(int(_rng(cfg.seed, cfg.iterations + 1, "test").integers(2**63 - 1)))
+            record |= _numbers(self._episodes(self._test_seeds(), drives), "test_")
+        self._finish("oneshot", {**record, "seconds": time.perf_counter() - start})
+
+    def _finish(self, name: str, record: dict) -> None:
+        """Record a post-loop result in ``NAME.json`` and state.json."""
+        self.state[name] = record
+        atomic_write_json(self.dir.path / f"{name}.json", record)
         self.dir.commit(self.state)
+
+    def _eval_seeds(self) -> range:
+        return range(self.cfg.eval_seed, self.cfg.eval_seed + self.cfg.eval_episodes)
+
+    def _test_seeds(self) -> range:
+        return range(self.cfg.eval_seed - self.cfg.test_episodes, self.cfg.eval_seed)
 
     def _select(self, scores: np.ndarray, i: int) -> np.ndarray:
         cfg, rng = self.cfg, _rng(self.cfg.seed, i, "select")
@@ -219,6 +242,11 @@ def _no_episodes(env) -> Episodes:
 
 def _rng(seed: int, iteration: int, phase: str) -> np.random.Generator:
     return np.random.default_rng([seed, iteration, PHASES[phase]])
+
+
+def _numbers(ev: Episodes, prefix: str) -> dict:
+    return {f"{prefix}return_mean": _mean(ev.returns), f"{prefix}return_std": float(np.std(ev.returns)),
+            f"{prefix}success_rate": ev.success_rate, f"{prefix}returns": [float(r) for r in ev.returns]}
 
 
 def _mean(x: np.ndarray) -> float | None:

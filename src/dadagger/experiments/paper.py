@@ -52,6 +52,7 @@ def table1(summary: list[dict]) -> dict | None:
             return None
         cells[alpha] = {"ours": r["lap_success_pct"], "ours_std": r["lap_success_std_pct"],
                         "seeds": r["seeds"], "queries": r["queries_mean"],
+                        "test": r["test_success_pct"], "test_std": r["test_success_std_pct"],
                         "paper": PAPER_TABLE1.get(label, {}).get(alpha)}
     members = sorted({int(k[2:]) for k in [*rows, *PAPER_TABLE1] if k.startswith("M=")})
     order = [f"M={m}" for m in members] + ["Random"] + ["DAgger"] * ("DAgger" in rows)
@@ -59,7 +60,7 @@ def table1(summary: list[dict]) -> dict | None:
         cells = rows.setdefault(label, {"label": label, "cells": {}})["cells"]
         for alpha, paper in PAPER_TABLE1.get(label, {}).items():
             cells.setdefault(alpha, {"ours": None, "ours_std": None, "seeds": 0, "queries": None,
-                                     "paper": paper})
+                                     "test": None, "test_std": None, "paper": paper})
     return {"alphas": alphas, "rows": [rows[k] for k in order]}
 
 
@@ -78,7 +79,8 @@ def table1_markdown(table: dict) -> list[str]:
                 f"{c['ours']:.0f} ± {c['ours_std']:.0f} (n={c['seeds']})"
             paper = "" if c["paper"] is None else f"; paper {c['paper']} ± {PAPER_TABLE1_STD}"
             queries = "" if c["queries"] is None else f"; {c['queries']:,.0f} queries"
-            cells.append(ours + paper + queries)
+            test = "" if c["test"] is None else f"; test {c['test']:.0f} ± {c['test_std']:.0f}%"
+            cells.append(ours + paper + queries + test)
         body.append([row["label"], *cells])
     return _md_table(header, body)
 

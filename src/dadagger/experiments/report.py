@@ -37,7 +37,8 @@ SUMMARY_COLUMNS = [
     "configuration", "method", "members", "alpha", "seeds", "final_return_mean", "final_return_std",
     "success_pct", "success_std_pct", "lap_success_pct", "lap_success_std_pct", "queries_mean",
     "pct_of_dagger_return", "pct_of_dagger_queries", "pct_of_expert_return",
-    "oneshot_dataset_size", "oneshot_success_pct", "oneshot_return_mean",
+    "test_success_pct", "test_success_std_pct", "test_return_mean", "test_return_std",
+    "oneshot_dataset_size", "oneshot_success_pct", "oneshot_return_mean", "oneshot_test_success_pct",
 ]
 PHASE_NAMES = ("rollout", "score", "query", "fit", "eval")
 _INT_METRICS = {"iteration", "visited_states", "queries", "cumulative_queries", "dataset_size"}
@@ -47,8 +48,8 @@ _INT_METRICS = {"iteration", "visited_states", "queries", "cumulative_queries", 
 
 def read_sweep_dir(sweep_dir: str | Path) -> tuple[dict, list[dict]]:
     """``(sweep.yaml as a dict or {}, runs)``; a run record is ``{name, path, config, metrics,
-    oneshot, status, detail}`` with ``status`` one of finished, partial, not started,
-    unreadable, and ``oneshot`` the run's oneshot.json or None."""
+    test, oneshot, status, detail}`` with ``status`` one of finished, partial, not started,
+    unreadable, and ``test``/``oneshot`` the run's test.json/oneshot.json or None."""
     root = Path(sweep_dir)
     if not root.is_dir():
         raise UserError(f"report: {root} is not a directory")
@@ -64,15 +65,16 @@ def read_sweep_dir(sweep_dir: str | Path) -> tuple[dict, list[dict]]:
 
 
 def _read_run(path: Path, name: str, config: dict | None) -> dict:
-    record = {"name": name, "path": str(path), "config": config, "metrics": [], "oneshot": None,
-              "status": "not started", "detail": ""}
+    record = {"name": name, "path": str(path), "config": config, "metrics": [], "test": None,
+              "oneshot": None, "status": "not started", "detail": ""}
     try:
         if (path / "config.json").exists():
             record["config"] = json.loads((path / "config.json").read_text())
         if (path / "metrics.csv").exists():
             record["metrics"] = parse_metrics((path / "metrics.csv").read_text())
-        if (path / "oneshot.json").exists():
-            record["oneshot"] = json.loads((path / "oneshot.json").read_text())
+        for extra in ("test", "oneshot"):
+            if (path / f"{extra}.json").exists():
+                record[extra] = json.loads((path / f"{extra}.json").read_text())
     except (OSError, ValueError) as exc:
         return {**record, "status": "unreadable", "detail": str(exc)}
     if record["config"] is None:
@@ -141,6 +143,8 @@ def summarise(runs: list[dict], expert_return: float | None = None) -> list[dict
     Final = the last iteration's evaluation. success: mean final success rate, binomial std over
     all final evaluation episodes; lap success: share of seeds whose final policy succeeded on
     every evaluation episode, binomial std over seeds. Stds over seeds are population stds.
+    ``test_*``: over the seeds that have a test.json, the mean test success rate with the
+    binomial std over all their test episodes, and the return over seeds.
     ``oneshot_*``: the same over the seeds that have a oneshot.json (see ``oneshot_numbers``).
     """
     rows = []
@@ -155,6 +159,7 @@ def summarise(runs: list[dict], expert_return: float | None = None) -> list[dict
                "success_pct": None, "success_std_pct": None, "lap_success_pct": None,
                "lap_success_std_pct": None, "env": cfg["env"],
                "initial_episodes": cfg["initial_episodes"], "_dagger_key": _dagger_key(cfg),
+               **test_numbers([r["test"] for r in group if r.get("test")]),
                **oneshot_numbers([r["oneshot"] for r in group if r.get("oneshot")])}
         if rates and all(r is not None for r in rates):
             p, q = float(np.mean(rates)), float(np.mean([r == 1.0 for r in rates]))
@@ -173,6 +178,21 @@ def summarise(runs: list[dict], expert_return: float | None = None) -> list[dict
     return sorted(rows, key=_order)
 
 
+def test_numbers(tests: list[dict], prefix: str = "") -> dict:
+    """Over seeds' test records (test.json, or a oneshot.json's ``test_*`` keys with
+    ``prefix="test_"``): ``test_seeds``, ``test_success_pct`` ± binomial std over all their test
+    episodes, ``test_return_mean`` ± std of the per-seed means."""
+    returns = [t[f"{prefix}return_mean"] for t in tests]
+    out = {"test_seeds": len(tests), "test_return_mean": _mean(returns), "test_return_std": _std(returns),
+           "test_success_pct": None, "test_success_std_pct": None}
+    rates = [t.get(f"{prefix}success_rate") for t in tests]
+    if tests and all(r is not None for r in rates):
+        p = float(np.mean(rates))
+        out |= {"test_success_pct": 100 * p,
+                "test_success_std_pct": binomial_std_pct(p, sum(len(t[f"{prefix}returns"]) for t in tests))}
+    return out
+
+
 def oneshot_numbers(shots: list[dict]) -> dict:
     """Over seeds' oneshot.json: mean dataset size, return mean/std of the per-seed means, and
     success % = share of seeds whose fresh policy succeeded on every evaluation episode, with
@@ -187,6 +207,9 @@ def oneshot_numbers(shots: list[dict]) -> dict:
         q = float(np.mean([r == 1.0 for r in rates]))
         out |= {"oneshot_success_pct": 100 * q,
                 "oneshot_success_std_pct": binomial_std_pct(q, len(shots))}
+    tested = test_numbers([s for s in shots if "test_returns" in s], prefix="test_")
+    out |= {"oneshot_test_success_pct": tested["test_success_pct"],
+            "oneshot_test_success_std_pct": tested["test_success_std_pct"]}
     return out
 
 
@@ -224,7 +247,8 @@ def phase_times(runs: list[dict]) -> dict:
     def seconds(run: dict) -> dict:
         out = {p: sum(row.get(f"{p}_seconds") or 0.0 for row in run["metrics"])
                for p in PHASE_NAMES}
-        out["oneshot"] = (run.get("oneshot") or {}).get("seconds") or 0.0
+        for extra in ("test", "oneshot"):
+            out[extra] = (run.get(extra) or {}).get("seconds") or 0.0
         return out | {"total": sum(out.values())}
 
     rows = []
@@ -278,6 +302,8 @@ def summary_markdown(summary: list[dict], expert_known: bool) -> list[str]:
     header = ["configuration", "seeds", "final return", "% of DAgger's return"]
     header += ["% of expert's return"] * expert_known + ["total queries", "% of DAgger's queries"]
     header += ["success %", "lap success %"] * success
+    tested = any(r["test_seeds"] for r in summary)
+    header += ["test success %"] * tested
     body = []
     for r in summary:
         line = [r["configuration"], str(r["seeds"]),
@@ -288,6 +314,7 @@ def summary_markdown(summary: list[dict], expert_known: bool) -> list[str]:
         if success:
             line += [_pm(r["success_pct"], r["success_std_pct"], 0),
                      _pm(r["lap_success_pct"], r["lap_success_std_pct"], 0)]
+        line += [_pm(r["test_success_pct"], r["test_success_std_pct"], 0)] * tested
         body.append(line)
     return _md_table(header, body)
 
@@ -300,6 +327,9 @@ DEFINITIONS = """\
 - *lap success %*: share of seeds whose final policy succeeded on ALL its evaluation episodes
   (the paper's Table 1: % of seeds whose final policy completes the lap); ± is
   sqrt(q(1-q)/seeds)·100.
+- *test success %*: the final policy on `test_episodes` further episodes (seeds below
+  `eval_seed`, never rolled out or evaluated during the run; test.json): mean over seeds of
+  the success rate, ± the binomial std over all those episodes.
 - *queries*: expert labels bought in total (`cumulative_queries` of the last iteration,
   the initial expert episodes included); *% of DAgger's* compares means with the DAgger
   configuration that differs only in the query rule (a ratio of means: with negative
@@ -318,11 +348,15 @@ def oneshot_markdown(summary: list[dict], runs: list[dict]) -> list[str]:
              f"initial set: {PAPER_INITIAL_SIZE:,}); the fresh policy completes the lap. "
              "*success %*: share of seeds whose fresh policy succeeded on ALL its evaluation "
              "episodes, ± sqrt(p(1-p)/seeds)·100; return: mean ± std over seeds.", ""]
+    tested = any(r["oneshot_test_success_pct"] is not None for r in rows)
     lines += _md_table(
-        ["configuration", "seeds", "final dataset size", "one-shot success %", "one-shot return"],
+        ["configuration", "seeds", "final dataset size", "one-shot success %", "one-shot return",
+         *["one-shot test success %"] * tested],
         [[r["configuration"], str(r["oneshot_seeds"]), _f(r["oneshot_dataset_size"], 0),
           _pm(r["oneshot_success_pct"], r["oneshot_success_std_pct"], 0),
-          _pm(r["oneshot_return_mean"], r["oneshot_return_std"], 1)] for r in rows])
+          _pm(r["oneshot_return_mean"], r["oneshot_return_std"], 1),
+          *[_pm(r["oneshot_test_success_pct"], r["oneshot_test_success_std_pct"], 0)] * tested]
+         for r in rows])
     if waiting:
         lines += ["", "Finished but without oneshot.json yet: " + ", ".join(waiting) + "."]
     return lines + [""]
@@ -334,10 +368,11 @@ def _dur(seconds: float) -> str:
 
 
 def timing_markdown(times: dict) -> list[str]:
-    phases = [*PHASE_NAMES, *["oneshot"] * any(r["oneshot"] for r in times["rows"])]
+    phases = [*PHASE_NAMES, *[x for x in ("test", "oneshot") if any(r[x] for r in times["rows"])]]
     lines = ["## Phase timings", "",
              "Mean wall time per run of each phase of the loop, summed over its iterations "
-             "(`*_seconds` in metrics.csv; oneshot: the one-shot refit and its evaluation), "
+             "(`*_seconds` in metrics.csv; test: the final policy's test episodes; oneshot: the "
+             "one-shot refit and its evaluation), "
              "over finished runs; start-up and checkpoint writing are not timed.", ""]
     lines += _md_table(["configuration", "runs", *phases, "total"],
                        [[r["configuration"], str(r["runs"]),

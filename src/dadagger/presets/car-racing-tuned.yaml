@@ -1,0 +1,43 @@
+description: "Table 1 with a learner that learns: CarRacing at 45 units/s, unweighted loss, batch 64; DADAgger M in {10,25} x alpha in {0.1,0.2,0.4}, random, DAgger; 10 iterations x 5 seeds (50 runs), each final policy also tested on 20 unseen tracks."
+# Why this preset exists (results/car-racing-paper/README.md): with the authors' learner recipe
+# (1/(count+1) class weights, batch 256) no querying rule laps, so car-racing-paper cannot tell
+# the rules apart; and with a sanely trained learner at 30 units/s behaviour cloning of the start
+# set alone already laps some tracks. Here the car drives at 45 units/s, where the start set's
+# clone laps none of 10 probe tracks and one DAgger iteration laps all of them, so the querying
+# rules have room to differ. The expert laps 20 of 20 unseen tracks at this speed
+# (results/car-racing-expert/tuned-env.json).
+base:
+  env: dadagger/CarRacing-v0
+  expert: car-racing-pid
+  iterations: 10
+  # as car-racing-paper, but faster: a lap is ~400 decisions, so 3 expert laps give ~1,100
+  # samples (the authors' start set had 1,139)
+  env_kwargs: {action_repeat: 3, obs_size: 48, target_speed: 45}
+  initial_episodes: 3
+  rollout_episodes: 1
+  eval_episodes: 3
+  # the final policy on 20 further tracks (seeds 999,980-999,999), never seen in the run
+  test_episodes: 20
+  num_envs: 5
+  # the paper's CNN and 20 steering classes, trained without class weights at batch 64
+  head: classification
+  bins: 20
+  hidden: [64]
+  dropout: 0.5
+  cnn_channels: [24, 36, 48, 64]
+  class_weighting: false
+  optimizer: adam
+  lr: 0.001
+  batch_size: 64
+  epochs: 25
+  act: sample
+  uncertainty: dropout
+  disagreement: auto
+grid:
+  - {method: [dadagger], members: [10, 25], alpha: [0.1, 0.2, 0.4]}
+  - {method: [random], alpha: [0.1, 0.2, 0.4]}
+  - {method: [dagger]}
+seeds: [0, 1, 2, 3, 4]
+report:
+  # the expert's mean return over 20 seeded episodes at 45 units/s: results/car-racing-expert/tuned-env.json
+  expert_return: 878.4
