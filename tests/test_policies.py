@@ -53,3 +53,16 @@ def test_batched_dropout_sampling_agrees_in_distribution_with_naive():
         assert ((q_ours - q_naive).abs() / q_naive < 0.15).all(), (q_ours, q_naive)
         # and the sampled outputs really differ across masks (dropout on)
         assert float(_var_scores(net.train().sample(obs, 25)).min()) > 0
+
+
+def test_eval_mode_skips_dropout_exactly_and_train_mode_keeps_it():
+    torch.manual_seed(0)
+    for net, obs in [(mlp(obs_dim=3, out_dim=2, hidden=[8, 8], dropout=0.5), torch.randn(5, 3)),
+                     (cnn(obs_shape=(16, 16, 3), out_dim=2, hidden=[8], dropout=0.5, channels=[4, 4]),
+                      torch.randint(0, 255, (5, 16, 16, 3), dtype=torch.uint8))]:
+        keys = set(net.state_dict())
+        assert not any("_eval_layers" in k for k in keys)  # checkpoints are unchanged
+        x = net.preprocess(obs).unsqueeze(0)
+        assert torch.equal(net.eval()(obs), net.layers(x))  # the identity dropouts, skipped
+        net.train()
+        assert not torch.equal(net(obs), net(obs))  # dropout on while training

@@ -67,9 +67,12 @@ def scoring(repeats: int) -> dict[str, float]:
     s32 = s.float()
     loop = _best_of(lambda: [m(s32) for m in members], repeats * 5)
     vectorised = _best_of(lambda: ensemble(s32), repeats * 5)
-    step = s32[:4]  # a roll-out step over 4 environments: overhead-bound, not compute-bound
-    loop_small = _best_of(lambda: [m(step) for m in members], repeats * 50)
-    vectorised_small = _best_of(lambda: ensemble(step), repeats * 50)
+    by_batch = {}  # where vectorising pays: small batches are overhead-bound, large compute-bound
+    for b in (1, 4, 16, 64, 256):
+        rows = s32[:b]
+        by_batch[str(b)] = (_best_of(lambda: [m(rows) for m in members], repeats * 20)
+                            / _best_of(lambda: ensemble(rows), repeats * 20))
+    by_batch["1000"] = loop / vectorised
     return {
         "cnn_single_pass_seconds": single, "cnn_m25_ours_seconds": ours, "cnn_m25_naive_seconds": naive,
         "cnn_m25_ours_over_single_pass": ours / single, "cnn_m25_naive_over_ours": naive / ours,
@@ -77,7 +80,8 @@ def scoring(repeats: int) -> dict[str, float]:
         "mlp_m25_naive_over_ours": mlp_naive / mlp_ours,
         "ensemble_m10_loop_seconds": loop, "ensemble_m10_vectorised_seconds": vectorised,
         "ensemble_m10_loop_over_vectorised": loop / vectorised,
-        "ensemble_m10_batch4_loop_over_vectorised": loop_small / vectorised_small,
+        "ensemble_m10_batch4_loop_over_vectorised": by_batch["4"],
+        "ensemble_m10_loop_over_vectorised_by_batch": by_batch,
     }
 
 

@@ -70,6 +70,9 @@ class Policy(nn.Module):
                  image: bool) -> None:
         super().__init__()
         self.layers = nn.Sequential(*layers)
+        # dropout is the identity in eval mode, and its module call costs ~40% of a small MLP's
+        # forward at roll-out batch sizes; a tuple is not registered, so state_dict is unchanged
+        self._eval_layers = tuple(m for m in layers if not isinstance(m, nn.Dropout))
         self.members, self.image = members, image
         self.register_buffer("obs_mean", torch.zeros(obs_shape))
         self.register_buffer("obs_std", torch.ones(obs_shape))
@@ -81,7 +84,12 @@ class Policy(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         x = self.preprocess(obs)
-        return self.layers(x.unsqueeze(0).expand(self.members, *x.shape))
+        x = x.unsqueeze(0).expand(self.members, *x.shape)
+        if self.training:
+            return self.layers(x)
+        for layer in self._eval_layers:
+            x = layer(x)
+        return x
 
     def sample(self, obs: torch.Tensor, samples: int) -> torch.Tensor:
         """``samples`` dropout-on outputs of a single net ``(samples, B, out)``, in one pass.
