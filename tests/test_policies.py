@@ -52,7 +52,8 @@ def test_batched_dropout_sampling_agrees_in_distribution_with_naive():
         q_ours, q_naive = torch.quantile(ours, quantiles), torch.quantile(naive, quantiles)
         assert ((q_ours - q_naive).abs() / q_naive < 0.15).all(), (q_ours, q_naive)
         # and the sampled outputs really differ across masks (dropout on)
-        assert float(_var_scores(net.train().sample(obs, 25)).min()) > 0
+        with torch.no_grad():
+            assert float(_var_scores(net.train().sample(obs, 25)).min()) > 0
 
 
 def test_eval_mode_skips_dropout_exactly_and_train_mode_keeps_it():
