@@ -147,6 +147,11 @@ def test_test_episodes_evaluate_the_final_policy_on_unseen_seeds(tmp_path, monke
     run(cfg.replace(iterations=2), tmp_path, resume=True, progress=False)  # extended: redone
     assert json.loads((tmp_path / "test.json").read_text())["iteration"] == 2
     assert json.loads((tmp_path / "oneshot.json").read_text())["iteration"] == 2
+    run(cfg.replace(iterations=2, test_episodes=4), tmp_path, resume=True, progress=False)  # more tests
+    assert len(json.loads((tmp_path / "test.json").read_text())["returns"]) == 4
+    assert len(json.loads((tmp_path / "oneshot.json").read_text())["test_returns"]) == 4
+    with pytest.raises(UserError, match="already completed"):
+        run(cfg.replace(iterations=1, test_episodes=4), tmp_path, resume=True, progress=False)
     with pytest.raises(UserError, match="below eval_seed"):
         tiny(test_episodes=5, eval_seed=4)
 

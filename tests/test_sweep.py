@@ -97,6 +97,8 @@ def test_presets_are_listed_described_and_valid():
     assert not tuned["dagger-s0"].class_weighting and car["dagger-s0"].class_weighting
     empty_start = load_sweep("dataset-construction-paper").runs
     assert [c.initial_episodes for _, c in empty_start] == [0, 0, 0]
+    tuned_start = load_sweep("dataset-construction-tuned").runs
+    assert all(c.initial_episodes == 0 and c.oneshot and c.test_episodes == 20 for _, c in tuned_start)
 
 
 def test_unknown_sweep_name_is_a_clear_error(tmp_path):

@@ -48,10 +48,9 @@ def run(cfg: RunConfig, out: str | Path, *, resume: bool = False, progress: bool
                    initial=loop.next_iteration, total=cfg.iterations + 1, unit="iter")
         for i in bar:
             loop.iteration(i, bar)
-        done = cfg.iterations  # test.json and oneshot.json belong to the final iteration
-        if cfg.test_episodes and loop.state.get("test", {}).get("iteration") != done:
+        if cfg.test_episodes and loop.stale("test"):
             loop.test()
-        if cfg.oneshot and loop.state.get("oneshot", {}).get("iteration") != done:
+        if cfg.oneshot and loop.stale("oneshot"):
             loop.oneshot()
         return RunResult(run_dir.path, loop.state["metrics"], loop.state["best"]["iteration"])
     finally:
@@ -107,6 +106,13 @@ class Loop:
             "train_loss": train_loss, "val_loss": val_loss, "mean_score": _nanmean(scores),
             "selected_mean_score": _nanmean(scores[picked]), **{f"{k}_seconds": v for k, v in seconds.items()},
         })
+
+    def stale(self, name: str) -> bool:
+        """Whether test.json / oneshot.json is missing, or from another final iteration or test
+        episode count (a run extended, or resumed with another ``test_episodes``)."""
+        record = self.state.get(name, {})
+        tests = len(record.get("returns" if name == "test" else "test_returns", []))
+        return record.get("iteration") != self.cfg.iterations or tests != self.cfg.test_episodes
 
     def test(self) -> None:
         """The final policy on ``test_episodes`` further unseen episodes (seeds below eval_seed)."""
@@ -212,9 +218,11 @@ def _restore(cfg: RunConfig, run_dir: RunDir, resume: bool) -> dict:
         # through RunConfig, so keys added to it since the run started take their defaults
         old = RunConfig.from_dict(json.loads(run_dir.config_path.read_text()), str(run_dir.config_path)).to_dict()
         diff = sorted(k for k in set(old) | set(cfg.to_dict()) if old.get(k) != cfg.to_dict().get(k))
-        if set(diff) - {"iterations"}:  # more iterations extend a run without changing its past
+        # more iterations extend a run without changing its past; test_episodes and oneshot only
+        # add results after the last iteration
+        if set(diff) - {"iterations", "test_episodes", "oneshot"}:
             raise UserError(f"{run_dir.config_path}: the saved config differs from the given one in {', '.join(diff)}")
-        if diff and cfg.iterations < (saved or {}).get("completed", -1):
+        if cfg.iterations < (saved or {}).get("completed", -1):
             raise UserError(f"--iterations {cfg.iterations}: the run already completed {saved['completed']}")
         if diff:
             atomic_write_json(run_dir.config_path, cfg.to_dict())
