@@ -32,6 +32,12 @@ def test_run_end_to_end_then_resume_does_nothing(tmp_path):
     again = cli("run", "--out", str(out), "--resume", "--quiet")
     assert again.returncode == 0, again.stderr
     assert stamp == {p: p.stat().st_mtime_ns for p in stamp}
+    tested = cli("run", "--out", str(out), "--resume", "--quiet", "--set", "test_episodes=2")
+    assert tested.returncode == 0, tested.stderr
+    assert len(json.loads((out / "test.json").read_text())["returns"]) == 2
+    assert (out / "metrics.csv").read_text().splitlines() == lines  # the past is unchanged
+    refused = cli("run", "--out", str(out), "--resume", "--quiet", "--set", "alpha=0.5")
+    assert refused.returncode != 0 and "alpha" in refused.stderr and "test_episodes" in refused.stderr
 
 
 def test_checkpoints_load_with_weights_only(tmp_path):

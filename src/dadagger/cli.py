@@ -14,7 +14,7 @@ from typing import Annotated, Any
 
 import typer
 
-from dadagger.config import RunConfig, load_config_file
+from dadagger.config import EXTENDABLE_KEYS, RunConfig, load_config_file
 from dadagger.errors import UserError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
@@ -71,10 +71,10 @@ def _resolve_config(out: Path, config: Path | None, given: dict[str, Any], resum
     saved = out / "config.json"
     if resume and saved.exists():
         base = json.loads(saved.read_text())
-        changed = sorted(k for k, v in given.items() if base.get(k) != v and k != "iterations")
+        changed = sorted(k for k, v in given.items() if base.get(k) != v and k not in EXTENDABLE_KEYS)
         if changed:
             raise UserError(f"--resume: {', '.join(changed)} differ from {saved}; a resumed run keeps its "
-                            "config (only --iterations may grow)")
+                            f"config (only {', '.join(sorted(EXTENDABLE_KEYS))} may change)")
         return RunConfig.from_dict({**base, **given}, source=str(saved))
     data = load_config_file(config) if config else {}
     return RunConfig.from_dict({**data, **given}, source=str(config) if config else "options")

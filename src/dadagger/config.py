@@ -27,6 +27,11 @@ def _f(default: Any, help: str, **kw: Any) -> Any:
     return field(default=default, metadata={"help": help}, **kw)
 
 
+# Keys a resumed run may change: more iterations extend it without changing its past;
+# test_episodes and oneshot only add results after its last iteration.
+EXTENDABLE_KEYS = frozenset({"iterations", "test_episodes", "oneshot"})
+
+
 @dataclass(frozen=True, kw_only=True)
 class RunConfig:
     """Everything a run depends on; a run is a pure function of this and its seed."""

@@ -18,7 +18,7 @@ import torch
 from tqdm.auto import tqdm
 
 from dadagger import selection
-from dadagger.config import RunConfig
+from dadagger.config import EXTENDABLE_KEYS, RunConfig
 from dadagger.data import SOURCES, DatasetStore, content_sha256
 from dadagger.envs import make_env
 from dadagger.errors import UserError
@@ -218,9 +218,7 @@ def _restore(cfg: RunConfig, run_dir: RunDir, resume: bool) -> dict:
         # through RunConfig, so keys added to it since the run started take their defaults
         old = RunConfig.from_dict(json.loads(run_dir.config_path.read_text()), str(run_dir.config_path)).to_dict()
         diff = sorted(k for k in set(old) | set(cfg.to_dict()) if old.get(k) != cfg.to_dict().get(k))
-        # more iterations extend a run without changing its past; test_episodes and oneshot only
-        # add results after the last iteration
-        if set(diff) - {"iterations", "test_episodes", "oneshot"}:
+        if set(diff) - EXTENDABLE_KEYS:
             raise UserError(f"{run_dir.config_path}: the saved config differs from the given one in {', '.join(diff)}")
         if cfg.iterations < (saved or {}).get("completed", -1):
             raise UserError(f"--iterations {cfg.iterations}: the run already completed {saved['completed']}")
