@@ -85,7 +85,7 @@ def test_table1_puts_the_papers_numbers_beside_ours():
     assert cell["ours_std"] == pytest.approx(100 * math.sqrt(2 / 9 / 3))
     assert cell["paper"] == PAPER_TABLE1["M=25"][0.2] == 100
     assert rows["M=10"][0.1] == {"ours": None, "ours_std": None, "seeds": 0, "queries": None,
-                                 "test": None, "test_std": None, "paper": 0}
+                                 "test": None, "test_std": None, "test_se": None, "paper": 0}
     assert rows["Random"][0.1]["ours"] == 0.0 and rows["DAgger"][1.0]["ours"] == 100.0
 
 
@@ -317,3 +317,19 @@ def test_car_racing_claim_compares_with_random_beside_the_paper():
         "paper M=10 0, M=25 60, Random 40.")
     assert "M=10 is above random (paper: below; differs); M=25 not run." in bullets["- α=0.1:"]
     assert "Random querying at this α did not finish" in bullets["- α=0.2:"]
+
+
+def test_test_track_claim_counts_seed_level_differences_only():
+    def runs(method, alpha, members, rates):
+        out = [_run(f"{method}-s{s}", method, alpha, members, [(1.0, 1.0, 3)], env=CAR) for s in range(len(rates))]
+        for run, rate in zip(out, rates):
+            run["test"] = {"return_mean": rate, "success_rate": rate, "returns": [0.0] * 20}
+        return out
+
+    summary = summarise(runs("dadagger", 0.1, 10, [1.0, 1.0, 0.9]) + runs("random", 0.1, 1, [0.0, 0.1, 0.0])
+                        + runs("dagger", 1.0, 1, [1.0, 1.0, 1.0]))
+    (row,) = [r for r in summary if r["method"] == "random"]
+    assert row["test_success_se_pct"] == pytest.approx(100 * np.std([0, 0.1, 0], ddof=1) / math.sqrt(3))
+    text = "\n".join(car_racing_claim(table1(summary)))
+    assert "DAgger: 100 ± 0% with 3 queries" in text
+    assert "M=10 97 ± 2% (3 queries; above random, indistinguishable from DAgger)" in text

@@ -53,6 +53,7 @@ def table1(summary: list[dict]) -> dict | None:
         cells[alpha] = {"ours": r["lap_success_pct"], "ours_std": r["lap_success_std_pct"],
                         "seeds": r["seeds"], "queries": r["queries_mean"],
                         "test": r["test_success_pct"], "test_std": r["test_success_std_pct"],
+                        "test_se": r["test_success_se_pct"],
                         "paper": PAPER_TABLE1.get(label, {}).get(alpha)}
     members = sorted({int(k[2:]) for k in [*rows, *PAPER_TABLE1] if k.startswith("M=")})
     order = [f"M={m}" for m in members] + ["Random"] + ["DAgger"] * ("DAgger" in rows)
@@ -60,7 +61,7 @@ def table1(summary: list[dict]) -> dict | None:
         cells = rows.setdefault(label, {"label": label, "cells": {}})["cells"]
         for alpha, paper in PAPER_TABLE1.get(label, {}).items():
             cells.setdefault(alpha, {"ours": None, "ours_std": None, "seeds": 0, "queries": None,
-                                     "test": None, "test_std": None, "paper": paper})
+                                     "test": None, "test_std": None, "test_se": None, "paper": paper})
     return {"alphas": alphas, "rows": [rows[k] for k in order]}
 
 
@@ -185,6 +186,48 @@ def car_racing_claim(table: dict | None) -> list[str]:
             parts.append(f"{m} is {mine} random" + ("" if theirs is None else f" (paper: {theirs}; "
                          f"{'agrees' if theirs == mine else 'differs'})"))
         lines.append(line + " Ours: " + "; ".join(parts) + ".")
+    return lines + [""] + _test_track_claim(rows, ms, table["alphas"])
+
+
+def _test(cell: dict | None) -> str:
+    return "–" if not cell or cell.get("test") is None else f"{cell['test']:.0f} ± {cell['test_std']:.0f}%"
+
+
+def _apart(a: dict, b: dict) -> str:
+    """Whether two test success rates differ by more than twice their combined standard error
+    over seeds (unknown with one seed: then nothing counts as a difference)."""
+    if a["test_se"] is None or b["test_se"] is None:
+        return "not comparable (one seed) with"
+    gap, noise = a["test"] - b["test"], 2 * math.hypot(a["test_se"], b["test_se"])
+    return "indistinguishable from" if abs(gap) <= noise else "above" if gap > 0 else "below"
+
+
+def _test_track_claim(rows: dict, ms: list[str], alphas: list[float]) -> list[str]:
+    """Per alpha, the final policies' success on the unseen test tracks, where the runs had them:
+    each rule against random and against DAgger (differences beyond 2 combined binomial stds)."""
+    dagger = rows.get("DAgger", {}).get(1.0)
+    cells = [c for r in rows.values() for c in r.values()]
+    if not any(c.get("test") is not None for c in cells):
+        return []
+    lines = ["Success on the unseen test tracks (`test_episodes`; ± binomial std over all test "
+             "episodes; a difference counts where it exceeds twice the combined standard error "
+             "of the per-seed rates, as seeds, not tracks, are the independent samples)"
+             + (f"; DAgger: {_test(dagger)} with {dagger['queries']:,.0f} queries." if dagger and
+                dagger.get("test") is not None else "."), ""]
+    for alpha in alphas:
+        rnd = rows.get("Random", {}).get(alpha)
+        parts = []
+        for m in ms:
+            cell = rows[m].get(alpha)
+            if not cell or cell.get("test") is None:
+                continue
+            versus = [f"{_apart(cell, other)} {name}" for name, other in (("random", rnd), ("DAgger", dagger))
+                      if other and other.get("test") is not None]
+            parts.append(f"{m} {_test(cell)} ({cell['queries']:,.0f} queries; {', '.join(versus)})")
+        if rnd and rnd.get("test") is not None:
+            parts.append(f"random {_test(rnd)} ({rnd['queries']:,.0f} queries)")
+        if parts:
+            lines.append(f"- α={alpha:g}: " + "; ".join(parts) + ".")
     return lines + [""]
 
 

@@ -37,7 +37,7 @@ SUMMARY_COLUMNS = [
     "configuration", "method", "members", "alpha", "seeds", "final_return_mean", "final_return_std",
     "success_pct", "success_std_pct", "lap_success_pct", "lap_success_std_pct", "queries_mean",
     "pct_of_dagger_return", "pct_of_dagger_queries", "pct_of_expert_return",
-    "test_success_pct", "test_success_std_pct", "test_return_mean", "test_return_std",
+    "test_success_pct", "test_success_std_pct", "test_success_se_pct", "test_return_mean", "test_return_std",
     "oneshot_dataset_size", "oneshot_success_pct", "oneshot_return_mean", "oneshot_test_success_pct",
 ]
 PHASE_NAMES = ("rollout", "score", "query", "fit", "eval")
@@ -181,15 +181,19 @@ def summarise(runs: list[dict], expert_return: float | None = None) -> list[dict
 def test_numbers(tests: list[dict], prefix: str = "") -> dict:
     """Over seeds' test records (test.json, or a oneshot.json's ``test_*`` keys with
     ``prefix="test_"``): ``test_seeds``, ``test_success_pct`` ± binomial std over all their test
-    episodes, ``test_return_mean`` ± std of the per-seed means."""
+    episodes, ``test_success_se_pct`` the standard error of the per-seed rates (their sample std
+    over sqrt(seeds): the seed-level noise, which the pooled binomial std understates),
+    ``test_return_mean`` ± std of the per-seed means."""
     returns = [t[f"{prefix}return_mean"] for t in tests]
     out = {"test_seeds": len(tests), "test_return_mean": _mean(returns), "test_return_std": _std(returns),
-           "test_success_pct": None, "test_success_std_pct": None}
+           "test_success_pct": None, "test_success_std_pct": None, "test_success_se_pct": None}
     rates = [t.get(f"{prefix}success_rate") for t in tests]
     if tests and all(r is not None for r in rates):
         p = float(np.mean(rates))
         out |= {"test_success_pct": 100 * p,
-                "test_success_std_pct": binomial_std_pct(p, sum(len(t[f"{prefix}returns"]) for t in tests))}
+                "test_success_std_pct": binomial_std_pct(p, sum(len(t[f"{prefix}returns"]) for t in tests)),
+                "test_success_se_pct": 100 * float(np.std(rates, ddof=1)) / math.sqrt(len(rates))
+                if len(rates) > 1 else None}
     return out
 
 
