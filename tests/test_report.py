@@ -333,3 +333,13 @@ def test_test_track_claim_counts_seed_level_differences_only():
     text = "\n".join(car_racing_claim(table1(summary)))
     assert "DAgger: 100 ± 0% with 3 queries" in text
     assert "M=10 97 ± 2% (3 queries; above random, indistinguishable from DAgger)" in text
+
+
+def test_test_success_figure_is_drawn_only_where_runs_were_tested(tmp_path):
+    from dadagger.experiments.figures import plot_test_success
+
+    runs = [_run("dagger-s0", "dagger", 1.0, 1, [(1.0, 1.0, 3)], env=CAR)]
+    assert not plot_test_success(summarise(runs), tmp_path / "none.png") and not (tmp_path / "none.png").exists()
+    runs[0]["test"] = {"return_mean": 1.0, "success_rate": 0.5, "returns": [0.0] * 2}
+    assert plot_test_success(summarise(runs), tmp_path / "t.png")
+    assert (tmp_path / "t.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

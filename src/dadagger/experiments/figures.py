@@ -67,6 +67,32 @@ def plot_curves(curve_list: list[dict], path: Path, metric: str,
     fig.savefig(path, dpi=110)
 
 
+def plot_test_success(summary: list[dict], path: Path) -> bool:
+    """Test-track success (mean ± standard error over seeds) against mean total expert queries,
+    one marker per configuration; False (and no file) where no configuration has test runs."""
+    rows = [r for r in summary if r.get("test_success_pct") is not None]
+    if not rows:
+        return False
+    import matplotlib
+
+    fig = _new_figure((8, 4.5))
+    ax = fig.subplots()
+    markers = {"dadagger": "o", "random": "s", "dagger": "*", "threshold": "^"}
+    colours = matplotlib.colormaps["tab10" if len(rows) <= 10 else "tab20"]
+    for k, r in enumerate(rows):
+        dagger = r["method"] == "dagger"
+        ax.errorbar(r["queries_mean"], r["test_success_pct"], yerr=r["test_success_se_pct"] or 0,
+                    fmt=markers.get(r["method"], "o"), color="black" if dagger else colours(k % colours.N),
+                    ms=10 if dagger else 6, capsize=3, label=f"{r['configuration']} (n={r['test_seeds']})")
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    ax.set(xlabel="total expert queries (mean per run)", ylabel="test-track success (%)",
+           ylim=(-5, 105), title="Final policy on unseen test tracks: mean ± s.e. over seeds")
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    return True
+
+
 # --- label histograms -------------------------------------------------------------------
 
 def _panel_name(config: dict) -> str | None:

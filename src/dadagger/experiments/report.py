@@ -20,7 +20,7 @@ import yaml
 
 from dadagger.config import RunConfig
 from dadagger.errors import UserError
-from dadagger.experiments.figures import plot_curves, write_histograms
+from dadagger.experiments.figures import plot_curves, plot_test_success, write_histograms
 from dadagger.experiments.paper import (
     CAR_RACING,
     PAPER_INITIAL_SIZE,
@@ -433,8 +433,9 @@ def render_markdown(meta: dict, runs: list[dict], summary: list[dict], sweep_dir
 
 
 def write_report(sweep_dir: str | Path, *, expert_return: float | None = None) -> list[Path]:
-    """Write report.md, summary.csv, return.png (and success.png where success is defined, and
-    label_histograms.png where the action is 1-D steering)."""
+    """Write report.md, summary.csv, return.png (and success.png where success is defined,
+    test_success.png where runs have test episodes, and label_histograms.png where the action
+    is 1-D steering)."""
     root = Path(sweep_dir)
     meta, runs = read_sweep_dir(root)
     if expert_return is None:
@@ -449,6 +450,8 @@ def write_report(sweep_dir: str | Path, *, expert_return: float | None = None) -
         for metric in metrics:
             plot_curves(curve_list, root / f"{metric}.png", metric, expert_return)
             plots.append(f"{metric}.png")
+    if plot_test_success(summary, root / "test_success.png"):
+        plots.append("test_success.png")
     histograms = write_histograms(runs, root / "label_histograms.png")
     if any("label_histograms.png" in line for line in histograms):
         written.append(root / "label_histograms.png")
