@@ -38,8 +38,8 @@ def _run(name: str, method: str, alpha: float, members: int, finals: list[tuple]
     """A finished run record; ``finals`` = (return, success rate, cumulative queries) per iteration."""
     config = RunConfig(env=env, method=method, alpha=alpha, members=members, seed=int(name[-1]),
                        iterations=iterations, eval_episodes=eval_episodes, **config_keys).to_dict()
-    metrics = [{"iteration": i, "eval_return_mean": r, "eval_success_rate": s, "cumulative_queries": q}
-               for i, (r, s, q) in enumerate(finals)]
+    metrics = [{"iteration": i, "eval_return_mean": r, "eval_success_rate": s, "cumulative_queries": q,
+                "queries": q - (finals[i - 1][2] if i else 0)} for i, (r, s, q) in enumerate(finals)]
     return {"name": name, "config": config, "metrics": metrics, "status": "finished", "detail": ""}
 
 
@@ -58,6 +58,7 @@ def test_summary_aggregates_final_iterations_over_seeds():
     assert ours["queries_mean"] == 30.0
     assert ours["pct_of_dagger_return"] == pytest.approx(50.0)
     assert ours["pct_of_dagger_queries"] == pytest.approx(30.0)
+    assert ours["loop_queries_mean"] == pytest.approx(25.0)  # (15 + 35) / 2: the start set left out
     assert ours["pct_of_expert_return"] == pytest.approx(25.0)
     (curve,) = [c for c in curves(runs) if c["method"] == "dadagger"]
     assert curve["iteration"] == [0, 1] and curve["return_mean"] == [0.0, 15.0]

@@ -52,6 +52,7 @@ def table1(summary: list[dict]) -> dict | None:
             return None
         cells[alpha] = {"ours": r["lap_success_pct"], "ours_std": r["lap_success_std_pct"],
                         "seeds": r["seeds"], "queries": r["queries_mean"],
+                        "loop_queries": r["loop_queries_mean"],
                         "test": r["test_success_pct"], "test_std": r["test_success_std_pct"],
                         "test_se": r["test_success_se_pct"],
                         "paper": PAPER_TABLE1.get(label, {}).get(alpha)}
@@ -79,7 +80,8 @@ def table1_markdown(table: dict) -> list[str]:
             ours = ("n/a" if c["seeds"] else "not run") if c["ours"] is None else \
                 f"{c['ours']:.0f} ± {c['ours_std']:.0f} (n={c['seeds']})"
             paper = "" if c["paper"] is None else f"; paper {c['paper']} ± {PAPER_TABLE1_STD}"
-            queries = "" if c["queries"] is None else f"; {c['queries']:,.0f} queries"
+            queries = "" if c["queries"] is None else \
+                f"; {c['queries']:,.0f} queries ({c['loop_queries']:,.0f} in the loop)"
             test = "" if c["test"] is None else f"; test {c['test']:.0f} ± {c['test_std']:.0f}%"
             cells.append(ours + paper + queries + test)
         body.append([row["label"], *cells])

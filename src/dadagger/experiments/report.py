@@ -35,7 +35,7 @@ from dadagger.experiments.paper import (
 
 SUMMARY_COLUMNS = [
     "configuration", "method", "members", "alpha", "seeds", "final_return_mean", "final_return_std",
-    "success_pct", "success_std_pct", "lap_success_pct", "lap_success_std_pct", "queries_mean",
+    "success_pct", "success_std_pct", "lap_success_pct", "lap_success_std_pct", "queries_mean", "loop_queries_mean",
     "pct_of_dagger_return", "pct_of_dagger_queries", "pct_of_expert_return",
     "test_success_pct", "test_success_std_pct", "test_success_se_pct", "test_return_mean", "test_return_std",
     "oneshot_dataset_size", "oneshot_success_pct", "oneshot_return_mean", "oneshot_test_success_pct",
@@ -156,6 +156,8 @@ def summarise(runs: list[dict], expert_return: float | None = None) -> list[dict
                "members": cfg["members"], "alpha": cfg["alpha"], "seeds": len(group),
                "final_return_mean": _mean(returns), "final_return_std": _std(returns),
                "queries_mean": float(np.mean([f["cumulative_queries"] for f in finals])),
+               "loop_queries_mean": float(np.mean([r["metrics"][-1]["cumulative_queries"] - r["metrics"][0]["queries"]
+                                                   for r in group])),
                "success_pct": None, "success_std_pct": None, "lap_success_pct": None,
                "lap_success_std_pct": None, "env": cfg["env"],
                "initial_episodes": cfg["initial_episodes"], "_dagger_key": _dagger_key(cfg),
@@ -335,7 +337,8 @@ DEFINITIONS = """\
   `eval_seed`, never rolled out or evaluated during the run; test.json): mean over seeds of
   the success rate, ± the binomial std over all those episodes.
 - *queries*: expert labels bought in total (`cumulative_queries` of the last iteration,
-  the initial expert episodes included); *% of DAgger's* compares means with the DAgger
+  the initial expert episodes included; `loop_queries_mean` in summary.csv and "in the loop"
+  in Table 1 leave the initial set out); *% of DAgger's* compares means with the DAgger
   configuration that differs only in the query rule (a ratio of means: with negative
   returns, below 100 is better).
 """
