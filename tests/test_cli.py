@@ -1,7 +1,6 @@
 """The command line end to end on a tiny env, and one clear message per bad input."""
 
 import json
-import os
 import subprocess
 import sys
 from pathlib import Path

@@ -70,8 +70,8 @@ def scoring(repeats: int) -> dict[str, float]:
     by_batch = {}  # where vectorising pays: small batches are overhead-bound, large compute-bound
     for b in (1, 4, 16, 64, 256):
         rows = s32[:b]
-        by_batch[str(b)] = (_best_of(lambda: [m(rows) for m in members], repeats * 20)
-                            / _best_of(lambda: ensemble(rows), repeats * 20))
+        by_batch[str(b)] = (_best_of(lambda rows=rows: [m(rows) for m in members], repeats * 20)
+                            / _best_of(lambda rows=rows: ensemble(rows), repeats * 20))
     by_batch["1000"] = loop / vectorised
     return {
         "cnn_single_pass_seconds": single, "cnn_m25_ours_seconds": ours, "cnn_m25_naive_seconds": naive,

@@ -131,7 +131,10 @@ class Loop:
         train_loss, val_loss = fit(fresh, self.store["obs"], self.store["action"], cfg,
                                    _rng(cfg.seed, cfg.iterations + 1, "fit"))
         torch.manual_seed(int(_rng(cfg.seed, cfg.iterations + 1, "eval").integers(2**63 - 1)))
-        drives = lambda obs, _: fresh.act(obs)  # noqa: E731
+
+        def drives(obs: np.ndarray, _: np.ndarray | None) -> np.ndarray:
+            return fresh.act(obs)
+
         record = {"iteration": cfg.iterations, "dataset_size": len(self.store), "train_loss": train_loss,
                   "val_loss": val_loss, **_numbers(self._episodes(self._eval_seeds(), drives), "eval_")}
         if cfg.test_episodes:
