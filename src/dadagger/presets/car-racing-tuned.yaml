@@ -2,9 +2,9 @@ description: "Table 1 with a learner that learns: CarRacing at 45 units/s, unwei
 # Why this preset exists (results/car-racing-paper/README.md): with the authors' learner recipe
 # (1/(count+1) class weights, batch 256) no querying rule laps, so car-racing-paper cannot tell
 # the rules apart; and with a sanely trained learner at 30 units/s behaviour cloning of the start
-# set alone already laps some tracks. Here the car drives at 45 units/s, where the start set's
-# clone laps none of 10 probe tracks and one DAgger iteration laps all of them, so the querying
-# rules have room to differ. The expert laps 20 of 20 unseen tracks at this speed
+# set alone already laps some tracks. Here the car drives at 45 units/s, where (in probes run
+# before this sweep) the start set's clone lapped none of 10 tracks, and one and two DAgger
+# iterations 2 and 7 of them, so the querying rules have room to differ. The expert laps 20 of 20 unseen tracks at this speed
 # (results/car-racing-expert/tuned-env.json).
 base:
   env: dadagger/CarRacing-v0
