@@ -333,14 +333,18 @@ DEFINITIONS = """\
 - *lap success %*: share of seeds whose final policy succeeded on ALL its evaluation episodes
   (the paper's Table 1: % of seeds whose final policy completes the lap); ± is
   sqrt(q(1-q)/seeds)·100.
-- *test success %*: the final policy on `test_episodes` further episodes (seeds below
-  `eval_seed`, never rolled out or evaluated during the run; test.json): mean over seeds of
-  the success rate, ± the binomial std over all those episodes.
 - *queries*: expert labels bought in total (`cumulative_queries` of the last iteration,
   the initial expert episodes included; `loop_queries_mean` in summary.csv and "in the loop"
   in Table 1 leave the initial set out); *% of DAgger's* compares means with the DAgger
   configuration that differs only in the query rule (a ratio of means: with negative
   returns, below 100 is better).
+"""
+
+
+TEST_DEFINITION = """\
+- *test success %*: the final policy on `test_episodes` further episodes (seeds below
+  `eval_seed`, never rolled out or evaluated during the run; test.json): mean over seeds of
+  the success rate, ± the binomial std over all those episodes.
 """
 
 
@@ -410,7 +414,7 @@ def render_markdown(meta: dict, runs: list[dict], summary: list[dict], sweep_dir
         lines += [f"- {r['name']}: {r['status']}" + (f" ({r['detail']})" if r["detail"] else "")
                   for r in missing]
         lines.append("")
-    lines += ["## Definitions", "", DEFINITIONS]
+    lines += ["## Definitions", "", DEFINITIONS + TEST_DEFINITION * any(r["test_seeds"] for r in summary)]
     envs = {r["config"]["env"] for r in finished}
     started = [r for r in summary if r["initial_episodes"] > 0]  # Table 1 had an initial set
     table = table1(started) if envs == {CAR_RACING} and started else None
