@@ -138,7 +138,8 @@ def test_test_episodes_evaluate_the_final_policy_on_unseen_seeds(tmp_path, monke
     cfg = tiny(iterations=1, test_episodes=3, eval_seed=100, oneshot=True)
     result = run(cfg, tmp_path, progress=False)
     test, oneshot = (json.loads((tmp_path / f"{n}.json").read_text()) for n in ("test", "oneshot"))
-    assert [97, 98, 99] in seeds and all(s not in seeds[0] for s in (97, 98, 99))  # unseen
+    others = {s for batch in seeds if batch != [97, 98, 99] for s in batch}  # roll-outs, evaluations
+    assert [97, 98, 99] in seeds and not others & {97, 98, 99} and {100, 101} <= others  # unseen
     assert test["iteration"] == 1 and len(test["returns"]) == 3 and len(oneshot["test_returns"]) == 3
     assert test["return_mean"] != result.metrics[-1]["eval_return_mean"]  # other episodes
     n_calls = len(spy.batches)

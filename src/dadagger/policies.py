@@ -70,8 +70,8 @@ class Policy(nn.Module):
                  image: bool) -> None:
         super().__init__()
         self.layers = nn.Sequential(*layers)
-        # dropout is the identity in eval mode, and its module call costs ~40% of a small MLP's
-        # forward at roll-out batch sizes; a tuple is not registered, so state_dict is unchanged
+        # dropout is the identity in eval mode, but its module calls are not free at roll-out batch
+        # sizes; a tuple is not registered, so state_dict is unchanged
         self._eval_layers = tuple(m for m in layers if not isinstance(m, nn.Dropout))
         self.members, self.image = members, image
         self.register_buffer("obs_mean", torch.zeros(obs_shape))

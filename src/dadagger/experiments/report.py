@@ -156,8 +156,8 @@ def summarise(runs: list[dict], expert_return: float | None = None) -> list[dict
                "members": cfg["members"], "alpha": cfg["alpha"], "seeds": len(group),
                "final_return_mean": _mean(returns), "final_return_std": _std(returns),
                "queries_mean": float(np.mean([f["cumulative_queries"] for f in finals])),
-               "loop_queries_mean": float(np.mean([r["metrics"][-1]["cumulative_queries"] - r["metrics"][0]["queries"]
-                                                   for r in group])),
+               "loop_queries_mean": float(np.mean([f["cumulative_queries"] - r["metrics"][0]["queries"]
+                                                   for f, r in zip(finals, group)])),
                "success_pct": None, "success_std_pct": None, "lap_success_pct": None,
                "lap_success_std_pct": None, "env": cfg["env"],
                "initial_episodes": cfg["initial_episodes"], "_dagger_key": _dagger_key(cfg),
