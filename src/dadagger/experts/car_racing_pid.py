@@ -24,7 +24,7 @@ class CarRacingPID:
     (within its +-0.4 rad lock). A target behind the car (``|alpha| > pi/2``) gets full lock
     toward its side. ``yaw_damping`` times the heading-error rate is added (a D term): it damps
     the weaving that steering noise excites, so states visited by a clumsy learner still get
-    calm labels. Measured lap success: see ``dadagger.envs.car_racing``.
+    calm labels. Measured lap success: ``results/car-racing-expert/``.
 
     Examples:
         >>> import numpy as np
