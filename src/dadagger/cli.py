@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import dataclasses
 import fnmatch
+import inspect
 import json
 import sys
 from pathlib import Path
@@ -14,7 +15,8 @@ from typing import Annotated, Any
 
 import typer
 
-from dadagger.config import EXTENDABLE_KEYS, RunConfig, load_config_file
+from dadagger import flags
+from dadagger.config import EXTENDABLE_KEYS, RunConfig, load_config_file, resume_refusals
 from dadagger.errors import UserError
 
 app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
@@ -22,43 +24,39 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_
 expert_app = typer.Typer(no_args_is_help=True, help="Inspect and measure experts.")
 app.add_typer(expert_app, name="expert")
 
-_FIELDS = {f.name: f for f in dataclasses.fields(RunConfig)}
+_FIELDS = flags.FIELDS
+_help = flags.help_of
+_CONFIG_PANEL = "Config keys (also the keys of a --config file)"
+_RUN_OPTIONS = [
+    ("out", Path, Path("runs/demo"), typer.Option(
+        "--out", metavar="DIR", help="Run directory (config.json, metrics.csv, dataset, checkpoints/).", rich_help_panel="Run")),
+    ("config", Path | None, None, typer.Option(
+        "--config", metavar="FILE", help="JSON, YAML or TOML file of config keys; flags given here win over it.", show_default=False, rich_help_panel="Run")),
+    ("resume", bool, False, typer.Option(
+        "--resume", help="Continue the run in --out from its last completed iteration, with its saved config "
+             f"(only {', '.join(sorted(EXTENDABLE_KEYS))} may change; --iterations extends it).",
+        rich_help_panel="Run")),
+    ("quiet", bool, False, typer.Option("--quiet", help="No progress bar.", rich_help_panel="Run")),
+    ("set_", list[str] | None, None, typer.Option(
+        "--set", hidden=True, help="The old form KEY=VALUE of a config key's flag; repeatable.")),
+]
 
 
-def _help(name: str) -> str:
-    f = _FIELDS[name]
-    default = f.default if f.default is not dataclasses.MISSING else f.default_factory()
-    return f"{f.metadata['help']} (default: {default})"
+def run_cmd(ctx: typer.Context, out: Path, config: Path | None, resume: bool, quiet: bool,
+            set_: list[str] | None, **keys: Any) -> None:
+    """Run DADAgger (or DAgger / random querying) and write a run directory.
 
-
-def _opt(name: str, flag: str | None = None) -> Any:
-    return typer.Option(flag or "--" + name.replace("_", "-"), help=_help(name), show_default=False)
-
-
-@app.command("run")
-def run_cmd(
-    env: Annotated[str | None, _opt("env")] = None,
-    expert: Annotated[str | None, _opt("expert")] = None,
-    method: Annotated[str | None, _opt("method")] = None,
-    uncertainty: Annotated[str | None, _opt("uncertainty")] = None,
-    members: Annotated[int | None, _opt("members")] = None,
-    alpha: Annotated[float | None, _opt("alpha")] = None,
-    threshold: Annotated[float | None, _opt("threshold")] = None,
-    iterations: Annotated[int | None, _opt("iterations")] = None,
-    initial_episodes: Annotated[int | None, _opt("initial_episodes")] = None,
-    rollout_episodes: Annotated[int | None, _opt("rollout_episodes")] = None,
-    eval_episodes: Annotated[int | None, _opt("eval_episodes")] = None,
-    seed: Annotated[int | None, _opt("seed")] = None,
-    out: Annotated[Path, typer.Option(help="Run directory (config.json, metrics.csv, dataset.h5, checkpoints/).")] = Path("runs/demo"),
-    config: Annotated[Path | None, typer.Option(help="JSON, YAML or TOML file of config keys; options given here override it.")] = None,
-    set_: Annotated[list[str] | None, typer.Option("--set", help="Any other config key as KEY=VALUE (value parsed as JSON, else text); repeatable. Keys: see `dadagger config-keys`.")] = None,
-    resume: Annotated[bool, typer.Option(help="Continue the run in --out from its last completed iteration, with its saved config (--iterations may be raised to extend it).")] = False,
-    quiet: Annotated[bool, typer.Option(help="No progress bar.")] = False,
-) -> None:
-    """Run DADAgger (or DAgger / random querying) and write a run directory."""
-    given = {k: v for k, v in locals().items() if k in _FIELDS and v is not None}
-    given |= _parse_sets(set_ or [])
-    cfg = _resolve_config(out, config, given, resume)
+    Every config key is a flag (choices and defaults below); --config FILE sets keys from a
+    file and the flags given here win over it.
+    """
+    old = flags.parse_sets(set_ or [])
+    for key, value in old.items():
+        typer.echo(f"note: --set {key}=... is the old form of {flags.flag(key)}", err=True)
+    given = flags.given(ctx, keys)
+    twice = sorted(old.keys() & given.keys())
+    if twice:
+        raise UserError(f"{', '.join(flags.flag(k) for k in twice)} given both as a flag and with --set")
+    cfg = _resolve_config(out, config, old | given, resume)
     from dadagger.loop import run
 
     result = run(cfg, out, resume=resume, progress=not quiet)
@@ -67,30 +65,48 @@ def run_cmd(
                f"final eval return {last.get('eval_return_mean')}, best iteration {result.best_iteration}")
 
 
+def _run_signature() -> inspect.Signature:
+    own = [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, annotation=Annotated[hint, option],
+                             default=default) for name, hint, default, option in _RUN_OPTIONS]
+    ctx = inspect.Parameter("ctx", inspect.Parameter.KEYWORD_ONLY, annotation=typer.Context)
+    keys = flags.config_parameters(_CONFIG_PANEL, taken={"ctx", "out", "config", "resume", "quiet", "set", "set_"})
+    return inspect.Signature([ctx, *own, *keys])
+
+
+run_cmd.__signature__ = _run_signature()  # type: ignore[attr-defined]
+run_cmd.__annotations__ = {p.name: p.annotation for p in run_cmd.__signature__.parameters.values()}
+app.command("run", cls=flags.RunCommand)(run_cmd)
+
+
 def _resolve_config(out: Path, config: Path | None, given: dict[str, Any], resume: bool) -> RunConfig:
-    saved = out / "config.json"
-    if resume and saved.exists():
-        base = json.loads(saved.read_text())
-        changed = sorted(k for k, v in given.items() if base.get(k) != v and k not in EXTENDABLE_KEYS)
-        if changed:
-            raise UserError(f"--resume: {', '.join(changed)} differ from {saved}; a resumed run keeps its "
-                            f"config (only {', '.join(sorted(EXTENDABLE_KEYS))} may change)")
-        return RunConfig.from_dict({**base, **given}, source=str(saved))
+    """The run's config: --config's keys, then the flags; a resumed run starts from its saved
+    config, and only the keys that may change on resume may differ from it."""
+    from dadagger.rundir import check_dir_path
+
+    check_dir_path(out, "--out")
     data = load_config_file(config) if config else {}
-    return RunConfig.from_dict({**data, **given}, source=str(config) if config else "options")
-
-
-def _parse_sets(items: list[str]) -> dict[str, Any]:
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, raw = item.partition("=")
-        if not sep:
-            raise UserError(f"--set {item!r}: expected KEY=VALUE")
+    source = f"--config {config}" if config else "options"
+    saved = out / "config.json"
+    if resume and saved.is_file():
         try:
-            out[key.replace("-", "_")] = json.loads(raw)
-        except ValueError:
-            out[key.replace("-", "_")] = raw
-    return out
+            base = RunConfig.from_dict(json.loads(saved.read_text()), source=str(saved))
+        except ValueError as exc:
+            raise UserError(f"{saved}: damaged ({exc})") from None
+        cfg = RunConfig.from_dict({**base.to_dict(), **data, **given}, source=source)
+        refusals = resume_refusals(base, cfg)
+        if refusals:
+            raise UserError(f"--resume: {'; '.join(refusals)} ({saved})")
+        return cfg
+    if resume and not _holds_labels(out):
+        raise UserError(f"--resume: {out} holds no run to resume (no {saved.name}); leave out --resume to start one")
+    return RunConfig.from_dict({**data, **given}, source=source)
+
+
+def _holds_labels(out: Path) -> bool:
+    """Labels without a config.json: a run of an older version that crashed in iteration 0."""
+    from dadagger.data import DatasetStore
+
+    return out.is_dir() and DatasetStore.exists(out / "dataset")
 
 
 @app.command("config-keys")
@@ -118,24 +134,60 @@ def expert_eval(
     num_envs: Annotated[int, typer.Option(help="Environments stepped together.")] = 4,
     env_kwargs: Annotated[str, typer.Option(help="JSON object of gymnasium.make keyword arguments, e.g. a preset's env_kwargs.")] = "{}",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
+    timeout: Annotated[float, typer.Option(help=_FIELDS["expert_timeout"].metadata["help"])] = 600.0,
+    trust_pickle: Annotated[bool, typer.Option("--trust-pickle", help=_FIELDS["trust_pickle"].metadata["help"])] = False,
 ) -> None:
     """Measure an expert alone: return mean/std and success rate over seeded episodes."""
     from dadagger.evaluation import evaluate_expert
 
-    if episodes < 1:
-        raise UserError("--episodes must be >= 1")
+    for name, value in (("--episodes", episodes), ("--num-envs", num_envs)):
+        if value < 1:
+            raise UserError(f"{name} must be >= 1, got {value}")
+    if not timeout > 0 or timeout == float("inf"):
+        raise UserError(f"--timeout must be a finite number > 0, got {timeout}")
     try:
         kwargs = json.loads(env_kwargs)
     except ValueError as exc:
         raise UserError(f"--env-kwargs: not JSON ({exc})") from None
     if not isinstance(kwargs, dict):
         raise UserError("--env-kwargs: expected a JSON object")
-    report = evaluate_expert(env, expert, episodes=episodes, seed=seed, num_envs=num_envs, env_kwargs=kwargs)
+    report = evaluate_expert(env, expert, episodes=episodes, seed=seed, num_envs=num_envs, env_kwargs=kwargs,
+                             timeout=timeout, trust_pickle=trust_pickle)
     if as_json:
         typer.echo(json.dumps(report))
     else:
         for key, value in report.items():
             typer.echo(f"{key}: {value}")
+
+
+@app.command("methods")
+def methods_cmd(
+    as_json: Annotated[bool, typer.Option("--json", help="Print one JSON list.")] = False,
+) -> None:
+    """List the query rules (--method): name, what it selects, the keys it reads."""
+    from dadagger import rules
+
+    listed = [rules.describe(name) for name in rules.RULES]
+    if as_json:
+        typer.echo(json.dumps(listed))
+        return
+    for d in listed:
+        mark = "  (recommended)" if d["recommended"] else ""
+        keys = ", ".join(d["keys"]) or "-"
+        typer.echo(f"{d['name']:19} {d['description']}{mark}\n{'':19} keys: {keys}")
+
+
+@app.command("serve")
+def serve_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="The run directory of a `dadagger run --expert remote` (before, during or after the run).")],
+    host: Annotated[str, typer.Option(help="Address to listen on; 0.0.0.0 lets other machines (a tablet) reach the page.")] = "127.0.0.1",
+    port: Annotated[int, typer.Option(help="Port (0: any free one).")] = 8765,
+    new_token: Annotated[bool, typer.Option(help="A new access token instead of the one in RUN_DIR/serve.json.")] = False,
+) -> None:
+    """Serve the labelling page and the JSON API of a remote-expert run; prints the URL with its token."""
+    from dadagger.remote.server import serve
+
+    serve(run_dir, host=host, port=port, new_token=new_token)
 
 
 @app.command("verify")
@@ -203,12 +255,46 @@ def report_cmd(
     typer.echo("wrote " + ", ".join(str(p) for p in written))
 
 
-def main() -> None:
+@app.command("export")
+def export_cmd(
+    run_dir: Annotated[Path, typer.Argument(help="A run directory.", show_default=False)],
+    format_: Annotated[str, typer.Option("--format", help="parquet (the labelled states with their provenance) or minari (the recorded roll-out episodes with the expert's labels; needs record_rollouts).", show_default=False)],
+    out: Annotated[Path, typer.Option(help="parquet: the file to write; minari: the Minari root (MINARI_DATASETS_PATH) to add the dataset to.", show_default=False)],
+    dataset_id: Annotated[str | None, typer.Option(help="minari: the dataset id (default: dadagger/<run-name>-v0).", show_default=False)] = None,
+) -> None:
+    """Export a run's committed data to Parquet (pandas, Hugging Face datasets) or Minari."""
+    from dadagger import export
+
+    if format_ == "parquet":
+        typer.echo(f"wrote {export.export_parquet(run_dir, out)}")
+    elif format_ == "minari":
+        dataset_id = export.export_minari(run_dir, out, dataset_id)
+        typer.echo(f"wrote Minari dataset {dataset_id} in {out}; load it with MINARI_DATASETS_PATH={out} "
+                   f"and minari.load_dataset({dataset_id!r})")
+    else:
+        raise UserError(f"--format {format_!r}: expected parquet or minari")
+
+
+def main(argv: list[str] | None = None) -> None:
+    """The ``dadagger`` command: a bad input is one ``error:`` line and exit code 2, never a
+    traceback (typer's own usage errors included)."""
     try:
-        app()
+        code = app(args=argv, standalone_mode=False, prog_name="dadagger")
     except UserError as exc:
-        typer.echo(f"error: {exc}", err=True)
-        sys.exit(2)
+        _fail(str(exc))
+    except typer.TyperException as exc:  # the usage errors of typer's click: bad flag or value
+        if type(exc).__name__ == "NoArgsIsHelpError":
+            typer.echo(exc.ctx.get_help())  # type: ignore[attr-defined]
+            sys.exit(0)
+        _fail(exc.format_message(), getattr(exc, "exit_code", 2))
+    except (KeyboardInterrupt, typer.Abort):
+        _fail("interrupted (a run resumes from its last committed iteration with --resume)", 130)
+    sys.exit(code if isinstance(code, int) else 0)
+
+
+def _fail(message: str, code: int = 2) -> None:
+    typer.echo(f"error: {message}", err=True)
+    sys.exit(code)
 
 
 if __name__ == "__main__":

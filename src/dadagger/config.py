@@ -11,14 +11,17 @@ import math
 import tomllib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, get_type_hints
+from types import UnionType
+from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
 
 import yaml
 
 from dadagger.errors import UserError
 
-METHODS = ("dadagger", "dagger", "random", "threshold")
-UNCERTAINTIES = ("dropout", "ensemble")
+LogSink = Literal["csv", "tensorboard", "wandb"]
+LOG_SINKS: tuple[str, ...] = get_args(LogSink)
+Uncertainty = Literal["dropout", "ensemble", "bootstrap"]
+UNCERTAINTIES: tuple[str, ...] = get_args(Uncertainty)
 
 
 def _f(default: Any, help: str, **kw: Any) -> Any:
@@ -28,8 +31,26 @@ def _f(default: Any, help: str, **kw: Any) -> Any:
 
 
 # Keys a resumed run may change: more iterations extend it without changing its past;
-# test_episodes and oneshot only add results after its last iteration.
-EXTENDABLE_KEYS = frozenset({"iterations", "test_episodes", "oneshot"})
+# test_episodes and oneshot only add results after its last iteration; log only says where the
+# metrics are also sent (a sink added on resume gets the earlier iterations too).
+EXTENDABLE_KEYS = frozenset({"iterations", "test_episodes", "oneshot", "log", "expert_timeout"})
+# (expert_timeout only says how long to wait for an answer: a run stopped by a slow expert may
+# resume with more patience.)
+
+
+def resume_refusals(saved: RunConfig, new: RunConfig, completed: int = -1) -> list[str]:
+    """Why the run saved with ``saved``, ``completed`` iterations committed, cannot go on with
+    ``new`` (empty: it can). The one rule of the CLI, the loop and sweeps: only EXTENDABLE_KEYS
+    may differ, and ``iterations`` may not fall below the iterations already completed."""
+    old, cur = saved.to_dict(), new.to_dict()
+    fixed = sorted(k for k in old.keys() | cur.keys() if old.get(k) != cur.get(k) and k not in EXTENDABLE_KEYS)
+    refusals = []
+    if fixed:
+        refusals.append(f"{', '.join(fixed)} differ from the saved config; a resumed run keeps its config "
+                        f"(only {', '.join(sorted(EXTENDABLE_KEYS))} may change)")
+    if new.iterations < completed:
+        refusals.append(f"iterations {new.iterations}: the run already completed {completed}")
+    return refusals
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -37,42 +58,53 @@ class RunConfig:
     """Everything a run depends on; a run is a pure function of this and its seed."""
 
     env: str = _f("dadagger/PointMass-v0", "Gymnasium environment id.")
-    env_kwargs: dict = _f({}, "Keyword arguments for gymnasium.make.")
-    expert: str = _f("point-mass", "Expert: a built-in name, package.module:attr, path/file.py:attr, sb3:PATH.zip or gaussian-pkl:PATH.")
-    method: str = _f("dadagger", "Query rule: dadagger (top-alpha by disagreement), random (uniform alpha), dagger (all states), threshold (score >= --threshold).")
-    uncertainty: str = _f("dropout", "Disagreement source: dropout (M masks of one net) or ensemble (M separately initialised nets).")
+    env_kwargs: dict[str, Any] = _f({}, "Keyword arguments for gymnasium.make.")
+    expert: str = _f("point-mass", "Expert: a built-in name, package.module:attr, path/file.py:attr, sb3:PATH.zip, gaussian-pkl:PATH, or remote (people label through `dadagger serve RUN_DIR`; remote:SPEC also imports the expert SPEC, never calling it, for its env registration and uses_privileged).")
+    method: str = _f("dadagger", "Query rule: a name from `dadagger methods` (dadagger, random, dagger, threshold, sliced, kcenter, calibrated, novelty, novel-disagreement) or a user's rule as package.module:attr or path/file.py:attr.")
+    uncertainty: Uncertainty = _f("dropout", "Disagreement source: dropout (M masks of one net), ensemble (M separately initialised nets, all fitted on the whole dataset) or bootstrap (M members, each fitted on its own resample of it).")
     members: int = _f(10, "M: dropout samples or ensemble members scored per state.")
     alpha: float = _f(0.1, "Fraction of visited states sent to the expert (dadagger, random); in (0, 1].")
     threshold: float | None = _f(None, "Absolute disagreement threshold for method=threshold.")
-    disagreement: str = _f("auto", "auto (variance for regression, entropy of votes for classes), variance, or entropy.")
+    disagreement: Literal["auto", "variance", "entropy"] = _f("auto", "auto (variance for regression, entropy of votes for classes), variance, or entropy.")
     iterations: int = _f(5, "Number of roll-out/query/fit iterations.")
-    initial_episodes: int = _f(2, "Expert episodes labelled before the first iteration (0: empty start).")
+    initial_episodes: int = _f(2, "Expert episodes labelled before the first iteration (0: empty start); ignored when initial_steps is set.")
+    initial_steps: int | None = _f(None, "Start set: the first N expert-driven steps instead of initial_episodes whole episodes (0: empty start).")
+    initial_data: str | None = _f(None, "Start set from recorded demonstrations instead of expert-driven episodes: a run's dataset.h5 (or its directory) or a Parquet export; every row's obs, action (and expert_input) counts as a label of iteration 0. With expert=remote (a person through `dadagger serve`) iteration 0 is this or empty: initial_episodes and initial_steps are ignored.")
+    budget: int | None = _f(None, "Total expert labels of the run, start set included; every rule stops asking once it is spent (None: no limit).")
     rollout_episodes: int = _f(2, "Learner episodes rolled out per iteration.")
     eval_episodes: int = _f(5, "Evaluation episodes per iteration (fixed seeds, separate from roll-outs).")
+    eval_every: int = _f(1, "Evaluate iteration 0, every Nth iteration and the last; the others record no evaluation (best.pt is the best evaluated iterate).")
     eval_seed: int = _f(1_000_000, "First evaluation reset seed; episodes use eval_seed, eval_seed+1, ...")
     test_episodes: int = _f(0, "After the last iteration, evaluate the final policy (and the one-shot learner) on this many further unseen episodes, seeds eval_seed-K .. eval_seed-1; saved in test.json.")
     num_envs: int = _f(4, "Environments stepped together for batched inference.")
     max_episode_steps: int | None = _f(None, "Cap on episode length (None: the env's own limit).")
-    act: str = _f("mean", "How the learner acts: mean (dropout off / ensemble mean) or sample (one dropout mask / member 0, as in the paper).")
-    head: str = _f("auto", "auto (regression for Box, classes for Discrete), regression, or classification.")
+    act: Literal["mean", "sample"] = _f("mean", "How the learner acts: mean (dropout off / ensemble mean) or sample (one dropout mask / member 0, as in the paper).")
+    head: Literal["auto", "regression", "classification"] = _f("auto", "auto (regression for Box, classes for Discrete), regression, or classification.")
     bins: int = _f(20, "Classes per action dimension when a Box action is classified.")
-    hidden: list = _f([256, 128], "Hidden widths of the MLP, or of the CNN's fully connected head.")
-    activation: str = _f("tanh", "MLP activation: tanh or relu (the CNN uses relu).")
+    hidden: list[int] = _f([256, 128], "Hidden widths of the MLP, or of the CNN's fully connected head.")
+    activation: Literal["tanh", "relu"] = _f("tanh", "MLP activation: tanh or relu (the CNN uses relu).")
     dropout: float = _f(0.1, "Dropout rate (active while training and scoring).")
-    cnn_channels: list = _f([24, 36, 48, 64], "Channels of the CNN's 4x4 stride-2 convolutions.")
+    cnn_channels: list[int] = _f([24, 36, 48, 64], "Channels of the CNN's 4x4 stride-2 convolutions.")
     normalize_obs: bool = _f(True, "Standardise vector observations by dataset statistics.")
-    fit: str = _f("scratch", "Retrain from scratch each iteration, or finetune the previous weights.")
-    epochs: int = _f(30, "Training epochs per iteration.")
+    fit: Literal["scratch", "finetune"] = _f("scratch", "Retrain from scratch each iteration, or finetune the previous weights.")
+    epochs: int = _f(30, "Training epochs per iteration (a fresh net's, with fit=finetune).")
+    finetune_epochs: int | None = _f(None, "With fit=finetune: epochs of each warm-started fit after the first (None: epochs).")
+    patience: int | None = _f(None, "Stop a fit after this many epochs without a better validation loss; the best epoch's weights are kept (None: run every epoch).")
+    precision: Literal["fp32", "bf16"] = _f("fp32", "Arithmetic of the fit's forward and backward passes: fp32, or bf16 autocast (fp32 weights and optimiser; faster for the CNN on CPUs with AMX, see results/bench.md; not bitwise equal to fp32).")
     batch_size: int = _f(64, "Minibatch size.")
     lr: float = _f(1e-3, "Learning rate.")
-    optimizer: str = _f("adam", "adam or sgd.")
+    optimizer: Literal["adam", "sgd"] = _f("adam", "adam or sgd.")
     weight_decay: float = _f(0.0, "L2 weight decay.")
     class_weighting: bool = _f(False, "Weight the class loss by 1/(class count + 1), as the authors did.")
     val_fraction: float = _f(0.1, "Share of the dataset held out for validation (best epoch).")
     oneshot: bool = _f(False, "After the last iteration, fit a FRESH learner once on the final dataset and evaluate it (the paper's dataset-construction check); saved in oneshot.json.")
-    expert_timeout: float = _f(600.0, "Seconds one expert batch may take before the run stops.")
+    log: list[LogSink] = _f([], "Where the per-iteration metrics go besides metrics.csv (always written): tensorboard (event files in RUN_DIR/tb/, step = cumulative expert queries), wandb (Weights & Biases, if installed); e.g. --log tensorboard, or log: [tensorboard] in a config file.")
+    record_rollouts: bool = _f(False, "Keep each iteration's roll-out episodes (observations, actions, rewards, ends, and the expert's label on the queried steps) in RUN_DIR/rollouts/, for `dadagger export --format minari`.")
+    expert_timeout: float = _f(600.0, "Seconds the expert may take to load or to answer one batch; it runs in a child process, killed when it takes longer, and the run stops (resumable).")
+    trust_pickle: bool = _f(False, "Load sb3: zips with Stable-Baselines3's own loader, which unpickles them (a crafted zip runs its code); without it the standard MLP policies are rebuilt from the zip's plain fields and tensors.")
     seed: int = _f(0, "Run seed; all randomness derives from it and the iteration.")
     threads: int = _f(1, "torch threads (1 per run lets N runs share N cores).")
+    device: Literal["auto", "cpu", "cuda", "mps"] = _f("auto", "Where fitting, scoring and acting run: auto (cuda, else mps, else cpu), cpu, cuda or mps; on the CPU every choice gives the same run bitwise.")
 
     def __post_init__(self) -> None:
         _check_types(self)
@@ -97,61 +129,117 @@ class RunConfig:
 
 def load_config_file(path: str | Path) -> dict[str, Any]:
     """Read a JSON, YAML or TOML config file into a dict (not yet validated)."""
+    return read_mapping_file(path, "--config")
+
+
+def read_mapping_file(path: str | Path, label: str) -> dict[str, Any]:
+    """The mapping in a JSON (``.json``), TOML (``.toml``) or YAML (anything else) file: the
+    one reader of config and sweep files; errors start with ``label`` and the path."""
     path = Path(path)
     if not path.is_file():
-        raise UserError(f"--config {path}: no such file")
-    text = path.read_text()
+        raise UserError(f"{label} {path}: no such file")
     try:
-        if path.suffix == ".json":
+        text = path.read_text()
+    except (OSError, UnicodeDecodeError) as exc:
+        raise UserError(f"{label} {path}: cannot read: {exc}") from None
+    return parse_mapping(text, path.suffix, f"{label} {path}")
+
+
+def parse_mapping(text: str, suffix: str, where: str) -> dict[str, Any]:
+    """Parse ``text`` by its file suffix; ``where`` names it in errors."""
+    try:
+        if suffix == ".json":
             data = json.loads(text)
-        elif path.suffix == ".toml":
+        elif suffix == ".toml":
             data = tomllib.loads(text)
         else:
             data = yaml.safe_load(text)
     except (ValueError, yaml.YAMLError) as exc:
-        raise UserError(f"--config {path}: cannot parse: {exc}") from None
+        raise UserError(f"{where}: cannot parse: {exc}") from None
     if not isinstance(data, dict):
-        raise UserError(f"--config {path}: expected a mapping of option names to values")
+        raise UserError(f"{where}: expected a mapping of keys to values, got {type(data).__name__}")
     return data
 
 
 def _check_types(cfg: RunConfig) -> None:
+    """Each value against its annotation: Literal choices, ``X | None``, ``list[int]``, finite
+    floats (an int is accepted for a float and converted)."""
     hints = get_type_hints(RunConfig)
     for f in dataclasses.fields(cfg):
         value, hint = getattr(cfg, f.name), hints[f.name]
-        allowed = tuple(getattr(hint, "__args__", ())) or (hint,)
-        allowed = tuple(type(None) if a is None else a for a in allowed)
-        if float in allowed and isinstance(value, int) and not isinstance(value, bool):
+        problem = _type_problem(value, hint)
+        if problem:
+            raise UserError(f"invalid config: {f.name} must be {problem}, got {value!r}")
+        if float in hint_alternatives(hint) and isinstance(value, int) and not isinstance(value, bool):
             object.__setattr__(cfg, f.name, float(value))
-            continue
-        if isinstance(value, bool) and bool not in allowed:
-            raise UserError(f"invalid config: {f.name} must be {_name(allowed)}, got {value!r}")
-        if not isinstance(value, allowed):
-            raise UserError(f"invalid config: {f.name} must be {_name(allowed)}, got {value!r}")
 
 
-def _name(types: tuple[type, ...]) -> str:
-    return " or ".join("null" if t is type(None) else t.__name__ for t in types)
+def hint_alternatives(hint: Any) -> tuple[Any, ...]:
+    """``int | None`` -> (int, NoneType); any other hint -> (hint,)."""
+    return get_args(hint) if get_origin(hint) in (Union, UnionType) else (hint,)
+
+
+def _type_problem(value: Any, hint: Any) -> str | None:
+    """What ``value`` must be to fit ``hint`` (a short phrase), or None if it fits."""
+    options = hint_alternatives(hint)
+    if any(_fits(value, option) for option in options):
+        return None
+    return " or ".join(_describe(option) for option in options)
+
+
+def _fits(value: Any, hint: Any) -> bool:
+    origin = get_origin(hint)
+    if hint is type(None) or hint is None:
+        return value is None
+    if origin is Literal:
+        return any(value == choice and type(value) is type(choice) for choice in get_args(hint))
+    if hint is Any:
+        return True
+    if hint is float:
+        return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+    if hint in (int, str, bool):
+        return isinstance(value, hint) and (hint is bool or not isinstance(value, bool))
+    if hint is list or origin is list:
+        item = (get_args(hint) or (Any,))[0]
+        return isinstance(value, list) and all(_fits(v, item) for v in value)
+    if hint is dict or origin is dict:
+        return isinstance(value, dict) and all(isinstance(k, str) for k in value)
+    return isinstance(value, hint)
+
+
+def _describe(hint: Any) -> str:
+    origin = get_origin(hint)
+    if hint is type(None) or hint is None:
+        return "null"
+    if origin is Literal:
+        return "one of " + ", ".join(map(str, get_args(hint)))
+    if hint is float:
+        return "a finite number"
+    if hint is list or origin is list:
+        item = (get_args(hint) or (Any,))[0]
+        return "a list" + ("" if item is Any else f" of {_describe(item)}")
+    if hint is dict or origin is dict:
+        return "a mapping"
+    return getattr(hint, "__name__", str(hint))
 
 
 def _problems(c: RunConfig):
-    if c.method not in METHODS:
-        yield f"method must be one of {', '.join(METHODS)}, got {c.method!r}"
-    if c.uncertainty not in UNCERTAINTIES:
-        yield f"uncertainty must be dropout or ensemble, got {c.uncertainty!r}"
+    from dadagger import rules  # the rule says what it needs; config never tests rule names
+
+    yield from rules.problems(rules.get(c.method), c)
     if not (0.0 < c.alpha <= 1.0) or math.isnan(c.alpha):
         yield f"alpha must be in (0, 1], got {c.alpha}"
-    if c.method in ("dadagger", "threshold") and c.members < 2:
-        yield f"members (M) must be >= 2 to measure disagreement with {c.uncertainty}, got {c.members}"
-    if c.method == "threshold" and c.threshold is None:
-        yield "method=threshold needs --threshold"
-    if c.uncertainty == "dropout" and c.method in ("dadagger", "threshold") and c.dropout <= 0:
-        yield "dropout scoring needs dropout > 0 (or use uncertainty=ensemble)"
+    for name in ("initial_steps", "budget"):
+        if getattr(c, name) is not None and getattr(c, name) < 0:
+            yield f"{name} must be >= 0, got {getattr(c, name)}"
     if not 0.0 <= c.dropout < 1.0:
         yield f"dropout must be in [0, 1), got {c.dropout}"
-    for name in ("iterations", "num_envs", "epochs", "batch_size", "bins", "threads"):
+    for name in ("iterations", "num_envs", "epochs", "batch_size", "bins", "threads", "eval_every"):
         if getattr(c, name) < 1:
             yield f"{name} must be >= 1, got {getattr(c, name)}"
+    for name in ("finetune_epochs", "patience"):
+        if getattr(c, name) is not None and getattr(c, name) < 1:
+            yield f"{name} must be >= 1 (or null), got {getattr(c, name)}"
     for name in ("initial_episodes", "rollout_episodes", "eval_episodes", "test_episodes"):
         if getattr(c, name) < 0:
             yield f"{name} must be >= 0, got {getattr(c, name)}"
@@ -159,25 +247,20 @@ def _problems(c: RunConfig):
         yield "rollout_episodes must be >= 1"
     if c.test_episodes > c.eval_seed:
         yield f"test_episodes ({c.test_episodes}) uses the seeds below eval_seed ({c.eval_seed}): lower it or raise eval_seed"
-    if c.initial_episodes == 0 and c.iterations < 1:
+    if (c.initial_episodes == 0 if c.initial_steps is None else c.initial_steps == 0) and c.iterations < 1:
         yield "an empty start needs at least one iteration"
-    if c.disagreement not in ("auto", "variance", "entropy"):
-        yield f"disagreement must be auto, variance or entropy, got {c.disagreement!r}"
-    if c.act not in ("mean", "sample"):
-        yield f"act must be mean or sample, got {c.act!r}"
-    if c.head not in ("auto", "regression", "classification"):
-        yield f"head must be auto, regression or classification, got {c.head!r}"
-    if c.fit not in ("scratch", "finetune"):
-        yield f"fit must be scratch or finetune, got {c.fit!r}"
-    if c.optimizer not in ("adam", "sgd"):
-        yield f"optimizer must be adam or sgd, got {c.optimizer!r}"
-    if c.activation not in ("tanh", "relu"):
-        yield f"activation must be tanh or relu, got {c.activation!r}"
     if not 0.0 <= c.val_fraction < 1.0:
         yield f"val_fraction must be in [0, 1), got {c.val_fraction}"
-    if c.lr <= 0 or c.expert_timeout <= 0:
-        yield "lr and expert_timeout must be > 0"
+    for name in ("lr", "expert_timeout"):
+        if getattr(c, name) <= 0:
+            yield f"{name} must be > 0, got {getattr(c, name)}"
+    for name in ("seed", "eval_seed", "members"):
+        if getattr(c, name) < (1 if name == "members" else 0):
+            yield f"{name} must be >= {1 if name == 'members' else 0}, got {getattr(c, name)}"
+    if c.weight_decay < 0:
+        yield f"weight_decay must be >= 0, got {c.weight_decay}"
     if c.max_episode_steps is not None and c.max_episode_steps < 1:
         yield "max_episode_steps must be >= 1"
-    if not all(isinstance(h, int) and h > 0 for h in c.hidden + c.cnn_channels):
-        yield "hidden and cnn_channels must be lists of positive integers"
+    for name in ("hidden", "cnn_channels"):
+        if not all(h > 0 for h in getattr(c, name)):
+            yield f"{name} must be a list of positive integers, got {getattr(c, name)}"

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import json
 import time
-from contextlib import contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -17,19 +17,22 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from dadagger import selection
-from dadagger.config import EXTENDABLE_KEYS, RunConfig
-from dadagger.data import SOURCES, DatasetStore, content_sha256
+from dadagger import rules
+from dadagger.config import RunConfig, resume_refusals
+from dadagger.data import SOURCES, DatasetStore
 from dadagger.envs import make_env
 from dadagger.errors import UserError
-from dadagger.experts import CountingExpert, load_expert
+from dadagger.experts import CountingExpert, load_expert, open_expert
 from dadagger.faults import crash_point
 from dadagger.learner import Learner
-from dadagger.rollout import Episodes, run_episodes
+from dadagger.metric_sinks import open_sinks
+from dadagger.remote.expert import RemoteExpert, is_remote
+from dadagger.remote.initial import load_initial
+from dadagger.rollout import Episodes, rollout_record, run_episodes
 from dadagger.rundir import RunDir, atomic_write_json
 from dadagger.training import fit
 
-PHASES = {"rollout": 1, "select": 2, "fit": 3, "score": 4, "eval": 5, "query": 6, "test": 7}
+PHASES = {"rollout": 1, "select": 2, "fit": 3, "score": 4, "eval": 5, "query": 6, "test": 7, "init": 8}
 
 
 @dataclass(frozen=True)
@@ -41,7 +44,7 @@ class RunResult:
 
 def run(cfg: RunConfig, out: str | Path, *, resume: bool = False, progress: bool = True) -> RunResult:
     """Run (or, with ``resume``, continue) the loop of ``cfg`` in the directory ``out``."""
-    run_dir = RunDir(out)
+    run_dir, loop, failed = RunDir(out), None, True
     try:
         loop = Loop(cfg, run_dir, resume)
         bar = tqdm(range(loop.next_iteration, cfg.iterations + 1), desc=str(out), disable=not progress,
@@ -52,9 +55,13 @@ def run(cfg: RunConfig, out: str | Path, *, resume: bool = False, progress: bool
             loop.test()
         if cfg.oneshot and loop.stale("oneshot"):
             loop.oneshot()
+        failed = False
         return RunResult(run_dir.path, loop.state["metrics"], loop.state["best"]["iteration"])
     finally:
-        run_dir.close()
+        if loop is not None:
+            loop.close()
+        # a run that failed before recording anything leaves nothing behind (no empty directory)
+        run_dir.close(remove_created=failed and not run_dir.config_path.exists())
 
 
 class Loop:
@@ -62,41 +69,76 @@ class Loop:
         self.cfg, self.dir = cfg, run_dir
         self.state = _restore(cfg, run_dir, resume)
         torch.set_num_threads(cfg.threads)
-        expert = load_expert(cfg.expert)  # first: a user's expert module may register its env
+        self._opened = ExitStack()  # the expert's process, the metric sinks: closed by close()
+        try:
+            self._open(cfg, run_dir)
+        except BaseException:
+            self._opened.close()
+            raise
+
+    def close(self) -> None:
+        self._opened.close()
+
+    def _open(self, cfg: RunConfig, run_dir: RunDir) -> None:
+        remote = is_remote(cfg.expert)  # remote:SPEC: SPEC is loaded (never called) for its env and inputs
+        template = load_expert(cfg.expert.removeprefix("remote:"), trust_pickle=cfg.trust_pickle) \
+            if remote and cfg.expert != "remote" else None
+        # a child process, killed if it hangs; started first, so that its loading overlaps making
+        # the envs (and a user's expert module, imported here too, may register the env)
+        expert = None if remote else open_expert(cfg.expert, timeout=cfg.expert_timeout, threads=cfg.threads,
+                                                 trust_pickle=cfg.trust_pickle)
+        if hasattr(expert, "close"):
+            self._opened.callback(expert.close)
         self.envs = [make_env(cfg.env, **_env_kwargs(cfg)) for _ in range(cfg.num_envs)]
         space = self.envs[0].action_space
-        self.expert = CountingExpert(expert, space, spec=cfg.expert, timeout=cfg.expert_timeout)
+        self.remote = RemoteExpert.open(run_dir.path, cfg, space, template=template, make_env=lambda **kw: make_env(
+            cfg.env, **{**_env_kwargs(cfg), **kw})) if remote else None  # a person labels, via dadagger serve
+        self.expert = CountingExpert(self.remote or expert, space, spec=cfg.expert)
+        self.rule = rules.get(cfg.method)
+        # torch's default seed differs per process: seed the first net, which an empty start acts with
+        torch.manual_seed(int(_rng(cfg.seed, 0, "init").integers(2**63 - 1)))
         self.learner = Learner(cfg, self.envs[0].observation_space, space)
         self.store = DatasetStore(run_dir.dataset_path)
         self.next_iteration = self.state["completed"] + 1
         if self.state["completed"] >= 0:
             _check_prefix(self.store, self.state, run_dir)
             self.learner.net.load_state_dict(run_dir.load_checkpoint(self.state["checkpoints"][-1]))
+            self.learner.fitted = True
+        # last, so that nothing after it can fail and leave a sink open
+        self.sinks = open_sinks(cfg.log, run_dir.path, cfg.to_dict(), self.state["metrics"])
+        self._opened.callback(self.sinks.close)
 
     def iteration(self, i: int, bar) -> None:
         cfg, seconds = self.cfg, {}
         timed = _timer(seconds, bar, i, cfg.seed)
         paid = self._labels_of(i)  # labels bought before a crash in this iteration
         with timed("rollout"):
-            eps = self._initial_episodes(paid) if i == 0 else self._episodes(self._rollout_seeds(i), self._learner_drives)
+            eps = self._initial_episodes(paid) if i == 0 else \
+                self._episodes(self._rollout_seeds(i), self._learner_drives, record=cfg.record_rollouts)
         with timed("score"):
-            scores = self.learner.scores(eps.obs) if cfg.method in ("dadagger", "threshold") and i > 0 \
+            scores = self.learner.scores(eps.obs) if self.rule.needs_scores and i > 0 \
                 else np.full(len(eps.obs), np.nan)
-            picked = self._select(scores, i) if i > 0 else np.arange(len(eps.obs))
+            picked = self._select(scores, eps, i) if i > 0 else np.arange(len(eps.obs))
         with timed("query"):
             if paid is None and len(picked):
                 inputs = eps.expert_input if self.expert.uses_privileged else eps.obs
+                if self.remote and i > 0:  # what a person sees: the state, the frames before it
+                    self.remote.describe(i, eps, picked, self._rollout_seeds(i))
                 labels = eps.actions if i == 0 else self.expert(inputs[picked])
-                self._aggregate(eps, picked, labels, scores, i)
+                self._record_rollouts(i, eps, picked, labels, scores)  # before the labels: a resumed
+                self._aggregate(eps, picked, labels, scores, i)        # iteration 0 rolls out nothing
+            elif len(eps.obs):
+                self._record_rollouts(i, eps, picked, None if paid is None else paid["action"], scores)
             bought = self._labels_of(i)
             n_queries = 0 if bought is None else len(bought["obs"])
             n_visited = n_queries if i == 0 else len(eps.obs)  # iteration 0: the expert drove
         with timed("fit"):
             crash_point("fit")
-            train_loss, val_loss = fit(self.learner, self.store["obs"], self.store["action"], cfg,
+            train_loss, val_loss = fit(self.learner, self.store.columns["obs"], self.store["action"], cfg,
                                        _rng(cfg.seed, i, "fit")) if len(self.store) else (np.nan, np.nan)
         with timed("eval"):
-            ev = self._episodes(self._eval_seeds(), self._learner_drives)
+            evaluated = i % cfg.eval_every == 0 or i == cfg.iterations
+            ev = self._episodes(self._eval_seeds() if evaluated else (), self._learner_drives)
         self._commit(i, {
             "iteration": i, "visited_states": n_visited, "queries": n_queries,
             "cumulative_queries": sum(r["queries"] for r in self.state["metrics"]) + n_queries,
@@ -105,7 +147,7 @@ class Loop:
             "eval_success_rate": ev.success_rate, "eval_episode_length": _mean(ev.lengths),
             "train_loss": train_loss, "val_loss": val_loss, "mean_score": _nanmean(scores),
             "selected_mean_score": _nanmean(scores[picked]), **{f"{k}_seconds": v for k, v in seconds.items()},
-        })
+        }, scores)
 
     def stale(self, name: str) -> bool:
         """Whether test.json / oneshot.json is missing, or from another final iteration or test
@@ -128,7 +170,7 @@ class Loop:
         cfg, start = self.cfg, time.perf_counter()
         torch.manual_seed(int(_rng(cfg.seed, cfg.iterations + 1, "rollout").integers(2**63 - 1)))  # its init
         fresh = Learner(cfg, self.envs[0].observation_space, self.envs[0].action_space)
-        train_loss, val_loss = fit(fresh, self.store["obs"], self.store["action"], cfg,
+        train_loss, val_loss = fit(fresh, self.store.columns["obs"], self.store["action"], cfg,
                                    _rng(cfg.seed, cfg.iterations + 1, "fit"))
         torch.manual_seed(int(_rng(cfg.seed, cfg.iterations + 1, "eval").integers(2**63 - 1)))
 
@@ -154,88 +196,140 @@ class Loop:
     def _test_seeds(self) -> range:
         return range(self.cfg.eval_seed - self.cfg.test_episodes, self.cfg.eval_seed)
 
-    def _select(self, scores: np.ndarray, i: int) -> np.ndarray:
-        cfg, rng = self.cfg, _rng(self.cfg.seed, i, "select")
-        if cfg.method == "dagger":
-            return selection.select_all(len(scores))
-        if cfg.method == "random":
-            return selection.random_alpha(len(scores), cfg.alpha, rng)
-        if cfg.method == "threshold":
-            return selection.above_threshold(scores, cfg.threshold)
-        return selection.top_alpha(scores, cfg.alpha, rng)
+    def _select(self, scores: np.ndarray, eps: Episodes, i: int) -> np.ndarray:
+        """The rule's picks, cut to what is left of the label budget, in time order."""
+        context = rules.Context(
+            iteration=i, alpha=self.cfg.alpha, threshold=self.cfg.threshold,
+            episode=np.repeat(np.arange(len(eps.lengths)), eps.lengths),
+            features=lambda: self.learner.features(eps.obs),
+            labelled_features=lambda: self.learner.features(_spread_rows(self.store["obs"], 20_000)),
+            past_scores=lambda: self.dir.past_scores(self.state, i))
+        picked = _checked(self.rule.select(scores, context, _rng(self.cfg.seed, i, "select")),
+                          len(scores), self.cfg.method)
+        if self.cfg.budget is not None:  # rows before this iteration: the last commit's
+            picked = picked[:max(0, self.cfg.budget - self.state["dataset_rows"])]
+        return np.sort(picked)
 
     def _aggregate(self, eps: Episodes, picked: np.ndarray, labels: np.ndarray, scores: np.ndarray, i: int) -> None:
+        self._write_config()  # before the first paid labels: a directory with labels holds a run
         batch = {"obs": eps.obs[picked], "action": labels, "iteration": np.full(len(picked), i, np.int32),
                  "score": scores[picked].astype(np.float64),
                  "source": np.full(len(picked), SOURCES["initial" if i == 0 else "queried"], np.uint8)}
         if eps.expert_input is not None:
             batch["expert_input"] = eps.expert_input[picked]
+        if self.remote:
+            batch["label_seconds"] = self.remote.label_seconds(i, len(picked))
         self.store.append(**batch)
 
     def _labels_of(self, i: int) -> dict[str, np.ndarray] | None:
-        if not len(self.store):
-            return None
-        rows = self.store["iteration"] == i
-        return {k: v[rows] for k, v in self.store.columns.items()} if rows.any() else None
+        return self.store.rows_of_iteration(i)
 
     def _initial_episodes(self, paid: dict | None) -> Episodes:
-        if paid is not None or self.cfg.initial_episodes == 0:  # resumed, or empty start
-            return _no_episodes(self.envs[0])
-        seeds = self._rollout_seeds(0, self.cfg.initial_episodes)
-        return self._episodes(seeds, lambda obs, inp: self.expert(inp if self.expert.uses_privileged else obs))
+        """The start set: ``initial_episodes`` expert episodes, or the first ``initial_steps``
+        expert-driven steps (one env, so the expert is asked about exactly those), within budget."""
+        cfg = self.cfg
+        if paid is None and cfg.initial_data is not None:  # recorded demonstrations, not episodes
+            return load_initial(cfg.initial_data, self.envs[0].observation_space, self.envs[0].action_space,
+                                expert_input=self.expert.uses_privileged)
+        steps = 0 if cfg.initial_steps is None and cfg.initial_episodes == 0 or self.remote else cfg.initial_steps
+        if cfg.budget is not None:
+            steps = cfg.budget if steps is None else min(steps, cfg.budget)
+        if paid is not None or steps == 0:
+            return _no_episodes(self.envs[0])  # resumed, or empty start
+
+        def expert_drives(obs: np.ndarray, inp: np.ndarray | None) -> np.ndarray:
+            return self.expert(inp if self.expert.uses_privileged else obs)
+
+        if steps is None:
+            return self._episodes(self._rollout_seeds(0, cfg.initial_episodes), expert_drives,
+                                  record=cfg.record_rollouts)
+        seeds = self._rollout_seeds(0, steps if cfg.initial_steps is not None else cfg.initial_episodes)
+        return run_episodes(self.envs[:1], expert_drives, seeds, max_steps=steps,
+                            record_expert_input=self.expert.uses_privileged, record_steps=cfg.record_rollouts)
 
     def _learner_drives(self, obs: np.ndarray, _: np.ndarray | None) -> np.ndarray:
         crash_point("drive")
         return self.learner.act(obs)
 
-    def _episodes(self, seeds, driver) -> Episodes:
+    def _episodes(self, seeds, driver, *, record: bool = False) -> Episodes:
         seeds = list(seeds)
         if not seeds:
             return _no_episodes(self.envs[0])
-        return run_episodes(self.envs, driver, seeds, record_expert_input=self.expert.uses_privileged)
+        return run_episodes(self.envs, driver, seeds, record_expert_input=self.expert.uses_privileged,
+                            record_steps=record)
+
+    def _record_rollouts(self, i: int, eps: Episodes, picked: np.ndarray, labels: np.ndarray | None,
+                         scores: np.ndarray) -> None:
+        """With ``record_rollouts``: iteration i's episodes and the expert's labels on them in
+        rollouts/iter_NNNN.npz, committed (state["rollouts"]) with the iteration."""
+        if self.cfg.record_rollouts and eps.steps is not None:  # None: --initial-data, nothing was played
+            self.dir.save_rollouts(i, rollout_record(eps, picked, labels, scores))
 
     def _rollout_seeds(self, i: int, n: int | None = None) -> np.ndarray:
         low = self.cfg.eval_seed + self.cfg.eval_episodes  # disjoint from the evaluation seeds
         return _rng(self.cfg.seed, i, "rollout").integers(low, 2**31 - 1, size=n or self.cfg.rollout_episodes)
 
-    def _commit(self, i: int, row: dict) -> None:
-        state = self.state
+    def _write_config(self) -> None:
         if not self.dir.config_path.exists():  # written once the expert has answered well
             atomic_write_json(self.dir.config_path, self.cfg.to_dict())
+
+    def _commit(self, i: int, row: dict, scores: np.ndarray) -> None:
+        state = self.state
+        if len(scores) and not np.isnan(scores).all():  # the calibrated rule's history
+            state.setdefault("scores", []).append({"iteration": i, **self.dir.save_array(f"scores_{i:04d}", scores)})
+        self._write_config()
         state["checkpoints"].append(self.dir.save_checkpoint(f"iter_{i:04d}", self.learner.net.state_dict()))
         state["metrics"].append(row)
         best = row["eval_return_mean"]
         if best is not None and (state["best"]["iteration"] is None or best >= state["best"]["eval_return_mean"]):
             state["best"] = {"iteration": i, "eval_return_mean": best,
                              **self.dir.save_checkpoint("best", self.learner.net.state_dict())}
+        if self.cfg.record_rollouts and (entry := self.dir.rollouts_entry(i)) is not None:
+            state.setdefault("rollouts", []).append(entry)
         crash_point("commit")
         state.update(completed=i, dataset_rows=len(self.store), dataset_sha256=self.store.checksum())
         self.dir.commit(state)
+        self.sinks.write(row)  # after the commit: only committed rows are logged
 
 
 def _restore(cfg: RunConfig, run_dir: RunDir, resume: bool) -> dict:
     saved = run_dir.read_state()
-    if (run_dir.config_path.exists() or run_dir.dataset_path.exists()) and not resume:
+    if (run_dir.config_path.exists() or DatasetStore.exists(run_dir.dataset_path)) and not resume:
         raise UserError(f"{run_dir.path} already holds a run: pass --resume to continue it, or another --out")
     if run_dir.config_path.exists():
         # through RunConfig, so keys added to it since the run started take their defaults
-        old = RunConfig.from_dict(json.loads(run_dir.config_path.read_text()), str(run_dir.config_path)).to_dict()
-        diff = sorted(k for k in set(old) | set(cfg.to_dict()) if old.get(k) != cfg.to_dict().get(k))
-        if set(diff) - EXTENDABLE_KEYS:
-            raise UserError(f"{run_dir.config_path}: the saved config differs from the given one in {', '.join(diff)}")
-        if cfg.iterations < (saved or {}).get("completed", -1):
-            raise UserError(f"--iterations {cfg.iterations}: the run already completed {saved['completed']}")
-        if diff:
+        old = RunConfig.from_dict(json.loads(run_dir.config_path.read_text()), str(run_dir.config_path))
+        refusals = resume_refusals(old, cfg, (saved or {}).get("completed", -1))
+        if refusals:
+            raise UserError(f"{run_dir.config_path}: " + "; ".join(refusals))
+        if old != cfg:
             atomic_write_json(run_dir.config_path, cfg.to_dict())
     return saved or {"completed": -1, "metrics": [], "checkpoints": [], "dataset_rows": 0,
                      "best": {"iteration": None, "eval_return_mean": None}}
 
 
 def _check_prefix(store: DatasetStore, state: dict, run_dir: RunDir) -> None:
-    n = state["dataset_rows"]
-    prefix = {k: v[:n] for k, v in store.columns.items()}
-    if len(store) < n or content_sha256(prefix) != state["dataset_sha256"]:
+    if not store.verify_prefix(state["dataset_rows"], state["dataset_sha256"]):
         raise UserError(f"{run_dir.dataset_path}: does not match state.json (damaged, or from another run)")
+
+
+def _checked(picked: object, n: int, method: str) -> np.ndarray:
+    """A rule's answer as unique in-range indices, or a clear error naming the rule."""
+    out = np.asarray(picked)
+    if out.size == 0:
+        return np.zeros(0, dtype=int)
+    if out.ndim != 1 or not np.issubdtype(out.dtype, np.integer):
+        raise UserError(f"--method {method}: select() must return a 1-D array of indices, got "
+                        f"{out.dtype} of shape {out.shape}")
+    if out.min() < 0 or out.max() >= n or len(np.unique(out)) != len(out):
+        raise UserError(f"--method {method}: select() returned indices outside 0..{n - 1} or "
+                        "repeated ones")
+    return out.astype(int)
+
+
+def _spread_rows(rows: np.ndarray, limit: int) -> np.ndarray:
+    """At most ``limit`` rows, evenly spaced (novelty against a large dataset stays cheap)."""
+    return rows if len(rows) <= limit else rows[np.linspace(0, len(rows) - 1, limit).astype(int)]
 
 
 def _env_kwargs(cfg: RunConfig) -> dict:

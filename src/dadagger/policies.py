@@ -109,6 +109,17 @@ class Policy(nn.Module):
             x = layer(x)
         return x
 
+    def embed(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(B, F)``: the input of the output layer with dropout off, averaged over members (for
+        images); standardised observations for vectors, whose own space is the better metric."""
+        x = self.preprocess(obs)
+        if not self.image:
+            return x
+        x = x.unsqueeze(0).expand(self.members, *x.shape)
+        for layer in self._eval_layers[:-1]:
+            x = layer(x)
+        return x.mean(dim=0)
+
 
 def mlp(*, obs_dim: int, out_dim: int, hidden: list[int], members: int = 1, dropout: float = 0.0,
         activation: str = "tanh") -> Policy:

@@ -17,6 +17,20 @@ Driver = Callable[[np.ndarray, np.ndarray | None], np.ndarray]
 
 
 @dataclass(frozen=True)
+class Steps:
+    """What a recorded roll-out keeps beyond ``Episodes``: ``rewards (N,)``, ``terminated (N,)``,
+    ``truncated (N,)`` of each step; ``final_obs (E, *obs_shape)``, the observation each episode
+    ended on (never scored or labelled; Minari's episodes end with it), and ``seeds (E,)``, the
+    reset seed of each episode."""
+
+    rewards: np.ndarray
+    terminated: np.ndarray
+    truncated: np.ndarray
+    final_obs: np.ndarray
+    seeds: np.ndarray
+
+
+@dataclass(frozen=True)
 class Episodes:
     """``obs (N, *obs_shape)``, ``expert_input (N, ...)`` or None, ``actions (N, ...)`` executed;
     one entry per episode in ``returns``, ``lengths``, ``successes`` (None: env reports none)."""
@@ -27,6 +41,7 @@ class Episodes:
     returns: np.ndarray
     lengths: np.ndarray
     successes: list[bool | None]
+    steps: Steps | None = None
 
     @property
     def success_rate(self) -> float | None:
@@ -35,9 +50,15 @@ class Episodes:
 
 
 def run_episodes(envs: Sequence[gym.Env], driver: Driver, seeds: Sequence[int], *,
-                 record_expert_input: bool) -> Episodes:
+                 record_expert_input: bool, record_steps: bool = False,
+                 max_steps: int | None = None) -> Episodes:
     """Play one episode per seed on ``envs`` (len(envs) at a time); ``driver(obs, expert_input)``
-    gets the stacked inputs of the active envs and returns their actions."""
+    gets the stacked inputs of the active envs and returns their actions. ``record_steps`` adds
+    the per-step ``Steps`` (for ``record_rollouts``); nothing else changes with it. With
+    ``max_steps`` (one env only, so "the first N steps" is well defined) play stops, mid-episode
+    if need be, once that many states are recorded: the driver is never asked beyond them."""
+    if max_steps is not None and len(envs) != 1:
+        raise ValueError("max_steps needs exactly one env")
     pending = list(enumerate(seeds))[::-1]
     slots: list[dict | None] = [None] * len(envs)
     done_eps: dict[int, dict] = {}
@@ -49,11 +70,12 @@ def run_episodes(envs: Sequence[gym.Env], driver: Driver, seeds: Sequence[int], 
         ep, seed = pending.pop()
         obs, info = envs[i].reset(seed=int(seed))
         slots[i] = {"ep": ep, "obs": obs, "info": info, "rec_obs": [], "rec_in": [], "acts": [],
-                    "ret": 0.0, "success": None}
+                    "ret": 0.0, "success": None, "steps": [], "seed": int(seed)}
 
     for i in range(len(envs)):
         start(i)
-    while any(s is not None for s in slots):
+    recorded = 0
+    while any(s is not None for s in slots) and recorded != max_steps:
         active = [i for i, s in enumerate(slots) if s is not None]
         obs = np.stack([slots[i]["obs"] for i in active])
         exp_in = np.stack([slots[i]["info"]["expert_input"] for i in active]) if record_expert_input else None
@@ -66,15 +88,24 @@ def run_episodes(envs: Sequence[gym.Env], driver: Driver, seeds: Sequence[int], 
                 s["rec_in"].append(exp_in[j])
             s["obs"], reward, terminated, truncated, s["info"] = envs[i].step(actions[j])
             s["ret"] += float(reward)
-            if terminated or truncated:
+            recorded += 1
+            if record_steps:
+                s["steps"].append((float(reward), bool(terminated), bool(truncated)))
+            if terminated or truncated or recorded == max_steps:
                 if "is_success" in s["info"]:
                     s["success"] = bool(s["info"]["is_success"])
                 done_eps[s["ep"]] = s
                 start(i)
-    return _collect([done_eps[k] for k in range(len(seeds))], record_expert_input)
+    return _collect([done_eps[k] for k in sorted(done_eps)], record_expert_input, record_steps)
 
 
-def _collect(eps: list[dict], with_input: bool) -> Episodes:
+def _collect(eps: list[dict], with_input: bool, with_steps: bool) -> Episodes:
+    steps = None
+    if with_steps:
+        rewards, terminated, truncated = zip(*[step for e in eps for step in e["steps"]])
+        steps = Steps(rewards=np.array(rewards, np.float64), terminated=np.array(terminated, bool),
+                      truncated=np.array(truncated, bool), final_obs=np.stack([e["obs"] for e in eps]),
+                      seeds=np.array([e["seed"] for e in eps], np.int64))
     return Episodes(
         obs=np.concatenate([np.asarray(e["rec_obs"]) for e in eps]),
         expert_input=np.concatenate([np.asarray(e["rec_in"]) for e in eps]) if with_input else None,
@@ -82,4 +113,26 @@ def _collect(eps: list[dict], with_input: bool) -> Episodes:
         returns=np.array([e["ret"] for e in eps]),
         lengths=np.array([len(e["rec_obs"]) for e in eps]),
         successes=[e["success"] for e in eps],
+        steps=steps,
     )
+
+
+def rollout_record(eps: Episodes, picked: np.ndarray, labels: np.ndarray | None,
+                   scores: np.ndarray) -> dict[str, np.ndarray]:
+    """A roll-out played with ``record_steps`` as flat columns (``rollouts/iter_NNNN.npz``): the
+    ``Episodes`` and ``Steps`` fields, and per step ``queried`` (the expert was asked),
+    ``expert_action`` (its answer; NaN where not asked) and ``scores`` (NaN where not scored)."""
+    if eps.steps is None:
+        raise ValueError("rollout_record needs episodes played with record_steps=True")
+    queried = np.zeros(len(eps.obs), bool)
+    queried[picked] = True
+    expert_action = np.full(eps.actions.shape, np.nan, np.result_type(eps.actions.dtype, np.float32))
+    if labels is not None:
+        expert_action[picked] = labels
+    record = {"obs": eps.obs, "actions": eps.actions, "lengths": eps.lengths, "queried": queried,
+              "expert_action": expert_action, "scores": np.asarray(scores, np.float64),
+              **{name: getattr(eps.steps, name)
+                 for name in ("rewards", "terminated", "truncated", "final_obs", "seeds")}}
+    if eps.expert_input is not None:
+        record["expert_input"] = eps.expert_input
+    return record

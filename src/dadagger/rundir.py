@@ -7,15 +7,18 @@ resumes from the last iteration that ``state.json`` records.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import fcntl
 import hashlib
 import io
 import json
 import os
+import shutil
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from dadagger.data import fsync
@@ -41,6 +44,15 @@ def atomic_write_json(path: Path, obj: Any) -> None:
     atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
 
 
+def check_dir_path(path: Path, option: str) -> None:
+    """Refuse a directory path that is a file, or lies under one, with a message naming ``option``."""
+    for p in (path, *path.parents):
+        if p.exists():
+            if not p.is_dir():
+                raise UserError(f"{option} {path}: {'' if p == path else f'{p} '}exists and is not a directory")
+            return
+
+
 def sha256_file(path: Path) -> str:
     return hashlib.sha256(path.read_bytes()).hexdigest()
 
@@ -50,16 +62,34 @@ class RunDir:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        self.path.mkdir(parents=True, exist_ok=True)
-        (self.path / "checkpoints").mkdir(exist_ok=True)
-        self._lock_file = open(self.path / ".lock", "w")  # noqa: SIM115 (held for the run's life)
+        check_dir_path(self.path, "--out")
+        # what this call creates, so that a run failing before it records anything can take it away
+        self._made_dirs = [p for p in (self.path, *self.path.parents) if not p.exists()][::-1]
+        self._made = [p for p in (self.path / "checkpoints", self.path / ".lock") if not p.exists()]
+        try:
+            self.path.mkdir(parents=True, exist_ok=True)
+            (self.path / "checkpoints").mkdir(exist_ok=True)
+            self._lock_file = open(self.path / ".lock", "w")  # noqa: SIM115 (held for the run's life)
+        except OSError as exc:
+            raise UserError(f"--out {self.path}: cannot create the run directory ({exc.strerror})") from None
         try:
             fcntl.flock(self._lock_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
+            self._lock_file.close()
             raise UserError(f"{self.path}: another dadagger process is using this run directory") from None
 
-    def close(self) -> None:
+    def close(self, *, remove_created: bool = False) -> None:
+        """Release the lock; ``remove_created``: also remove what this RunDir created (for a run
+        that failed before recording anything)."""
         self._lock_file.close()
+        if not remove_created:
+            return
+        if self._made_dirs:  # the directory is this call's own, with everything in it
+            shutil.rmtree(self._made_dirs[0], ignore_errors=True)
+            return
+        for path in reversed(self._made):
+            with contextlib.suppress(OSError):
+                path.rmdir() if path.is_dir() else path.unlink()
 
     @property
     def config_path(self) -> Path:
@@ -67,7 +97,8 @@ class RunDir:
 
     @property
     def dataset_path(self) -> Path:
-        return self.path / "dataset.h5"
+        """The dataset's segment directory (runs of older versions: ``dataset.h5`` beside it)."""
+        return self.path / "dataset"
 
     def read_state(self) -> dict[str, Any] | None:
         path = self.path / "state.json"
@@ -93,9 +124,51 @@ class RunDir:
     def save_checkpoint(self, name: str, net_state: dict[str, torch.Tensor]) -> dict[str, str]:
         path = self.path / "checkpoints" / f"{name}.pt"
         buf = io.BytesIO()
+        if any(v.device.type != "cpu" for v in net_state.values()):
+            # CPU copies, so that the weights of a run fitted on a GPU load (and resume) anywhere
+            net_state = type(net_state)((k, v.cpu()) for k, v in net_state.items())
         torch.save(net_state, buf)
         atomic_write_bytes(path, buf.getvalue())
         return {"file": str(path.relative_to(self.path)), "sha256": hashlib.sha256(buf.getvalue()).hexdigest()}
+
+    def save_array(self, name: str, array: np.ndarray) -> dict[str, str]:
+        """``arrays/NAME.npy`` written atomically; the entry (file, sha256) goes in state.json."""
+        (self.path / "arrays").mkdir(exist_ok=True)
+        buf = io.BytesIO()
+        np.save(buf, array, allow_pickle=False)
+        path = self.path / "arrays" / f"{name}.npy"
+        atomic_write_bytes(path, buf.getvalue())
+        return {"file": str(path.relative_to(self.path)), "sha256": hashlib.sha256(buf.getvalue()).hexdigest()}
+
+    def load_array(self, entry: dict[str, str]) -> np.ndarray:
+        path = self.path / entry["file"]
+        if not path.exists() or sha256_file(path) != entry["sha256"]:
+            raise UserError(f"{path}: missing, or does not match its checksum in state.json")
+        return np.load(path, allow_pickle=False)
+
+    def past_scores(self, state: dict[str, Any], before: int) -> np.ndarray:
+        """The disagreement of every state visited in the committed iterations before ``before``."""
+        parts = [self.load_array(e) for e in state.get("scores", []) if e["iteration"] < before]
+        return np.concatenate(parts) if parts else np.zeros(0)
+
+    def rollouts_path(self, iteration: int) -> Path:
+        return self.path / "rollouts" / f"iter_{iteration:04d}.npz"
+
+    def save_rollouts(self, iteration: int, record: dict[str, np.ndarray]) -> None:
+        """One iteration's recorded roll-out (``record_rollouts``), written atomically; a resumed
+        iteration writes the same file again, so there is one per iteration."""
+        path = self.rollouts_path(iteration)
+        path.parent.mkdir(exist_ok=True)
+        buf = io.BytesIO()
+        np.savez(buf, **record)  # numeric columns only: read back with allow_pickle=False
+        atomic_write_bytes(path, buf.getvalue())
+
+    def rollouts_entry(self, iteration: int) -> dict[str, Any] | None:
+        """The state.json entry (iteration, file, sha256) of a saved roll-out; None if none."""
+        path = self.rollouts_path(iteration)
+        if not path.exists():
+            return None
+        return {"iteration": iteration, "file": str(path.relative_to(self.path)), "sha256": sha256_file(path)}
 
     def load_checkpoint(self, entry: dict[str, str]) -> dict[str, torch.Tensor]:
         path = self.path / entry["file"]

@@ -26,7 +26,6 @@ import os
 import re
 import sys
 import time
-import tomllib
 import traceback
 from collections import deque
 from collections.abc import Callable
@@ -37,8 +36,9 @@ from typing import Any
 
 import yaml
 
-from dadagger.config import RunConfig
+from dadagger.config import RunConfig, parse_mapping, read_mapping_file, resume_refusals
 from dadagger.errors import UserError
+from dadagger.rules import get, neutral
 
 SWEEP_KEYS = ("description", "base", "grid", "seeds", "report")
 ABBREVIATIONS = {"members": "M", "alpha": "a", "threshold": "t", "seed": "s"}
@@ -69,27 +69,22 @@ def list_presets() -> dict[str, str]:
     out = {}
     for entry in sorted(_presets_dir().iterdir(), key=lambda e: e.name):
         if entry.name.endswith(".yaml"):
-            data = yaml.safe_load(entry.read_text()) or {}
+            data = parse_mapping(entry.read_text(), ".yaml", f"preset {entry.name}")
             out[entry.name.removesuffix(".yaml")] = str(data.get("description", "")).strip()
     return out
 
 
 def load_sweep(name_or_path: str | Path) -> Sweep:
-    """A preset by name (``dadagger sweep --list``) or a YAML/TOML/JSON sweep file."""
+    """A preset by name (``dadagger sweep --list``) or a YAML/TOML/JSON sweep file (read by the
+    config files' reader, ``config.read_mapping_file``)."""
     spec = str(name_or_path)
     preset = _presets_dir() / f"{spec}.yaml"
     if "/" not in spec and preset.is_file():
-        return parse_sweep(yaml.safe_load(preset.read_text()), source=spec)
-    path = Path(spec)
-    if not path.is_file():
+        return parse_sweep(parse_mapping(preset.read_text(), ".yaml", f"preset {spec}"), source=spec)
+    if not Path(spec).is_file():
         raise UserError(f"sweep {spec!r}: neither a preset ({', '.join(list_presets())}) "
                         "nor an existing file")
-    text = path.read_text()
-    try:
-        data = tomllib.loads(text) if path.suffix == ".toml" else yaml.safe_load(text)
-    except (ValueError, yaml.YAMLError) as exc:
-        raise UserError(f"sweep {path}: cannot parse: {exc}") from None
-    return parse_sweep(data, source=spec)
+    return parse_sweep(read_mapping_file(spec, "sweep"), source=spec)
 
 
 def parse_sweep(data: Any, source: str = "sweep") -> Sweep:
@@ -151,28 +146,15 @@ def expand(base: dict, grid: list[dict], seeds: list[int], *, source: str = "swe
 
 
 def normalise(cfg: RunConfig) -> RunConfig:
-    """Give keys a method ignores one fixed value, so configs that differ only there collapse:
-    DAgger labels everything (alpha=1); dagger/random never score, so with dropout M is moot
-    (M=1; an ensemble's M is its size, which shapes the policy); only threshold uses threshold,
-    which ignores alpha."""
-    changes: dict[str, Any] = {}
-    if cfg.method in ("dagger", "threshold"):
-        changes["alpha"] = 1.0
-    if cfg.method in ("dagger", "random") and cfg.uncertainty == "dropout":
-        changes["members"] = 1
-    if cfg.method != "threshold":
-        changes["threshold"] = None
-    return cfg.replace(**changes)
+    """Give the keys a config's rule ignores one fixed value (``rules.neutral``), so configs that
+    differ only there collapse: DAgger labels everything (alpha=1); a rule that never scores
+    dropout masks has M=1 (an ensemble's M is its size, which shapes the policy)."""
+    return cfg.replace(**neutral(get(cfg.method), cfg.uncertainty))
 
 
 def irrelevant_keys(cfg: RunConfig) -> set[str]:
-    """Keys ``normalise`` fixes for this config's method (left out of its run name)."""
-    keys = {"threshold"} if cfg.method != "threshold" else {"alpha"}
-    if cfg.method == "dagger":
-        keys.add("alpha")
-    if cfg.method in ("dagger", "random") and cfg.uncertainty == "dropout":
-        keys.add("members")
-    return keys
+    """Keys ``normalise`` fixes for this config's rule (left out of its run name)."""
+    return set(neutral(get(cfg.method), cfg.uncertainty))
 
 
 def run_names(configs: list[RunConfig], key_order: list[str] | None = None) -> list[str]:
@@ -222,29 +204,50 @@ def _canonical(value: Any) -> str:
 
 def write_sweep_file(sweep: Sweep, out: Path) -> None:
     """``out/sweep.yaml``: the sweep as given plus every resolved run config. Refuses a
-    directory whose runs of the same name have other configs (more iterations are fine)."""
-    from dadagger.rundir import atomic_write_bytes
+    directory whose runs of the same name have configs they could not resume with
+    (``config.resume_refusals``: more iterations, test episodes, ... are fine)."""
+    from dadagger.rundir import atomic_write_bytes, check_dir_path
 
+    check_dir_path(out, "--out")
     path = out / "sweep.yaml"
     runs = {name: cfg.to_dict() for name, cfg in sweep.runs}
-    old = (yaml.safe_load(path.read_text()) or {}).get("runs", {}) if path.exists() else {}
-    for name, cfg in runs.items():
-        saved = out / "runs" / name / "config.json"
-        prev = old.get(name) or (json.loads(saved.read_text()) if saved.exists() else None)
-        prev = RunConfig.from_dict(prev, str(saved)).to_dict() if prev else None  # new keys: defaults
-        diff = sorted(k for k in set(prev or {}) | set(cfg) if prev and prev.get(k) != cfg.get(k))
-        if diff == ["iterations"] and cfg["iterations"] > prev["iterations"]:
-            continue  # more iterations extend a run without changing its past
-        if diff:
-            raise UserError(f"{out}: run {name} exists with another config ({', '.join(diff)}); "
+    old = (read_mapping_file(path, "sweep").get("runs") or {}) if path.exists() else {}
+    for name, cfg in sweep.runs:
+        prev = saved_config(out / "runs" / name)
+        if prev is None and old.get(name):
+            prev = RunConfig.from_dict(old[name], f"{path}: run {name}")  # new keys: defaults
+        refusals = resume_refusals(prev, cfg, completed_iteration(out / "runs" / name)) if prev else []
+        if refusals:
+            raise UserError(f"{out}: run {name} exists with another config ({'; '.join(refusals)}); "
                             "use another --out for a changed sweep")
     runs = {**{k: v for k, v in old.items() if k not in runs}, **runs}  # keep earlier runs listed
     data = {"description": sweep.description,
             "command": f"dadagger sweep {sweep.source} --out {out}", "base": sweep.base,
             "grid": sweep.grid, "seeds": sweep.seeds, "report": sweep.report,
             "runs": runs}
-    out.mkdir(parents=True, exist_ok=True)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"--out {out}: cannot create the sweep directory ({exc.strerror})") from None
     atomic_write_bytes(path, yaml.safe_dump(data, sort_keys=False).encode())
+
+
+def saved_config(path: Path) -> RunConfig | None:
+    """The config a run directory was started with (None: not started)."""
+    saved = path / "config.json"
+    if not saved.is_file():
+        return None
+    try:
+        return RunConfig.from_dict(json.loads(saved.read_text()), str(saved))
+    except ValueError as exc:
+        raise UserError(f"{saved}: damaged ({exc})") from None
+
+
+def _finished_with(path: Path, cfg: RunConfig) -> bool:
+    try:
+        return saved_config(path) == cfg
+    except UserError:  # damaged: queued, and its run reports it
+        return False
 
 
 def completed_iteration(path: Path) -> int:
@@ -283,7 +286,8 @@ def run_sweep(sweep: Sweep, out: str | Path, *, backend: str = "local", workers:
     say = log or (lambda line: bar.write(line, file=sys.stderr))
     for name, cfg in sweep.runs:
         done = completed_iteration(out / "runs" / name)
-        if done >= cfg.iterations:
+        # finished with this very config; a changed extendable key (test_episodes, ...) resumes it
+        if done >= cfg.iterations and _finished_with(out / "runs" / name, cfg):
             outcome.skipped.append(name)
             say(f"{name}: finished earlier, skipped")
         else:

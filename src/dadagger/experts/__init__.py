@@ -8,9 +8,6 @@ no arguments); a plain function of one observation returning one action is wrapp
 
 from __future__ import annotations
 
-import importlib
-import importlib.util
-import threading
 from collections.abc import Callable
 from pathlib import Path
 
@@ -19,6 +16,7 @@ import numpy as np
 
 from dadagger.errors import UserError
 from dadagger.experts.base import Expert, FunctionExpert
+from dadagger.plugins import import_attr
 
 
 def _toy(name: str, privileged: bool = False) -> Callable[[], Expert]:
@@ -47,40 +45,50 @@ BUILTINS: dict[str, tuple[Callable[[], Expert], str]] = {
 }
 
 
-def load_expert(spec: str) -> Expert:
-    """Resolve an expert spec to an object following the Expert protocol."""
+def open_expert(spec: str, *, timeout: float | None, threads: int = 1, trust_pickle: bool = False) -> Expert:
+    """The expert of ``spec``, ready to label. With a ``timeout`` it runs in a child process
+    (:class:`~dadagger.experts.process.ExpertProcess`) that is killed when loading or one batch
+    takes longer, or when this process dies; with None it is loaded here and has no limit.
+
+    A ``module:attr`` or ``file.py:attr`` module is also imported here, before the child starts:
+    it may register the environment the run makes."""
+    if timeout is None:
+        return load_expert(spec, trust_pickle=trust_pickle)
+    if spec not in BUILTINS and spec.partition(":")[0] not in ("sb3", "gaussian-pkl"):
+        load_expert_module(spec)
+    from dadagger.experts.process import ExpertProcess  # here: `python -m` runs it in the child
+
+    return ExpertProcess(spec, timeout=timeout, threads=threads, trust_pickle=trust_pickle)
+
+
+def load_expert_module(spec: str) -> object:
+    """The attribute a ``module:attr`` / ``file.py:attr`` spec names, its module imported (not
+    called); the same errors as :func:`load_expert` for a spec of no known form."""
+    kind, sep, _ = spec.partition(":")
+    if kind == "remote" or not sep:
+        return load_expert(spec)  # raises its message
+    return import_attr(spec, "--expert")
+
+
+def load_expert(spec: str, *, trust_pickle: bool = False) -> Expert:
+    """Resolve an expert spec to an object following the Expert protocol, in this process
+    (``trust_pickle``: an ``sb3:`` zip is loaded by SB3 itself, unpickling it)."""
     if spec in BUILTINS:
         return BUILTINS[spec][0]()
     kind, sep, rest = spec.partition(":")
+    if kind == "remote":  # the loop builds it (dadagger.remote): it needs the run directory
+        raise UserError(f"--expert {spec}: a person labels through `dadagger serve RUN_DIR` while "
+                        "`dadagger run --expert remote` waits; it is no expert outside such a run")
     if kind == "sb3" and sep:
         from dadagger.experts.sb3_expert import load_sb3
-        return load_sb3(rest)
+        return load_sb3(rest, trust_pickle=trust_pickle)
     if kind == "gaussian-pkl" and sep:
         from dadagger.experts.gaussian_pkl import load_gaussian_pkl
         return load_gaussian_pkl(rest)
     if not sep:
         raise UserError(f"--expert {spec!r}: not a built-in ({', '.join(BUILTINS)}) "
                         "and not of the form module:attr, file.py:attr, sb3:PATH or gaussian-pkl:PATH")
-    return _as_expert(_import_attr(spec, kind, rest), spec)
-
-
-def _import_attr(spec: str, where: str, attr: str) -> object:
-    try:
-        if where.endswith(".py"):
-            if not Path(where).is_file():
-                raise UserError(f"--expert {spec!r}: file {where} not found")
-            mod_spec = importlib.util.spec_from_file_location(Path(where).stem, where)
-            module = importlib.util.module_from_spec(mod_spec)
-            mod_spec.loader.exec_module(module)
-        else:
-            module = importlib.import_module(where)
-    except UserError:
-        raise
-    except Exception as exc:  # the user's module failed to import: say so, no traceback
-        raise UserError(f"--expert {spec!r}: cannot import {where}: {type(exc).__name__}: {exc}") from None
-    if not hasattr(module, attr):
-        raise UserError(f"--expert {spec!r}: {where} has no attribute {attr!r}")
-    return getattr(module, attr)
+    return _as_expert(import_attr(spec, "--expert"), spec)
 
 
 def _as_expert(obj: object, spec: str) -> Expert:
@@ -98,10 +106,18 @@ def _is_function(obj: object) -> bool:
 
 
 class CountingExpert:
-    """Asks the expert, checks every answer, and counts queries (the count that is reported)."""
+    """Asks the expert, checks every answer, and counts queries (the count that is reported).
 
-    def __init__(self, expert: Expert, action_space: gym.spaces.Space, *, spec: str, timeout: float) -> None:
-        self.expert, self.space, self.spec, self.timeout = expert, action_space, spec, timeout
+    The expert is called as given: one from :func:`open_expert` with a timeout runs in a child
+    process that enforces it; ``timeout`` here is only ever None (an in-process expert, such as
+    the remote one, cannot be stopped, so it has no limit)."""
+
+    def __init__(self, expert: Expert, action_space: gym.spaces.Space, *, spec: str,
+                 timeout: float | None = None) -> None:
+        if timeout is not None:
+            raise ValueError("CountingExpert cannot stop an expert in this process: give it "
+                             "open_expert(spec, timeout=...), which runs the expert in a child process")
+        self.expert, self.space, self.spec = expert, action_space, spec
         self.uses_privileged = bool(getattr(expert, "uses_privileged", False))
         self.n_queries = 0
 
@@ -113,24 +129,20 @@ class CountingExpert:
         self.n_queries += n
         return actions
 
+    def close(self) -> None:
+        """Stop the expert's process, if it has one."""
+        close = getattr(self.expert, "close", None)
+        if callable(close):
+            close()
+
     def _ask(self, inputs: np.ndarray) -> np.ndarray:
-        result: dict[str, object] = {}
-
-        def target() -> None:
-            try:
-                result["value"] = self.expert(inputs)
-            except BaseException as exc:  # noqa: BLE001 (reported below, with the expert's name)
-                result["error"] = exc
-
-        thread = threading.Thread(target=target, daemon=True)
-        thread.start()
-        thread.join(self.timeout)
-        if thread.is_alive():
-            raise UserError(f"--expert {self.spec}: no answer within {self.timeout:g} s (expert_timeout)")
-        if "error" in result:
-            exc = result["error"]
-            raise UserError(f"--expert {self.spec}: raised {type(exc).__name__}: {exc}")
-        return self._check(np.asarray(result["value"]), len(inputs))
+        try:
+            answer = self.expert(inputs)
+        except UserError:
+            raise
+        except Exception as exc:  # the expert's own failure: one message with its name
+            raise UserError(f"--expert {self.spec}: raised {type(exc).__name__}: {exc}") from None
+        return self._check(np.asarray(answer), len(inputs))
 
     def _check(self, actions: np.ndarray, n: int) -> np.ndarray:
         shape = self.space.shape
