@@ -1,5 +1,5 @@
-"""Benchmarks: the cost of disagreement scoring, ensembles, the Car Racing renderer, and one loop
-iteration against its floor. ``python -m dadagger.bench [--json] [--quick]``; ratios come from one
+"""Benchmarks: the cost of disagreement scoring, ensembles, the Car Racing renderer, the CNN's fit,
+and one loop iteration against its floor. ``python -m dadagger.bench [--json] [--quick]``; ratios come from one
 run on one machine, so they compare like with like.
 """
 
@@ -106,6 +106,36 @@ def car_racing_steps(steps: int) -> dict[str, float]:
             "car_racing_ours_over_gymnasium_steps_per_s": rates["fast"] / rates["gymnasium"]}
 
 
+def fit_speed(samples: int, repeats: int) -> dict[str, float]:
+    """Seconds of ``training.fit`` per 1,000 training samples per epoch (forward, backward and
+    optimiser step, the validation pass included) for the Car Racing presets' CNN learner
+    (car-racing-tuned: 48x48 frames, batch 64, 20 classes), in fp32 and bf16 autocast; the best
+    of ``repeats`` one-epoch fits of each, interleaved so that both see the same machine load."""
+    from dadagger.experiments.sweep import load_sweep
+    from dadagger.learner import Learner
+    from dadagger.training import fit
+
+    cfg = dict(load_sweep("car-racing-tuned").runs)["dadagger-M25-a0.1-s0"].replace(
+        epochs=1, patience=None, fit="scratch", device="cpu")
+    rng = np.random.default_rng(0)
+    frames = rng.integers(0, 256, (samples, 48, 48, 3), dtype=np.uint8)
+    steering = rng.uniform(-1, 1, (samples, 1)).astype(np.float32)
+    space = gym.spaces.Box(0, 255, (48, 48, 3), np.uint8), gym.spaces.Box(-1, 1, (1,), np.float32)
+    configs = {p: cfg.replace(precision=p) for p in ("fp32", "bf16")}
+    learners = {p: Learner(c, *space) for p, c in configs.items()}
+    best = dict.fromkeys(configs, float("inf"))
+    for r in range(repeats + 1):  # the first round warms up (oneDNN builds its kernels)
+        for p, c in configs.items():
+            start = time.perf_counter()
+            fit(learners[p], frames, steering, c, np.random.default_rng(r))
+            if r:
+                best[p] = min(best[p], time.perf_counter() - start)
+    per_1k = {p: t / (samples * (1 - cfg.val_fraction) / 1000) for p, t in best.items()}
+    return {"fit_seconds_per_1k_samples": per_1k[cfg.precision], "fit_precision": cfg.precision,
+            "fit_seconds_per_1k_samples_fp32": per_1k["fp32"], "fit_seconds_per_1k_samples_bf16": per_1k["bf16"],
+            "fit_fp32_over_bf16": per_1k["fp32"] / per_1k["bf16"]}
+
+
 class _EnvClock(gym.Wrapper):
     """Accumulates the time spent inside the simulator (step and reset)."""
 
@@ -166,7 +196,8 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--quick", action="store_true", help="fewer repeats and steps (a smoke check)")
-    parser.add_argument("--skip", nargs="*", default=[], choices=["scoring", "car-racing", "half-cheetah", "car-racing-iteration"])
+    parser.add_argument("--skip", nargs="*", default=[],
+                        choices=["scoring", "car-racing", "fit", "half-cheetah", "car-racing-iteration"])
     args = parser.parse_args()
     torch.set_num_threads(1)
     results: dict[str, object] = {"date": time.strftime("%Y-%m-%d"), "machine": platform.machine(),
@@ -175,6 +206,8 @@ def main() -> None:
         results |= scoring(repeats=2 if args.quick else 5)
     if "car-racing" not in args.skip:
         results |= car_racing_steps(200 if args.quick else 1000)
+    if "fit" not in args.skip:
+        results |= fit_speed(500 if args.quick else 2000, 1 if args.quick else 5)
     if "half-cheetah" not in args.skip:
         results |= iteration_over_floor("half_cheetah", _preset_run("half-cheetah-paper", "dadagger-M25-a0.1-s0", args.quick))
     if "car-racing-iteration" not in args.skip:

@@ -85,9 +85,9 @@ class ActionCoding:
         """Average over G (values, or class probabilities) and decode to env actions."""
         pred = self.split(outputs)
         if self.classes == 0:
-            flat = (pred[0] if len(pred) == 1 else pred.mean(dim=0)).numpy()
+            flat = (pred[0] if len(pred) == 1 else pred.mean(dim=0)).cpu().numpy()
             return np.clip(flat.reshape(-1, *self.action_shape), self.space.low, self.space.high)
-        idx = pred.softmax(dim=-1).mean(dim=0).argmax(dim=-1).numpy()  # (N, D)
+        idx = pred.softmax(dim=-1).mean(dim=0).argmax(dim=-1).cpu().numpy()  # (N, D)
         if isinstance(self.space, gym.spaces.Discrete):
             return idx[:, 0] + self.space.start
         low, step = self._bin_centres()
@@ -102,8 +102,27 @@ class ActionCoding:
         return scoring.vote_entropy(pred)
 
 
+def resolve_device(name: str) -> torch.device:
+    """``auto``: CUDA if present, else Apple's MPS, else the CPU; a named device must exist."""
+    mps = getattr(torch.backends, "mps", None)
+    available = {"cpu": True, "cuda": torch.cuda.is_available(), "mps": bool(mps and mps.is_available())}
+    if name == "auto":
+        name = next(d for d in ("cuda", "mps", "cpu") if available[d])
+    elif not available.get(name, False):
+        raise UserError(f"--device {name}: no such device on this machine (torch sees: "
+                        f"{', '.join(d for d, ok in available.items() if ok)})")
+    if name == "cuda":  # a run should be a function of its config: no autotuned, racy kernels
+        torch.backends.cudnn.deterministic, torch.backends.cudnn.benchmark = True, False
+    return torch.device(name)
+
+
 class Learner:
-    """A policy with its action coding; builds fresh networks from the config (for scratch fits)."""
+    """A policy with its action coding; builds fresh networks from the config (for scratch fits).
+
+    ``fitted`` says whether ``net`` has been trained (or loaded) yet: a warm-started fit needs
+    something to start from. The net lives on ``device``; observations in, and actions and
+    scores out, are numpy arrays on the CPU.
+    """
 
     def __init__(self, cfg: RunConfig, obs_space: gym.spaces.Space, action_space: gym.spaces.Space) -> None:
         if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) not in (1, 3):
@@ -114,7 +133,9 @@ class Learner:
         self.coding = ActionCoding.for_space(action_space, cfg.head, cfg.bins)
         self.rule = cfg.disagreement
         self.members = cfg.members if cfg.uncertainty == "ensemble" else 1
+        self.device = resolve_device(cfg.device)
         self.net = self.new_net()
+        self.fitted = False
 
     def new_net(self) -> Policy:
         c = self.cfg
@@ -122,15 +143,17 @@ class Learner:
             if min(self.obs_space.shape[:2]) < 2 ** (len(c.cnn_channels) + 1):
                 raise UserError(f"--set cnn_channels: {len(c.cnn_channels)} stride-2 convolutions need "
                                 f"images larger than {self.obs_space.shape}")
-            return cnn(obs_shape=self.obs_space.shape, out_dim=self.coding.out_dim, hidden=c.hidden,
-                       members=self.members, dropout=c.dropout, channels=c.cnn_channels)
-        return mlp(obs_dim=self.obs_space.shape[0], out_dim=self.coding.out_dim, hidden=c.hidden,
-                   members=self.members, dropout=c.dropout, activation=c.activation)
+            net = cnn(obs_shape=self.obs_space.shape, out_dim=self.coding.out_dim, hidden=c.hidden,
+                      members=self.members, dropout=c.dropout, channels=c.cnn_channels)
+        else:
+            net = mlp(obs_dim=self.obs_space.shape[0], out_dim=self.coding.out_dim, hidden=c.hidden,
+                      members=self.members, dropout=c.dropout, activation=c.activation)
+        return net.to(self.device)  # initialised from the CPU generator whatever the device
 
     @torch.inference_mode()
     def act(self, obs: np.ndarray) -> np.ndarray:
         """``mean``: dropout off, members averaged; ``sample``: one dropout mask, or member 0."""
-        x = torch.as_tensor(obs)
+        x = torch.as_tensor(obs).to(self.device)
         if self.cfg.act == "mean":
             self._mode(train=False)
             return self.coding.actions(self.net(x))
@@ -149,7 +172,7 @@ class Learner:
         chunk = max(1, 8192 // self.cfg.members)  # M x chunk rows stay in cache: ~1.3x faster
         parts = []
         for start in range(0, len(obs), chunk):
-            x = torch.as_tensor(obs[start:start + chunk])
+            x = torch.as_tensor(obs[start:start + chunk]).to(self.device)
             out = self.net(x) if self.members > 1 else self.net.sample(x, self.cfg.members)
             parts.append(self.coding.disagreement(out, self.rule))
-        return torch.cat(parts).numpy().astype(np.float64) if parts else np.zeros(0)
+        return torch.cat(parts).cpu().numpy().astype(np.float64) if parts else np.zeros(0)

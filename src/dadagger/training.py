@@ -4,6 +4,7 @@ validation split, and the weights of the best validation epoch restored at the e
 
 from __future__ import annotations
 
+import contextlib
 import copy
 
 import numpy as np
@@ -17,21 +18,25 @@ def fit(learner: Learner, obs: np.ndarray, actions: np.ndarray, cfg: RunConfig,
         rng: np.random.Generator) -> tuple[float, float]:
     """Train ``learner.net`` in place; returns (train loss, validation loss) of the kept weights.
 
-    Randomness (split, shuffles, dropout masks, and the init of a scratch net) all comes from
-    ``rng``, so a fit is a pure function of its inputs.
+    Randomness (split, shuffles, dropout masks, and the init of a fresh net) all comes from
+    ``rng``, so a fit is a pure function of its inputs. ``fit=finetune`` starts from the weights
+    of the learner's last fit (a first fit starts fresh, as a scratch one) for ``finetune_epochs``;
+    ``patience`` stops a fit early.
     """
     torch.manual_seed(int(rng.integers(2**63 - 1)))
-    if cfg.fit == "scratch":
+    warm = cfg.fit == "finetune" and learner.fitted
+    if not warm:
         learner.net = learner.new_net()
-    net, coding = learner.net, learner.coding
+    epochs = cfg.finetune_epochs if warm and cfg.finetune_epochs is not None else cfg.epochs
+    net, coding, device = learner.net, learner.coding, learner.device
     n = len(obs)
     if n == 0:
         return float("nan"), float("nan")
     perm = rng.permutation(n)
     n_val = int(round(cfg.val_fraction * n)) if n >= 10 else 0
     val_idx, train_idx = perm[:n_val], perm[n_val:]
-    obs_t = torch.as_tensor(obs)
-    targets = coding.targets(actions)
+    obs_t = torch.as_tensor(obs).to(device)
+    targets = coding.targets(actions).to(device)
     if not net.image and cfg.normalize_obs:
         x = obs_t[train_idx].double()
         net.obs_mean.copy_(x.mean(dim=0).float())
@@ -39,24 +44,39 @@ def fit(learner: Learner, obs: np.ndarray, actions: np.ndarray, cfg: RunConfig,
     weights = _class_weights(targets[train_idx], coding.classes) if cfg.class_weighting and coding.classes else None
     opt = (torch.optim.Adam if cfg.optimizer == "adam" else torch.optim.SGD)(
         net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
-    best = (float("inf"), float("nan"), copy.deepcopy(net.state_dict()))
-    for _ in range(cfg.epochs):
+    best, stale = (float("inf"), float("nan"), copy.deepcopy(net.state_dict())), 0
+    val_idx_t = torch.as_tensor(val_idx, device=device)
+    for _ in range(epochs):
         net.train()
-        order = train_idx[rng.permutation(len(train_idx))]
-        total = 0.0
+        order = torch.as_tensor(train_idx[rng.permutation(len(train_idx))], device=device)
+        total = torch.zeros((), dtype=torch.float64, device=device)  # no per-batch device sync
         for start in range(0, len(order), cfg.batch_size):
             batch = order[start:start + cfg.batch_size]
-            loss = coding.loss(net(obs_t[batch]), targets[batch], weights)
+            with _autocast(cfg.precision, device):
+                out = net(obs_t[batch])
+            loss = coding.loss(out.float(), targets[batch], weights)
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
-            total += loss.item() * len(batch)
-        train_loss = total / len(order) / net.members
-        val_loss = _loss(learner, obs_t[val_idx], targets[val_idx], weights) if n_val else train_loss
+            total += loss.detach().double() * len(batch)
+        train_loss = float(total) / len(order) / net.members
+        val_loss = _loss(learner, obs_t[val_idx_t], targets[val_idx_t], weights) if n_val else train_loss
         if val_loss <= best[0]:
-            best = (val_loss, train_loss, copy.deepcopy(net.state_dict()))
+            best, stale = (val_loss, train_loss, copy.deepcopy(net.state_dict())), 0
+        else:
+            stale += 1
+            if cfg.patience is not None and stale >= cfg.patience:
+                break
     net.load_state_dict(best[2])
+    learner.fitted = True
     return best[1], best[0] if n_val else float("nan")
+
+
+def _autocast(precision: str, device: torch.device):
+    """bf16 autocast for the training passes (weights, optimiser state and loss stay fp32)."""
+    if precision == "fp32":
+        return contextlib.nullcontext()
+    return torch.autocast(device_type=device.type, dtype=torch.bfloat16)
 
 
 @torch.no_grad()
@@ -67,6 +87,7 @@ def _loss(learner: Learner, obs: torch.Tensor, targets: torch.Tensor, weights: t
         out = learner.net(obs[start:start + 1024])
         total += float(learner.coding.loss(out, targets[start:start + 1024], weights)) * len(out[0])
     return total / len(obs) / learner.net.members
+
 
 
 def _class_weights(targets: torch.Tensor, classes: int) -> torch.Tensor:

@@ -44,7 +44,10 @@ def plot_curves(curve_list: list[dict], path: Path, metric: str,
         dagger = c["method"] == "dagger"
         style = {"color": "black" if dagger else colours(k % colours.N),
                  "ls": "--" if dagger else "-"}
+        shown = np.isfinite(mean)  # iterations without an evaluation (eval_every > 1) are skipped
+        mean, std = mean[shown], std[shown]
         for ax, x in zip(axes, (c["iteration"], c["queries"])):
+            x = np.asarray(x)[shown]
             ax.plot(x, mean, label=f"{c['configuration']} (n={c['seeds']})", lw=1.6, **style)
             ax.fill_between(x, mean - std, mean + std, color=style["color"], alpha=0.15, lw=0)
     if metric == "return" and expert_return is not None:

@@ -18,7 +18,7 @@ base:
   num_envs: 3
   # the authors' learner: CNN (4x4 stride-2 convolutions 24/36/48/64), dropout in the fully
   # connected part, FC 64, steering as 20 classes, loss weighted by 1/(class count + 1),
-  # Adam lr 1e-3, batch 256, 25 epochs, retrained each iteration
+  # Adam lr 1e-3, batch 256, 25 epochs, retrained each iteration (here: fine-tuned, see below)
   head: classification
   bins: 20
   hidden: [64]
@@ -30,6 +30,16 @@ base:
   lr: 0.001
   batch_size: 256
   epochs: 25
+  # Compute recipe (issue #12; network, loss and optimiser as above): the first fit of a run trains a
+  # fresh net for up to `epochs`, every later one fine-tunes the last weights for 3 epochs over
+  # the whole aggregated dataset (instead of refitting from scratch: quadratic in iterations),
+  # each fit stops after 3 epochs without a better validation loss (best epoch kept), the CNN
+  # trains under bf16 autocast, and the policy is evaluated at iterations 0, 5 and 10 only.
+  fit: finetune
+  finetune_epochs: 3
+  patience: 3
+  precision: bf16
+  eval_every: 5
   # the paper acts from one dropout sample "for a fair comparison"
   act: sample
   # disagreement of the M dropout votes: entropy of the class vote (the authors took the std

@@ -21,6 +21,16 @@ base:
   lr: 0.001
   batch_size: 256
   epochs: 25
+  # Compute recipe (issue #12; network, loss and optimiser as above): the first fit of a run (and the one-shot refit)
+  # trains a fresh net for up to `epochs`, every later one fine-tunes the last weights for 3 epochs over
+  # the whole aggregated dataset (instead of refitting from scratch: quadratic in iterations),
+  # each fit stops after 3 epochs without a better validation loss (best epoch kept), the CNN
+  # trains under bf16 autocast, and the policy is evaluated at every 5th iteration only.
+  fit: finetune
+  finetune_epochs: 3
+  patience: 3
+  precision: bf16
+  eval_every: 5
   act: sample
   uncertainty: dropout
   method: dadagger

@@ -2,8 +2,8 @@ description: "Paper Half Cheetah: HalfCheetah-v5 with the SAC expert, DADAgger M
 base:
   env: HalfCheetah-v5
   expert: half-cheetah-sac
-  # The authors ran 30 iterations of 1 learner rollout each (1,000 steps). Each iteration
-  # retrains from scratch on a growing dataset, so cost grows with the square of the iteration
+  # The authors ran 30 iterations of 1 learner rollout each (1,000 steps). Retraining from
+  # scratch each iteration on a growing dataset made cost grow with the square of the iteration
   # count. 20 is where DAgger has plateaued: its mean return over 5 seeds was 5,505 at
   # iteration 10, 5,727 at 12, 5,743 at 15, 5,867 at 18 and 5,863 at 20 (results/half-cheetah-paper).
   iterations: 20
@@ -15,13 +15,12 @@ base:
   eval_episodes: 5
   num_envs: 5
   # The authors' learner: MLP 256-tanh-dropout-128-tanh-dropout-linear, MSE, from scratch each
-  # iteration. Their rate is not in the paper; 0.1 keeps the mean policy close to the trained
+  # iteration (here: fine-tuned, see below). Their rate is not in the paper; 0.1 keeps the mean policy close to the trained
   # one while M masks still disagree off the data (their code never trained with dropout on).
   hidden: [256, 128]
   activation: tanh
   dropout: 0.1
   head: regression
-  fit: scratch
   # Adam rather than the authors' SGD lr 0.01: our start set is 25x smaller, so an epoch is
   # 25x fewer steps, and SGD at 0.01 does not fit it in 30 epochs; Adam lr 1e-3 does.
   # For their exact setting: optimizer sgd, lr 0.01 (batch 64 is theirs already).
@@ -29,6 +28,16 @@ base:
   lr: 0.001
   batch_size: 64
   epochs: 30
+  # Compute recipe (issue #12; network, loss and optimiser as above): the first fit trains a fresh net
+  # for up to 30 epochs, every later one fine-tunes the last weights for 3 epochs over the whole
+  # aggregated dataset (the authors refit from scratch each iteration: quadratic in iterations),
+  # each fit stops after 3 epochs without a better validation loss (best epoch kept), and the
+  # policy is evaluated at every 2nd iteration (0, 2, ..., 20). bf16 does not help this small
+  # MLP on CPU (slower in our measurement), so it trains in fp32.
+  fit: finetune
+  finetune_epochs: 3
+  patience: 3
+  eval_every: 2
   act: mean
   uncertainty: dropout
 grid:
