@@ -178,3 +178,22 @@ def test_bootstrap_members_fit_their_own_resamples(tmp_path):
     assert (counts.sum(dim=1) == 18).all() and not torch.equal(counts[0], counts[1])
     result = run(tiny(uncertainty="bootstrap", members=3), tmp_path, progress=False)
     assert result.metrics[-1]["mean_score"] > 0
+
+
+def test_missed_diagnostic_never_touches_the_dataset_and_dagger_misses_nothing(tmp_path):
+    from dadagger.data import DatasetStore
+
+    plain = run(tiny(method="dadagger"), tmp_path / "plain", progress=False)
+    diag = run(tiny(method="dadagger", diagnose_missed=True), tmp_path / "diag", progress=False)
+    a, b = DatasetStore(tmp_path / "plain" / "dataset.h5"), DatasetStore(tmp_path / "diag" / "dataset.h5")
+    assert _columns_sha(a) == _columns_sha(b)
+    assert [r["queries"] for r in plain.metrics] == [r["queries"] for r in diag.metrics]
+    rows = diag.metrics[1:]
+    assert all(r["diagnostic_queries"] == r["visited_states"] for r in rows)
+    assert all(0 <= r["wrong_share"] <= 1 for r in rows)
+    dagger = run(tiny(method="dagger", diagnose_missed=True, wrong_tolerance=1e-6), tmp_path / "dagger",
+                 progress=False)
+    assert all(r["missed_wrong_share"] == 0.0 for r in dagger.metrics[1:])
+    random = run(tiny(method="random", alpha=0.05, diagnose_missed=True, wrong_tolerance=1e-6),
+                 tmp_path / "random", progress=False)
+    assert all(r["missed_wrong_share"] > 0.5 for r in random.metrics[1:])

@@ -97,6 +97,8 @@ class RunConfig:
     weight_decay: float = _f(0.0, "L2 weight decay.")
     class_weighting: bool = _f(False, "Weight the class loss by 1/(class count + 1), as the authors did.")
     val_fraction: float = _f(0.1, "Share of the dataset held out for validation (best epoch).")
+    diagnose_missed: bool = _f(False, "Measure the authors' failure mode each iteration: ask the expert (counted apart as diagnostic_queries, never stored or learnt from) about every visited state, and log the share of states the learner got wrong (wrong_share) and of those the rule did not select (missed_wrong_share).")
+    wrong_tolerance: float = _f(0.1, "For diagnose_missed: a learner action is wrong when it differs from the expert's by more than this fraction of the action range (Box) or is another class (Discrete).")
     oneshot: bool = _f(False, "After the last iteration, fit a FRESH learner once on the final dataset and evaluate it (the paper's dataset-construction check); saved in oneshot.json.")
     log: list[LogSink] = _f([], "Where the per-iteration metrics go besides metrics.csv (always written): tensorboard (event files in RUN_DIR/tb/, step = cumulative expert queries), wandb (Weights & Biases, if installed); e.g. --log tensorboard, or log: [tensorboard] in a config file.")
     record_rollouts: bool = _f(False, "Keep each iteration's roll-out episodes (observations, actions, rewards, ends, and the expert's label on the queried steps) in RUN_DIR/rollouts/, for `dadagger export --format minari`.")
@@ -155,7 +157,7 @@ def parse_mapping(text: str, suffix: str, where: str) -> dict[str, Any]:
         else:
             data = yaml.safe_load(text)
     except (ValueError, yaml.YAMLError) as exc:
-        raise UserError(f"{where}: cannot parse: {exc}") from None
+        raise UserError(f"{where}: cannot parse: {' '.join(str(exc).split())}") from None
     if not isinstance(data, dict):
         raise UserError(f"{where}: expected a mapping of keys to values, got {type(data).__name__}")
     return data
@@ -251,6 +253,10 @@ def _problems(c: RunConfig):
         yield "an empty start needs at least one iteration"
     if not 0.0 <= c.val_fraction < 1.0:
         yield f"val_fraction must be in [0, 1), got {c.val_fraction}"
+    if c.diagnose_missed and c.expert.startswith("remote"):
+        yield "diagnose_missed asks the expert about every visited state: it needs a programmatic expert, not remote"
+    if not c.wrong_tolerance > 0:
+        yield f"wrong_tolerance must be > 0, got {c.wrong_tolerance}"
     for name in ("lr", "expert_timeout"):
         if getattr(c, name) <= 0:
             yield f"{name} must be > 0, got {getattr(c, name)}"

@@ -71,15 +71,22 @@ class ActionCoding:
         """Raw outputs ``(G, N, out)`` -> values ``(G, N, D)`` or logits ``(G, N, D, K)``."""
         return outputs if self.classes == 0 else outputs.reshape(*outputs.shape[:2], self.dims, self.classes)
 
-    def loss(self, outputs: torch.Tensor, targets: torch.Tensor, class_weights: torch.Tensor | None) -> torch.Tensor:
-        """Summed over members, averaged over samples and action dims."""
+    def loss(self, outputs: torch.Tensor, targets: torch.Tensor, class_weights: torch.Tensor | None,
+             sample_weights: torch.Tensor | None = None) -> torch.Tensor:
+        """Summed over members, averaged over samples and action dims; ``sample_weights (G, N)``
+        (a bootstrap ensemble's resample counts) weight each member's samples."""
         pred = self.split(outputs)
         if self.classes == 0:
-            return F.mse_loss(pred, targets.expand_as(pred), reduction="none").mean(dim=(1, 2)).sum()
+            err = F.mse_loss(pred, targets.expand_as(pred), reduction="none")  # (G, N, D)
+            if sample_weights is None:
+                return err.mean(dim=(1, 2)).sum()
+            return (err.mean(dim=2) * sample_weights).mean(dim=1).sum()
         g, n, d, k = pred.shape
         flat_t = targets.unsqueeze(0).expand(g, n, d).reshape(-1)
         ce = F.cross_entropy(pred.reshape(-1, k), flat_t, weight=class_weights, reduction="none")
-        return ce.reshape(g, n * d).mean(dim=1).sum()
+        if sample_weights is None:
+            return ce.reshape(g, n * d).mean(dim=1).sum()
+        return (ce.reshape(g, n, d).mean(dim=2) * sample_weights).mean(dim=1).sum()
 
     def actions(self, outputs: torch.Tensor) -> np.ndarray:
         """Average over G (values, or class probabilities) and decode to env actions."""
@@ -92,6 +99,18 @@ class ActionCoding:
             return idx[:, 0] + self.space.start
         low, step = self._bin_centres()
         return (low + idx * step).astype(self.space.dtype).reshape(-1, *self.action_shape)
+
+    def wrong(self, actions: np.ndarray, expert_actions: np.ndarray, tolerance: float) -> np.ndarray:
+        """``(N,)`` bool: the learner's action is another class than the expert's (Discrete), or
+        further from it than ``tolerance`` of the action range in some dimension (Box; where a
+        bound is infinite, ``tolerance`` in the action's own units)."""
+        if isinstance(self.space, gym.spaces.Discrete):
+            return np.asarray(actions).reshape(-1) != np.asarray(expert_actions).reshape(-1)
+        width = (self.space.high - self.space.low).reshape(-1)
+        width = np.where(np.isfinite(width), width, 1.0)
+        gap = np.abs(np.asarray(actions, np.float64).reshape(len(actions), -1)
+                     - np.asarray(expert_actions, np.float64).reshape(len(actions), -1))
+        return (gap / width > tolerance).any(axis=1)
 
     def disagreement(self, outputs: torch.Tensor, rule: str) -> torch.Tensor:
         pred = self.split(outputs)
@@ -132,7 +151,7 @@ class Learner:
         self.cfg, self.obs_space = cfg, obs_space
         self.coding = ActionCoding.for_space(action_space, cfg.head, cfg.bins)
         self.rule = cfg.disagreement
-        self.members = cfg.members if cfg.uncertainty == "ensemble" else 1
+        self.members = cfg.members if cfg.uncertainty != "dropout" else 1
         self.device = resolve_device(cfg.device)
         self.net = self.new_net()
         self.fitted = False
@@ -176,3 +195,12 @@ class Learner:
             out = self.net(x) if self.members > 1 else self.net.sample(x, self.cfg.members)
             parts.append(self.coding.disagreement(out, self.rule))
         return torch.cat(parts).cpu().numpy().astype(np.float64) if parts else np.zeros(0)
+
+    @torch.inference_mode()
+    def features(self, obs: np.ndarray) -> np.ndarray:
+        """States in the learner's feature space ``(N, F)`` (see ``Policy.embed``), for the rules
+        that measure spread or novelty."""
+        self._mode(train=False)
+        parts = [self.net.embed(torch.as_tensor(obs[start:start + 4096]).to(self.device)).flatten(1).cpu()
+                 for start in range(0, len(obs), 4096)]
+        return torch.cat(parts).numpy().astype(np.float64) if parts else np.zeros((0, 0))

@@ -146,8 +146,23 @@ class Loop:
             "eval_return_std": float(np.std(ev.returns)) if len(ev.returns) else None,
             "eval_success_rate": ev.success_rate, "eval_episode_length": _mean(ev.lengths),
             "train_loss": train_loss, "val_loss": val_loss, "mean_score": _nanmean(scores),
-            "selected_mean_score": _nanmean(scores[picked]), **{f"{k}_seconds": v for k, v in seconds.items()},
+            "selected_mean_score": _nanmean(scores[picked]), **self._missed(i, eps, picked),
+            **{f"{k}_seconds": v for k, v in seconds.items()},
         }, scores)
+
+    def _missed(self, i: int, eps: Episodes, picked: np.ndarray) -> dict:
+        """The authors' failure mode, measured (``diagnose_missed``): of the visited states whose
+        learner action the expert calls wrong, the share the rule did not select. The expert is
+        asked about every visited state; those answers never enter the dataset or the learner
+        and are counted apart (``diagnostic_queries``)."""
+        if not self.cfg.diagnose_missed or i == 0 or not len(eps.obs):
+            return {}
+        inputs = eps.expert_input if self.expert.uses_privileged else eps.obs
+        wrong = self.learner.coding.wrong(eps.actions, self.expert(inputs), self.cfg.wrong_tolerance)
+        missed = wrong.copy()
+        missed[picked] = False
+        return {"wrong_share": float(wrong.mean()), "diagnostic_queries": len(inputs),
+                "missed_wrong_share": float(missed.sum() / wrong.sum()) if wrong.any() else None}
 
     def stale(self, name: str) -> bool:
         """Whether test.json / oneshot.json is missing, or from another final iteration or test

@@ -29,6 +29,7 @@ METRIC_COLUMNS = [
     "eval_return_mean", "eval_return_std", "eval_success_rate", "eval_episode_length",
     "train_loss", "val_loss", "mean_score", "selected_mean_score",
     "rollout_seconds", "score_seconds", "query_seconds", "fit_seconds", "eval_seconds",
+    "wrong_share", "missed_wrong_share", "diagnostic_queries",
 ]
 
 
