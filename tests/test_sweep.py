@@ -59,7 +59,7 @@ def test_names_carry_every_varying_key_and_stay_filesystem_safe():
                      "dadagger-lr0.01-hidden64-s7", "dadagger-lr0.01-hidden64x64-s7"]
     env_names = [n for n, _ in expand({}, [{"env": ["dadagger/PointMass-v0", "dadagger/Chain-v0"],
                                             "expert": ["point-mass"]}], [0])]
-    assert env_names == ["dadagger-envdadagger_PointMass-v0-s0", "dadagger-envdadagger_Chain-v0-s0"]
+    assert env_names == ["dadagger-PointMass-v0-s0", "dadagger-Chain-v0-s0"]
     assert all("/" not in n and " " not in n for n in env_names)
 
 
@@ -228,3 +228,14 @@ def test_only_selects_runs_by_name():
     none = subprocess.run([sys.executable, "-m", "dadagger.cli", "sweep", "smoke", "--dry-run", "--only", "nope"],
                           capture_output=True, text=True, timeout=60)
     assert none.returncode == 2 and "no run of smoke matches" in none.stderr
+
+
+def test_a_multi_env_sweep_names_runs_by_env_not_by_the_keys_that_follow_it():
+    base = {"iterations": 1}
+    grid = [{"env": "dadagger/PointMass-v0", "expert": "point-mass", "hidden": [[16]],
+             "method": ["random", "dadagger"], "alpha": [0.1, 0.2]},
+            {"env": "dadagger/Chain-v0", "expert": "chain", "hidden": [[8]], "method": ["dagger"]}]
+    names = [name for name, _ in expand(base, grid, [0])]
+    assert names == ["random-PointMass-v0-a0.1-s0", "random-PointMass-v0-a0.2-s0",
+                     "dadagger-PointMass-v0-a0.1-s0", "dadagger-PointMass-v0-a0.2-s0",
+                     "dagger-Chain-v0-s0"]

@@ -167,6 +167,8 @@ def run_names(configs: list[RunConfig], key_order: list[str] | None = None) -> l
     skips = [irrelevant_keys(c) for c in configs]
     varying = [k for k in order if k not in ("method", "seed")
                and len({_canonical(d[k]) for d, skip in zip(dicts, skips) if k not in skip}) > 1]
+    if "env" in varying:  # a multi-env sweep: keys that only follow the env are named by it
+        varying = ["env"] + [k for k in varying if k != "env" and _varies_within_env(k, dicts, skips)]
     names = []
     for cfg, d, skip in zip(configs, dicts, skips):
         tokens = [cfg.method, *(_token(k, d[k]) for k in varying if k not in skip), f"s{cfg.seed}"]
@@ -178,7 +180,17 @@ def run_names(configs: list[RunConfig], key_order: list[str] | None = None) -> l
     return names
 
 
+def _varies_within_env(key: str, dicts: list[dict], skips: list[set[str]]) -> bool:
+    values: dict[str, set[str]] = {}
+    for d, skip in zip(dicts, skips):
+        if key not in skip:
+            values.setdefault(d["env"], set()).add(_canonical(d[key]))
+    return any(len(v) > 1 for v in values.values())
+
+
 def _token(key: str, value: Any) -> str:
+    if key == "env":  # HalfCheetah-v5, dadagger/CarRacing-v0 -> CarRacing-v0
+        return str(value).rpartition("/")[2]
     if isinstance(value, float):
         text = f"{value:g}"
     elif isinstance(value, list):

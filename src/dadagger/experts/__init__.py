@@ -31,9 +31,11 @@ def _car_racing_pid() -> Expert:
     return CarRacingPID()
 
 
-def _half_cheetah_sac() -> Expert:
-    from dadagger.experts.sac import ActorExpert
-    return ActorExpert.from_file(Path(__file__).parent / "weights" / "half_cheetah_sac.pt")
+def _sac_actor(weights: str) -> Callable[[], Expert]:
+    def build() -> Expert:
+        from dadagger.experts.sac import ActorExpert
+        return ActorExpert.from_file(Path(__file__).parent / "weights" / weights)
+    return build
 
 
 BUILTINS: dict[str, tuple[Callable[[], Expert], str]] = {
@@ -41,7 +43,8 @@ BUILTINS: dict[str, tuple[Callable[[], Expert], str]] = {
     "chain": (_toy("chain_expert"), "walks to the target in dadagger/Chain-v0"),
     "pixel-point": (_toy("pixel_point_expert", True), "privileged centring controller for dadagger/PixelPoint-v0"),
     "car-racing-pid": (_car_racing_pid, "privileged pure-pursuit steering on the true pose for dadagger/CarRacing-v0"),
-    "half-cheetah-sac": (_half_cheetah_sac, "SAC actor trained by this project for HalfCheetah-v5"),
+    "half-cheetah-sac": (_sac_actor("half_cheetah_sac.pt"), "SAC actor trained by this project for HalfCheetah-v5"),
+    "hopper-sac": (_sac_actor("hopper_sac.pt"), "SAC actor trained by this project for Hopper-v5"),
 }
 
 
