@@ -43,9 +43,13 @@ def train(env_id: str, out: Path, steps: int, checkpoint_every: int, seed: int, 
     out.mkdir(parents=True, exist_ok=True)
     model_path, buffer_path = out / "model.zip", out / "replay_buffer.pkl"
     env = gym.make(env_id)
-    if model_path.exists() and buffer_path.exists():
+    if model_path.exists():
         model = SAC.load(model_path, env=env, device="cpu")
-        model.load_replay_buffer(buffer_path)
+        if buffer_path.exists():
+            model.load_replay_buffer(buffer_path)
+        else:  # e.g. only the small model.zip was carried to a new machine
+            model.learning_starts = model.num_timesteps + 10_000
+            print("no replay buffer: it refills for 10,000 steps before learning resumes", flush=True)
         print(f"resumed at {model.num_timesteps} steps", flush=True)
     else:
         model = SAC("MlpPolicy", env, seed=seed, device="cpu", learning_starts=10_000, verbose=0)
