@@ -1,0 +1,200 @@
+"""``--expert remote``: the Expert protocol over the label queue, for a person (or a program)
+labelling through ``dadagger serve``. Each batch is enqueued durably and awaited.
+"""
+
+from __future__ import annotations
+
+import base64
+import hashlib
+import json
+import math
+import os
+import struct
+import sys
+import time
+import zlib
+from collections.abc import Callable
+from pathlib import Path
+
+import gymnasium as gym
+import numpy as np
+from tqdm.auto import tqdm
+
+from dadagger.config import EXTENDABLE_KEYS, RunConfig
+from dadagger.remote.queue import UNDO_SECONDS, LabelQueue, Query, space_json
+from dadagger.rollout import Episodes
+
+CONTEXT = 4  # observations before each queried state that travel with it
+MAX_SIDE = 320  # rendered pictures larger than this are downsampled by an integer stride
+
+
+def is_remote(spec: str) -> bool:
+    """``remote`` or ``remote:SPEC`` (SPEC: an expert whose module is imported, never called:
+    it may register the env, and its ``uses_privileged`` says whether expert_input travels)."""
+    return spec == "remote" or spec.startswith("remote:")
+
+
+class RemoteExpert:
+    """Asks the queue in ``run_dir`` and blocks, polling, until every query of the batch is
+    answered; :meth:`describe` must give it the states (with their context) first."""
+
+    def __init__(self, run_dir: str | Path, cfg: RunConfig, action_space: gym.spaces.Space, *,
+                 uses_privileged: bool, make_env: Callable[..., gym.Env], poll: float = 0.2) -> None:
+        self.dir, self.space, self.make_env, self.poll = Path(run_dir), action_space, make_env, poll
+        self.uses_privileged = uses_privileged
+        self.queue = LabelQueue(run_dir)
+        run = {k: v for k, v in cfg.to_dict().items() if k not in EXTENDABLE_KEYS}
+        self.queue.bind(run, space_json(action_space))
+        self._asked: tuple[int, list[Query]] | None = None
+        self._seconds: tuple[int, np.ndarray] | None = None
+        self._render_env: gym.Env | None | bool = None
+
+    @classmethod
+    def open(cls, run_dir: str | Path, cfg: RunConfig, action_space: gym.spaces.Space, *,
+             template: object | None, make_env: Callable[..., gym.Env]) -> RemoteExpert:
+        """With a template expert, its ``uses_privileged``; without, expert_input travels
+        whenever the environment gives one."""
+        if template is not None:
+            privileged = bool(getattr(template, "uses_privileged", False))
+        else:
+            probe = make_env()
+            privileged = "expert_input" in probe.reset(seed=0)[1]
+            probe.close()
+        return cls(run_dir, cfg, action_space, uses_privileged=privileged, make_env=make_env)
+
+    def describe(self, iteration: int, eps: Episodes, picked: np.ndarray, seeds: np.ndarray) -> None:
+        """The states about to be asked: positions ``picked`` of ``eps`` (rolled out from ``seeds``)."""
+        ends = np.cumsum(eps.lengths)
+        episode = np.searchsorted(ends, picked, side="right")
+        starts = ends - eps.lengths
+        before = [np.arange(max(int(starts[e]), int(p) - CONTEXT), int(p)) for p, e in zip(picked, episode)]
+        pictures = self._pictures(eps, picked, episode, starts, seeds, before)
+        queries = []
+        for j, (p, ctx) in enumerate(zip(picked, before)):
+            obs = eps.obs[p]
+            exp_in = None if eps.expert_input is None else eps.expert_input[p]
+            queries.append(Query(position=j, digest=_digest(obs, exp_in), obs=_json(obs), expert_input=_json(exp_in),
+                                 context=_json(eps.obs[ctx]), frames=json.dumps(pictures[j])))
+        self._asked = (iteration, queries)
+
+    def __call__(self, inputs: np.ndarray) -> np.ndarray:
+        if self._asked is None or len(self._asked[1]) != len(inputs):
+            raise RuntimeError("RemoteExpert: describe() the batch before asking it")
+        iteration, queries = self._asked
+        self.queue.ask(iteration, queries)
+        self._wait(iteration, len(queries))
+        answers = self.queue.take(iteration)
+        self._seconds = (iteration, np.array([np.nan if s is None else s for _, s in answers], np.float64))
+        self._asked = None
+        return np.array([a for a, _ in answers])
+
+    def label_seconds(self, iteration: int, n: int) -> np.ndarray:
+        """Seconds spent on each label of ``iteration``'s batch (NaN: recorded, not asked)."""
+        if self._seconds is not None and self._seconds[0] == iteration and len(self._seconds[1]) == n:
+            return self._seconds[1]
+        return np.full(n, np.nan)
+
+    def _wait(self, iteration: int, total: int) -> None:
+        shown, shown_at = None, 0.0
+        undo = float(os.environ.get("DADAGGER_UNDO_SECONDS", UNDO_SECONDS))
+        while True:
+            left, last_answer = self.queue.outstanding(iteration)
+            if left == 0 and time.time() - last_answer >= undo:
+                return
+            if left and (left != shown or time.time() - shown_at > 60):
+                tqdm.write(f"iteration {iteration}: {left} of {total} labels outstanding "
+                           f"(label them: dadagger serve {self.dir})", file=sys.stderr)
+                shown, shown_at = left, time.time()
+            time.sleep(self.poll)
+
+    def _pictures(self, eps: Episodes, picked, episode, starts, seeds, before) -> list[list[str]]:
+        """PNG data URLs of each state's context and itself: the observation when it is an
+        image, else the environment's rendering, replayed from the episode's seed and actions."""
+        if _is_image(eps.obs[0]):
+            return [[_png_url(eps.obs[t]) for t in [*ctx, p]] for p, ctx in zip(picked, before)]
+        env = self._renderer()
+        if env is None:
+            return [[] for _ in picked]
+        wanted: dict[int, set[int]] = {}
+        for p, e, ctx in zip(picked, episode, before):
+            wanted.setdefault(int(e), set()).update(int(t) for t in [*ctx, p])
+        rendered: dict[int, str] = {}
+        for e, steps in wanted.items():
+            rendered |= _replay(env, int(seeds[e]), eps, int(starts[e]), steps)
+        return [[rendered[t] for t in [*ctx, p] if t in rendered] for p, ctx in zip(picked, before)]
+
+    def _renderer(self) -> gym.Env | None:
+        if self._render_env is None:
+            try:
+                probe = self.make_env()
+                renders = "rgb_array" in probe.metadata.get("render_modes", [])
+                probe.close()
+                if not renders:
+                    raise LookupError("no rgb_array rendering")
+                env = self.make_env(render_mode="rgb_array")
+                env.reset(seed=0)
+                self._render_env = env if isinstance(env.render(), np.ndarray) else False
+            except Exception:  # noqa: BLE001 (an env that cannot render: the page shows values only)
+                self._render_env = False
+        return self._render_env or None
+
+
+def _replay(env: gym.Env, seed: int, eps: Episodes, start: int, steps: set[int]) -> dict[int, str]:
+    """Render the states ``steps`` (dataset positions) of one episode by replaying its actions;
+    stop where the replay leaves the recorded observations (a nondeterministic env)."""
+    out: dict[int, str] = {}
+    try:
+        obs, _ = env.reset(seed=seed)
+        for t in range(start, max(steps) + 1):
+            if not np.array_equal(np.asarray(obs), eps.obs[t]):
+                break
+            if t in steps:
+                out[t] = _png_url(np.asarray(env.render()))
+            obs, *_ = env.step(eps.actions[t])
+    except Exception:  # noqa: BLE001 (pictures are a help to the labeller, never a reason to stop)
+        pass
+    return out
+
+
+def _is_image(obs: np.ndarray) -> bool:
+    return obs.dtype == np.uint8 and (obs.ndim == 2 or (obs.ndim == 3 and obs.shape[-1] in (1, 3, 4)))
+
+
+def _digest(obs: np.ndarray, expert_input: np.ndarray | None) -> str:
+    h = hashlib.sha256()
+    for arr in (obs, expert_input):
+        if arr is not None:
+            arr = np.ascontiguousarray(arr)
+            h.update(f"{arr.dtype.str}:{arr.shape}".encode())
+            h.update(arr.tobytes())
+    return h.hexdigest()
+
+
+def _json(arr: np.ndarray | None) -> str:
+    if arr is None:
+        return "null"
+    return json.dumps(np.asarray(arr).tolist(), allow_nan=False) if np.all(np.isfinite(arr)) \
+        else json.dumps(np.where(np.isfinite(arr), arr, None).tolist())
+
+
+def _png_url(img: np.ndarray) -> str:
+    return "data:image/png;base64," + base64.b64encode(png(img)).decode()
+
+
+def png(img: np.ndarray) -> bytes:
+    """A uint8 ``(H, W)`` or ``(H, W, 1|3|4)`` array as PNG bytes (stdlib only)."""
+    img = np.asarray(img)
+    if img.dtype != np.uint8:
+        img = np.clip(img, 0, 255).astype(np.uint8)
+    if img.ndim == 2:
+        img = img[..., None]
+    stride = math.ceil(max(img.shape[:2]) / MAX_SIDE)
+    img = np.ascontiguousarray(img[::stride, ::stride])
+    h, w, c = img.shape
+    raw = b"".join(b"\x00" + img[y].tobytes() for y in range(h))
+
+    def chunk(tag: bytes, data: bytes) -> bytes:
+        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data))
+
+    header = struct.pack(">IIBBBBB", w, h, 8, {1: 0, 3: 2, 4: 6}[c], 0, 0, 0)
+    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b"")
