@@ -32,5 +32,5 @@ class SpyExpert:
 def spy(monkeypatch):
     """Replace expert loading so the loop's expert is a SpyExpert (returned)."""
     expert = SpyExpert()
-    monkeypatch.setattr("dadagger.loop.load_expert", lambda spec: expert)
+    monkeypatch.setattr("dadagger.loop.open_expert", lambda spec, **_: expert)
     return expert

@@ -4,7 +4,18 @@
     >>> result = run(RunConfig(env="dadagger/PointMass-v0", expert="point-mass"), "runs/demo")
 """
 
+from typing import Any
+
 from dadagger.config import RunConfig
-from dadagger.loop import RunResult, run
 
 __all__ = ["RunConfig", "RunResult", "run"]
+
+
+def __getattr__(name: str) -> Any:
+    # the loop (torch, gymnasium) is imported on first use: an expert's child process and the
+    # CLI's help and error messages do not wait for it
+    if name in ("run", "RunResult"):
+        from dadagger import loop
+
+        return getattr(loop, name)
+    raise AttributeError(f"module 'dadagger' has no attribute {name!r}")

@@ -50,12 +50,12 @@ def run_cmd(ctx: typer.Context, out: Path, config: Path | None, resume: bool, qu
     file and the flags given here win over it.
     """
     old = flags.parse_sets(set_ or [])
-    for key, value in old.items():
-        typer.echo(f"note: --set {key}=... is the old form of {flags.flag(key)}", err=True)
     given = flags.given(ctx, keys)
     twice = sorted(old.keys() & given.keys())
     if twice:
         raise UserError(f"{', '.join(flags.flag(k) for k in twice)} given both as a flag and with --set")
+    for key in old:
+        typer.echo(f"note: --set {key}=... is the old form of {flags.flag(key)}", err=True)
     cfg = _resolve_config(out, config, old | given, resume)
     from dadagger.loop import run
 
@@ -293,7 +293,7 @@ def main(argv: list[str] | None = None) -> None:
 
 
 def _fail(message: str, code: int = 2) -> None:
-    typer.echo(f"error: {message}", err=True)
+    typer.echo(f"error: {' '.join(message.split())}", err=True)  # one line, whatever the message
     sys.exit(code)
 
 

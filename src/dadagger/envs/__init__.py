@@ -27,3 +27,5 @@ def make_env(env_id: str, **kwargs) -> gym.Env:
         return gym.make(env_id, **kwargs)
     except gym.error.Error as exc:
         raise UserError(f"--env {env_id!r}: {exc}") from None
+    except TypeError as exc:  # a keyword the env's constructor does not take
+        raise UserError(f"--env-kwargs {kwargs}: {env_id} does not take them ({exc})") from None
