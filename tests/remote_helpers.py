@@ -55,8 +55,9 @@ class Labeller:
     """Polls the API and answers every query like the built-in ``expert``; ``budget`` stops it
     after that many answers (a person who walks away)."""
 
-    def __init__(self, base: str, token: str, expert: str, budget: int | None = None) -> None:
-        self.base, self.token, self.answer, self.budget = base, token, ANSWER[expert], budget
+    def __init__(self, base: str, token: str, expert, budget: int | None = None) -> None:
+        self.base, self.token, self.budget = base, token, budget
+        self.answer = ANSWER[expert] if isinstance(expert, str) else expert
         self.answered: list[str] = []
         self.stop = threading.Event()
         self.thread = threading.Thread(target=self._run, daemon=True)

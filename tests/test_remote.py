@@ -358,3 +358,80 @@ def test_a_vector_state_travels_with_its_replayed_picture_and_the_frames_before(
     picture = imread(io.BytesIO(base64.b64decode(frames[1][-1].split(",", 1)[1])), format="png")
     stride = -(-500 // MAX_SIDE)
     assert np.array_equal((picture * 255).round().astype(np.uint8), env.render()[::stride, ::stride])
+
+
+OUTSIDE = '''
+import gymnasium as gym
+import numpy as np
+from gymnasium import spaces
+
+
+class Drift(gym.Env):
+    """A state that drifts; only the privileged record says how fast."""
+
+    def __init__(self):
+        self.observation_space = spaces.Box(-5, 5, (3,), np.float32)
+        self.action_space = spaces.Box(-1, 1, (2,), np.float32)
+
+    def _info(self):
+        return {"expert_input": np.array([self.drift, self.x[0]], np.float32)}
+
+    def reset(self, *, seed=None, options=None):
+        super().reset(seed=seed)
+        self.x = self.np_random.uniform(-1, 1, 3).astype(np.float32)
+        self.drift = np.float32(self.np_random.uniform(-0.1, 0.1))
+        return self.x.copy(), self._info()
+
+    def step(self, a):
+        push = 0.3 * np.array([a[0], a[1], a[0] - a[1]], np.float32)
+        self.x = np.clip(self.x + push + self.drift, -5, 5).astype(np.float32)
+        return self.x.copy(), -float(np.abs(self.x).sum()), bool(np.abs(self.x).max() > 4), False, self._info()
+
+
+gym.register("outside/Drift-v0", entry_point=Drift, max_episode_steps=15)
+
+
+def answer(expert_input):
+    drift, x = expert_input[..., 0], expert_input[..., 1]
+    return np.clip(np.stack([-3 * x - drift, 10 * drift], axis=-1), -1, 1).astype(np.float32)
+
+
+class Expert:
+    uses_privileged = True
+
+    def __call__(self, inputs):
+        return answer(np.asarray(inputs, np.float32))
+'''
+
+
+def test_an_env_and_expert_from_outside_the_package_labelled_through_the_api(tmp_path):
+    import importlib.util
+
+    (tmp_path / "outside.py").write_text(OUTSIDE)
+    spec = importlib.util.spec_from_file_location("outside_answers", tmp_path / "outside.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    args = BASE + ["--env", "outside/Drift-v0", "--initial-episodes", "0", "--method", "dagger"]
+    direct = cli_run(args + ["--expert", f"{tmp_path / 'outside.py'}:Expert"], tmp_path / "direct")
+    assert direct.returncode == 0, direct.stderr
+    program = lambda q: module.answer(np.asarray(q["expert_input"], np.float32)).tolist()  # noqa: E731
+    with serving(tmp_path / "remote") as (base, token), Labeller(base, token, program) as labeller:
+        done = cli_run(args + ["--expert", f"remote:{tmp_path / 'outside.py'}:Expert"], tmp_path / "remote")
+    assert done.returncode == 0, done.stderr
+    (metrics, data), (ref_metrics, ref_data) = _outcome(tmp_path / "remote"), _outcome(tmp_path / "direct")
+    assert metrics == ref_metrics and len(labeller.answered) == len(data["obs"]) > 0
+    _same_dataset(data, ref_data)
+
+
+def test_initial_data_reads_a_parquet_export_as_the_dataset_it_came_from(tmp_path, demos):
+    pytest.importorskip("pyarrow")
+    export = pytest.importorskip("dadagger.export", reason="dadagger export is not in this version")
+    from dadagger.envs import make_env
+    from dadagger.remote.initial import load_initial
+
+    h5 = demos("pixel-point")
+    parquet = export.export_parquet(h5.parent, tmp_path / "demos.parquet")
+    env = make_env("dadagger/PixelPoint-v0")
+    a, b = (load_initial(p, env.observation_space, env.action_space, expert_input=True) for p in (h5, parquet))
+    for name in ("obs", "expert_input", "actions"):
+        assert getattr(a, name).tobytes() == getattr(b, name).tobytes() and len(getattr(a, name)) > 0
