@@ -93,6 +93,8 @@ class Loop:
         space = self.envs[0].action_space
         self.remote = RemoteExpert.open(run_dir.path, cfg, space, template=template, make_env=lambda **kw: make_env(
             cfg.env, **{**_env_kwargs(cfg), **kw})) if remote else None  # a person labels, via dadagger serve
+        if self.remote:
+            self._opened.callback(self.remote.close)
         self.expert = CountingExpert(self.remote or expert, space, spec=cfg.expert)
         self.rule = rules.get(cfg.method)
         # torch's default seed differs per process: seed the first net, which an empty start acts with

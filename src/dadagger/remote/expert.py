@@ -62,6 +62,11 @@ class RemoteExpert:
             probe.close()
         return cls(run_dir, cfg, action_space, uses_privileged=privileged, make_env=make_env)
 
+    def close(self) -> None:
+        self.queue.close()
+        if self._render_env:
+            self._render_env.close()
+
     def describe(self, iteration: int, eps: Episodes, picked: np.ndarray, seeds: np.ndarray) -> None:
         """The states about to be asked: positions ``picked`` of ``eps`` (rolled out from ``seeds``)."""
         ends = np.cumsum(eps.lengths)
