@@ -235,7 +235,8 @@ def test_limit_is_bounded(api, path):
 
 
 @pytest.mark.parametrize("raw, status", [(b"{", 400), (b"\xff\xfe", 400), (b"[]", 400), (b'{"labels": 3}', 400),
-                                         (b'{"labels": []}', 400), (b'{"labels": [], "x": 1}', 400)])
+                                         (b'{"labels": []}', 400), (b'{"labels": [], "x": 1}', 400),
+                                         (b'{"labels": ' + b"[" * 100_000, 400)])
 def test_malformed_bodies_get_a_4xx_and_the_server_goes_on(api, raw, status):
     base, token, _ = api
     assert call(base, "POST", "/api/v1/labels", token, raw=raw)[0] == status

@@ -196,8 +196,8 @@ class _Handler(BaseHTTPRequestHandler):
         raw = self.rfile.read(int(length))
         try:
             body = json.loads(raw.decode("utf-8"))
-        except (UnicodeDecodeError, ValueError) as exc:
-            raise _Error(400, f"body is not JSON: {exc}") from None
+        except (UnicodeDecodeError, ValueError, RecursionError) as exc:
+            raise _Error(400, f"body is not JSON (or nested too deeply): {str(exc)[:200]}") from None
         if not isinstance(body, dict) or not isinstance(body.get("labels"), list):
             raise _Error(400, 'expected a JSON object {"labels": [{"id": "...", "action": ...}, ...]}')
         if set(body) - {"labels"}:
