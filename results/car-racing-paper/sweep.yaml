@@ -1,6 +1,6 @@
 description: 'Paper Table 1: CarRacing, DADAgger M in {10,25} x alpha in {0.1,0.2,0.4},
   random at those alphas, DAgger; 10 iterations x 5 seeds (50 runs).'
-command: dadagger sweep car-racing-paper --out /root/dadagger-runs/car-racing-paper
+command: dadagger sweep car-racing-paper --out runs/car-racing-paper
 base:
   env: dadagger/CarRacing-v0
   expert: car-racing-pid

@@ -1,7 +1,7 @@
 description: 'Table 1 with a learner that learns: CarRacing at 45 units/s, unweighted
   loss, batch 64; DADAgger M in {10,25} x alpha in {0.1,0.2,0.4}, random, DAgger;
   10 iterations x 5 seeds (50 runs), each final policy also tested on 20 unseen tracks.'
-command: dadagger sweep car-racing-tuned --out /root/dadagger-runs/car-racing-tuned
+command: dadagger sweep car-racing-tuned --out runs/car-racing-tuned
 base:
   env: dadagger/CarRacing-v0
   expert: car-racing-pid

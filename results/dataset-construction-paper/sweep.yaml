@@ -1,6 +1,6 @@
 description: 'Paper dataset construction: CarRacing from an EMPTY dataset, DADAgger
   M=10 alpha=0.1, 50 iterations x 3 seeds.'
-command: dadagger sweep dataset-construction-paper --out /root/dadagger-runs/dataset-construction-paper
+command: dadagger sweep dataset-construction-paper --out runs/dataset-construction-paper
 base:
   env: dadagger/CarRacing-v0
   expert: car-racing-pid

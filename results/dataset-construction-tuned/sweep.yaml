@@ -1,7 +1,7 @@
 description: 'Dataset construction with car-racing-tuned''s learner and speed: CarRacing
   at 45 units/s from an EMPTY dataset, DADAgger M=10 alpha=0.1, 50 iterations x 3
   seeds, one-shot refit, 20 test tracks.'
-command: dadagger sweep dataset-construction-tuned --out /root/dadagger-runs/dataset-construction-tuned
+command: dadagger sweep dataset-construction-tuned --out runs/dataset-construction-tuned
 base:
   env: dadagger/CarRacing-v0
   expert: car-racing-pid

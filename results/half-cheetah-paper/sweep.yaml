@@ -1,6 +1,6 @@
 description: 'Paper Half Cheetah: HalfCheetah-v5 with the SAC expert, DADAgger M in
   {10,25} x alpha in {0.1,0.2,0.4}, random, DAgger; 20 iterations x 5 seeds (50 runs).'
-command: dadagger sweep half-cheetah-paper --out /root/dadagger-runs/half-cheetah-paper
+command: dadagger sweep half-cheetah-paper --out runs/half-cheetah-paper
 base:
   env: HalfCheetah-v5
   expert: half-cheetah-sac

@@ -1,8 +1,10 @@
-"""The report's figures: return/success curves, and histograms of the expert's steering labels
-in the final datasets (the paper's Figure of label balance), with the numbers behind them.
+"""The report's figures: return/success curves, label efficiency (return against expert labels),
+test success, and histograms of the expert's steering labels in the final datasets (the paper's
+Figure of label balance), with the numbers behind them.
 
-``histogram_panels`` is a pure function of run records and their labels; ``read_labels`` is the
-only part that opens ``dataset.h5`` files.
+Every figure draws ``records.configurations``, the report's one grouping of runs, and asks a
+configuration's rule (not its method's name) how to draw it. ``histogram_panels`` is a pure
+function of run records and their labels; ``read_labels`` is the only part that opens datasets.
 """
 
 from __future__ import annotations
@@ -13,11 +15,21 @@ import numpy as np
 
 from dadagger.data import SOURCES, DatasetStore
 from dadagger.errors import UserError
+from dadagger.experiments.efficiency import LEVELS, mean_curve, usable_expert
 from dadagger.experiments.paper import CAR_RACING
+from dadagger.experiments.records import (
+    Configuration,
+    configurations,
+    display_names,
+    has_start_set,
+    is_reference,
+    rule_of,
+)
 
 HIST_BINS = 20  # the paper's 20 steering classes
 NEAR_STRAIGHT = 0.1  # |steering| below this counts as driving straight
 HIST_MEMBERS = 10  # the paper's histograms show DADAgger with M=10
+REFERENCE_STYLE = {"color": "black", "ls": "--"}  # DAgger, in every figure
 
 
 def _new_figure(figsize: tuple[float, float]):
@@ -29,45 +41,118 @@ def _new_figure(figsize: tuple[float, float]):
     return fig
 
 
-def plot_curves(curve_list: list[dict], path: Path, metric: str,
-                expert_return: float | None) -> None:
-    """Two panels: ``metric`` (return or success) vs iteration and vs cumulative expert queries;
-    mean line and std band per configuration, DAgger dashed, expert level dotted."""
+def _colours(n: int):
     import matplotlib
+
+    return matplotlib.colormaps["tab10" if n <= 10 else "tab20"]
+
+
+def _marker(config: dict) -> str:
+    """DAgger a star; rules that score disagreement circles (triangles where they cut by a
+    threshold, not a fraction); rules that do not score, squares."""
+    rule = rule_of(config)
+    if is_reference(config):
+        return "*"
+    if rule.needs_scores:
+        return "o" if "alpha" in rule.keys else "^"
+    return "s"
+
+
+def _rule_styles(confs: list[Configuration]) -> dict[str, dict]:
+    """A colour per rule and a line style per configuration of that rule (its alphas, ...);
+    DAgger black and dashed."""
+    import matplotlib
+
+    rules_seen = list(dict.fromkeys(c.rule.name for c in confs if not c.reference))
+    colours = matplotlib.colormaps["tab10" if len(rules_seen) <= 10 else "tab20"]
+    lines, count = ["-", "-.", ":", (0, (5, 1)), (0, (1, 3))], {}
+    out = {}
+    for c in confs:
+        if c.reference:
+            out[c.key] = dict(REFERENCE_STYLE)
+            continue
+        k = count[c.rule.name] = count.get(c.rule.name, -1) + 1
+        out[c.key] = {"color": colours(rules_seen.index(c.rule.name) % colours.N), "ls": lines[k % len(lines)]}
+    return out
+
+
+def plot_curves(curve_list: list[dict], path: Path, metric: str,
+                experts: dict[str, float] | None = None) -> None:
+    """Per env a row of two panels: ``metric`` (return or success) vs iteration and vs mean
+    cumulative expert queries; mean line and std band per configuration, DAgger dashed, the
+    expert's return dotted."""
     from matplotlib.ticker import MaxNLocator
 
-    fig = _new_figure((12, 4.5))
-    axes = fig.subplots(1, 2, sharey=True)
-    colours = matplotlib.colormaps["tab10" if len(curve_list) <= 10 else "tab20"]
-    for k, c in enumerate(curve_list):
-        mean, std = np.array(c[f"{metric}_mean"]), np.array(c[f"{metric}_std"])
-        dagger = c["method"] == "dagger"
-        style = {"color": "black" if dagger else colours(k % colours.N),
-                 "ls": "--" if dagger else "-"}
-        shown = np.isfinite(mean)  # iterations without an evaluation (eval_every > 1) are skipped
-        mean, std = mean[shown], std[shown]
-        for ax, x in zip(axes, (c["iteration"], c["queries"])):
-            x = np.asarray(x)[shown]
-            ax.plot(x, mean, label=f"{c['configuration']} (n={c['seeds']})", lw=1.6, **style)
-            ax.fill_between(x, mean - std, mean + std, color=style["color"], alpha=0.15, lw=0)
-    if metric == "return" and expert_return is not None:
+    envs = list(dict.fromkeys(c["env"] for c in curve_list  # those where the metric is defined
+                              if np.isfinite(np.array(c[f"{metric}_mean"], dtype=float)).any()))
+    fig = _new_figure((12, 4.5 * max(len(envs), 1)))
+    grid = np.atleast_2d(fig.subplots(len(envs), 2, sharey="row", squeeze=False))
+    for axes, env in zip(grid, envs):
+        mine = [c for c in curve_list if c["env"] == env]
+        colours = _colours(len(mine))
+        for k, c in enumerate(mine):
+            mean, std = np.array(c[f"{metric}_mean"]), np.array(c[f"{metric}_std"])
+            style = REFERENCE_STYLE if c["reference"] else {"color": colours(k % colours.N), "ls": "-"}
+            shown = np.isfinite(mean)  # iterations without an evaluation (eval_every > 1) are skipped
+            mean, std = mean[shown], std[shown]
+            for ax, x in zip(axes, (c["iteration"], c["queries"])):
+                x = np.asarray(x)[shown]
+                ax.plot(x, mean, label=f"{c['configuration']} (n={c['seeds']})", lw=1.6, **style)
+                ax.fill_between(x, mean - std, mean + std, color=style["color"], alpha=0.15, lw=0)
+        if metric == "return" and (experts or {}).get(env) is not None:
+            for ax in axes:
+                ax.axhline(experts[env], color="grey", ls=":", lw=1.5, label="expert")
+        queries = [q for c in mine for q in c["queries"]]
+        if queries and min(queries) > 0 and max(queries) >= 10 * min(queries):
+            axes[1].set_xscale("log")  # DAgger buys several times the labels of alpha=0.1
+        axes[0].xaxis.set_major_locator(MaxNLocator(integer=True))
+        if metric == "success":
+            axes[0].set_ylim(-5, 105)
+        axes[0].set(xlabel="iteration", ylabel=("eval return" if metric == "return" else
+                                                "eval success rate (%)") + (f"\n{env}" if len(envs) > 1 else ""))
+        axes[1].set(xlabel="cumulative expert queries (mean over seeds)")
+        axes[1].legend(fontsize=7, loc="best")
         for ax in axes:
-            ax.axhline(expert_return, color="grey", ls=":", lw=1.5, label="expert")
-    queries = [q for c in curve_list for q in c["queries"]]
-    if queries and min(queries) > 0 and max(queries) >= 10 * min(queries):
-        axes[1].set_xscale("log")  # DAgger buys several times the labels of alpha=0.1
-    axes[0].xaxis.set_major_locator(MaxNLocator(integer=True))
-    ylabel = "eval return" if metric == "return" else "eval success rate (%)"
-    if metric == "success":
-        axes[0].set_ylim(-5, 105)
-    axes[0].set(xlabel="iteration", ylabel=ylabel)
-    axes[1].set(xlabel="cumulative expert queries")
-    axes[1].legend(fontsize=7, loc="best")
-    for ax in axes:
-        ax.grid(alpha=0.3)
+            ax.grid(alpha=0.3)
     fig.suptitle(f"{'Return' if metric == 'return' else 'Success rate'}: mean ± std over seeds")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
+
+
+def plot_label_efficiency(confs: list[Configuration], path: Path, experts: dict[str, float],
+                          horizon: dict[str, float]) -> bool:
+    """Per env with a positive expert return, one panel: evaluation return against cumulative
+    expert labels, the mean over seeds with a band of ± its standard error, over the labels every
+    seed covers; the expert's return and its 80/90/95% dotted, the AUC horizon dashed. False (no
+    file) where no env has an expert return."""
+    envs = [e for e in dict.fromkeys(c.env for c in confs) if usable_expert(experts.get(e))]
+    if not envs:
+        return False
+    fig = _new_figure((11, 4.8 * len(envs)))
+    axes = np.atleast_1d(fig.subplots(len(envs), 1, squeeze=False)).ravel()
+    for ax, env in zip(axes, envs):
+        mine = [c for c in confs if c.env == env]
+        names, styles = display_names(mine), _rule_styles(mine)
+        for c in mine:
+            curve = mean_curve(c)
+            if curve is None:
+                continue
+            x, mean, err = curve
+            ax.plot(x, mean, lw=1.6, label=f"{names[c.key]} (n={len(c.runs)})", **styles[c.key])
+            ax.fill_between(x, mean - err, mean + err, color=styles[c.key]["color"], alpha=0.12, lw=0)
+        ends = [max(r["metrics"][-1]["cumulative_queries"] for r in c.runs) for c in mine if not c.reference]
+        if ends:  # DAgger buys many times the labels: show the range the other rules cover
+            ax.set_xlim(0, 1.25 * max(ends))
+        for level in (100, *LEVELS):
+            ax.axhline(experts[env] * level / 100, color="grey", ls=":", lw=1.5 if level == 100 else 0.8)
+        ax.axvline(horizon[env], color="grey", ls="--", lw=0.8, label=f"AUC horizon {horizon[env]:,.0f}")
+        ax.set(xlabel="cumulative expert labels", ylabel="eval return",
+               title=f"{env}: mean ± s.e. over seeds (grey dotted: the expert, its 95/90/80%)")
+        ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    return True
 
 
 def plot_test_success(summary: list[dict], path: Path) -> bool:
@@ -76,16 +161,13 @@ def plot_test_success(summary: list[dict], path: Path) -> bool:
     rows = [r for r in summary if r.get("test_success_pct") is not None]
     if not rows:
         return False
-    import matplotlib
-
     fig = _new_figure((8, 4.5))
     ax = fig.subplots()
-    markers = {"dadagger": "o", "random": "s", "dagger": "*", "threshold": "^"}
-    colours = matplotlib.colormaps["tab10" if len(rows) <= 10 else "tab20"]
+    colours = _colours(len(rows))
     for k, r in enumerate(rows):
-        dagger = r["method"] == "dagger"
+        dagger = is_reference(r)
         ax.errorbar(r["queries_mean"], r["test_success_pct"], yerr=r["test_success_se_pct"] or 0,
-                    fmt=markers.get(r["method"], "o"), color="black" if dagger else colours(k % colours.N),
+                    fmt=_marker(r), color="black" if dagger else colours(k % colours.N),
                     ms=10 if dagger else 6, capsize=3, label=f"{r['configuration']} (n={r['test_seeds']})")
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     ax.set(xlabel="total expert queries (mean per run)", ylabel="test-track success (%)",
@@ -98,35 +180,27 @@ def plot_test_success(summary: list[dict], path: Path) -> bool:
 
 # --- label histograms -------------------------------------------------------------------
 
-def _panel_name(config: dict) -> str | None:
-    """The paper's name of a configuration's histogram, or None where the paper shows none."""
-    method, alpha = config["method"], config["alpha"]
-    name = {"dagger": "DAgger", "dadagger": f"DADAgger M={config['members']} α={alpha:g}",
-            "random": f"random α={alpha:g}", "threshold": "threshold"}.get(method, method)
-    if config["initial_episodes"] == 0:
-        return f"empty start: {name}"
-    if method == "dagger" or (method == "dadagger" and config["members"] == HIST_MEMBERS):
-        return name
+def _panel_name(c: Configuration) -> str | None:
+    """The title of a configuration's histogram (its rule's name), or None where the paper shows
+    none: it shows DAgger and the M=10 disagreement rule, and every empty start."""
+    if not has_start_set(c.config):
+        return f"empty start: {c.name}"
+    if c.reference or (c.rule.needs_scores and c.config["members"] == HIST_MEMBERS):
+        return c.name
     return None
 
 
-def _group_by_config(runs: list[dict]) -> dict[str, list[dict]]:
-    from dadagger.experiments.report import configuration_label  # report imports this module
-
-    groups: dict[str, list[dict]] = {}
-    for run in runs:
-        if run["status"] == "finished":
-            groups.setdefault(configuration_label(run["name"]), []).append(run)
-    return groups
+def _steering_configurations(runs: list[dict]) -> list[Configuration]:
+    return [c for c in configurations(runs) if c.env == CAR_RACING]
 
 
 def histogram_runs(runs: list[dict]) -> list[str]:
-    """Names of the finished runs whose datasets the histograms need: those of the shown
-    configurations, and one run with an initial set where none of those has one."""
-    finished = [r for r in runs if r["status"] == "finished"]
-    shown = [r for r in finished if _panel_name(r["config"]) is not None]
-    if not any(r["config"]["initial_episodes"] > 0 for r in shown):
-        shown += [r for r in finished if r["config"]["initial_episodes"] > 0][:1]
+    """Names of the finished Car Racing runs whose datasets the histograms need: those of the
+    shown configurations, and one run with a start set where none of those has one."""
+    confs = _steering_configurations(runs)
+    shown = [r for c in confs if _panel_name(c) is not None for r in c.runs]
+    if not any(has_start_set(r["config"]) for r in shown):
+        shown += [r for c in confs for r in c.runs if has_start_set(r["config"])][:1]
     return [r["name"] for r in shown]
 
 
@@ -136,9 +210,9 @@ def read_labels(runs: list[dict], names: list[str]) -> tuple[dict, list[str]] | 
     by_name = {r["name"]: r for r in runs}
     labels, missing = {}, []
     for name in names:
-        path = Path(by_name[name].get("path") or "") / "dataset.h5"
-        if not path.is_file():
-            missing.append(f"{name}: no dataset.h5")
+        path = Path(by_name[name].get("path") or "") / "dataset"
+        if not DatasetStore.exists(path):
+            missing.append(f"{name}: no dataset")
             continue
         try:
             store = DatasetStore(path)
@@ -169,23 +243,23 @@ def histogram_panels(runs: list[dict], labels: dict) -> list[dict]:
     DAgger, DADAgger M=10 by decreasing alpha, then empty starts. Each configuration panel
     pools the final datasets of its finished runs that have labels; ``size_per_seed`` is the
     mean dataset size over those runs, ``near_straight`` the share of |label| < 0.1."""
-    groups = _group_by_config(runs)
+    confs = _steering_configurations(runs)
     panels = []
-    initial = next((n for g in groups.values() for r in g for n in [r["name"]]
-                    if n in labels and r["config"]["initial_episodes"] > 0
-                    and (labels[n]["source"] == SOURCES["initial"]).any()), None)
+    # the start set every rule of a seed shares, from DAgger's run where there is one
+    initial = next((r["name"] for c in sorted(confs, key=lambda c: not c.reference) for r in c.runs
+                    if r["name"] in labels and has_start_set(r["config"])
+                    and (labels[r["name"]]["source"] == SOURCES["initial"]).any()), None)
     if initial is not None:
         rows = labels[initial]["source"] == SOURCES["initial"]
         panels.append(_panel(f"initial set ({initial})", [labels[initial]["action"][rows]], 1,
                              "initial set"))
     chosen = []
-    for label, group in groups.items():
-        name = _panel_name(group[0]["config"])
-        have = [labels[r["name"]]["action"] for r in group if r["name"] in labels]
+    for c in confs:
+        name = _panel_name(c)
+        have = [labels[r["name"]]["action"] for r in c.runs if r["name"] in labels]
         if name is not None and have:
-            cfg = group[0]["config"]
-            rank = (name.startswith("empty"), cfg["method"] != "dagger", -cfg["alpha"], label)
-            chosen.append((rank, name, have, label))
+            rank = (not has_start_set(c.config), not c.reference, -c.config["alpha"], c.label)
+            chosen.append((rank, name, have, c.label))
     names = [c[1] for c in chosen]
     for _, name, have, label in sorted(chosen):
         title = name if names.count(name) == 1 else f"{name} ({label})"
@@ -224,7 +298,7 @@ def plot_histograms(panels: list[dict], path: Path) -> None:
 def histogram_markdown(panels: list[dict], missing: list[str], figure: str) -> list[str]:
     lines = ["## Steering labels in the final datasets", "",
              f"Expert steering labels, {HIST_BINS} equal bins over [-1, 1] (the number of steering "
-             "classes); each configuration pools the final `dataset.h5` of its finished seeds, "
+             "classes); each configuration pools the final dataset of its finished seeds, "
              "each panel has its own y scale. *near-straight*: share of labels with "
              f"|steering| < {NEAR_STRAIGHT:g}." + (" The initial set is the iteration-0 expert "
              "data of one run." if panels[0]["configuration"] == "initial set" else ""), "",
@@ -248,8 +322,8 @@ def write_histograms(runs: list[dict], path: Path) -> list[str]:
         return []
     labels, missing = loaded
     panels = histogram_panels(runs, labels)
-    if not panels:  # nothing read: the action's size is unknown, so only where it is steering
-        if not missing or {r["config"]["env"] for r in runs if r["config"]} != {CAR_RACING}:
+    if not panels:  # nothing read (histogram_runs picks Car Racing runs only: steering)
+        if not missing:
             return []
         return ["## Steering labels in the final datasets", "", "No histogram: no dataset "
                 "of a shown configuration could be read:", "", *[f"- {m}" for m in missing], ""]

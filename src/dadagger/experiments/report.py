@@ -1,9 +1,10 @@
-"""The report of a sweep directory: summary.csv, report.md with the paper's claims checked, and
-plots of return and success against iterations and against cumulative expert queries.
+"""The report of a sweep directory: runs.csv (one row per run), summary.csv (one per
+configuration), report.md with the paper's claims and the label efficiency checked, and figures.
 
-Reading files is separate from the numbers: ``summarise``, ``curves`` and ``phase_times`` are
-pure functions of run records (plain dicts), so they are tested without a sweep. The figures
-are in ``figures``; the paper's Table 1 and the ``*_claim`` checks are in ``paper``.
+Reading files is separate from the numbers: ``summarise``, ``curves``, ``phase_times`` and
+``runs_rows`` are pure functions of run records (``records``), so they are tested without a
+sweep. The figures are in ``figures``, the paper's Table 1 and claims in ``paper``, the
+label-efficiency figures in ``efficiency``, the one test of every claim in ``stats``.
 """
 
 from __future__ import annotations
@@ -11,262 +12,188 @@ from __future__ import annotations
 import csv
 import io
 import json
-import math
-import re
 from pathlib import Path
+from typing import Any
 
 import numpy as np
-import yaml
 
-from dadagger.config import RunConfig
-from dadagger.errors import UserError
-from dadagger.experiments.figures import plot_curves, plot_test_success, write_histograms
+from dadagger import rules
+from dadagger.experiments import efficiency
+from dadagger.experiments.figures import (
+    plot_curves,
+    plot_label_efficiency,
+    plot_test_success,
+    write_histograms,
+)
 from dadagger.experiments.paper import (
     CAR_RACING,
     PAPER_INITIAL_SIZE,
     PAPER_ONESHOT_SIZE,
-    _f,
-    _md_table,
-    _pm,
     claim_markdown,
     table1,
     table1_markdown,
 )
+from dadagger.experiments.records import (  # noqa: F401  (parse_metrics, per_env, read_sweep_dir: the API)
+    DAGGER,
+    PHASE_NAMES,
+    RANDOM,
+    Configuration,
+    configurations,
+    counterpart_key,
+    has_start_set,
+    parse_metrics,
+    per_env,
+    read_sweep_dir,
+)
+from dadagger.experiments.stats import TEST_RULE, binomial_pct, se
+from dadagger.experiments.text import md_table as _md_table
+from dadagger.experiments.text import num as _f
+from dadagger.experiments.text import pm as _pm
 
+_LEVEL_COLUMNS = [f"labels_to_{lv}pct_expert{kind}{stat}" for lv in efficiency.LEVELS
+                  for kind in ("", "_stays") for stat in ("", "_se", "_seeds")]
 SUMMARY_COLUMNS = [
-    "configuration", "method", "members", "alpha", "seeds", "final_return_mean", "final_return_std",
-    "success_pct", "success_std_pct", "lap_success_pct", "lap_success_std_pct", "queries_mean", "loop_queries_mean",
-    "pct_of_dagger_return", "pct_of_dagger_queries", "pct_of_expert_return",
-    "test_success_pct", "test_success_std_pct", "test_success_se_pct", "test_return_mean", "test_return_std",
+    "configuration", "env", "method", "members", "alpha", "threshold", "seeds", "recommended",
+    "final_return_mean", "final_return_std", "final_return_se",
+    "success_pct", "success_se_pct", "success_binomial_pct", "lap_success_pct", "lap_success_se_pct",
+    "queries_mean", "loop_queries_mean", "pct_of_dagger_return", "pct_of_dagger_queries",
+    "pct_of_expert_return", "test_seeds", "test_success_pct", "test_success_se_pct",
+    "test_success_binomial_pct", "test_return_mean", "test_return_std",
+    "label_horizon", *_LEVEL_COLUMNS, "auc_norm", "auc_norm_se",
     "oneshot_dataset_size", "oneshot_success_pct", "oneshot_return_mean", "oneshot_test_success_pct",
 ]
-PHASE_NAMES = ("rollout", "score", "query", "fit", "eval")
-_INT_METRICS = {"iteration", "visited_states", "queries", "cumulative_queries", "dataset_size"}
-
-
-# --- reading ----------------------------------------------------------------------------
-
-def read_sweep_dir(sweep_dir: str | Path) -> tuple[dict, list[dict]]:
-    """``(sweep.yaml as a dict or {}, runs)``; a run record is ``{name, path, config, metrics,
-    test, oneshot, status, detail}`` with ``status`` one of finished, partial, not started,
-    unreadable, and ``test``/``oneshot`` the run's test.json/oneshot.json or None."""
-    root = Path(sweep_dir)
-    if not root.is_dir():
-        raise UserError(f"report: {root} is not a directory")
-    sweep_file = root / "sweep.yaml"
-    meta = (yaml.safe_load(sweep_file.read_text()) or {}) if sweep_file.exists() else {}
-    runs_dir = root / "runs" if (root / "runs").is_dir() else root
-    expected = dict(meta.get("runs") or {})
-    found = sorted(p.parent.name for p in runs_dir.glob("*/config.json"))
-    names = list(expected) + [n for n in found if n not in expected]
-    if not names:
-        raise UserError(f"report: {root} holds no sweep.yaml and no run directories")
-    return meta, [_read_run(runs_dir / name, name, expected.get(name)) for name in names]
-
-
-def _read_run(path: Path, name: str, config: dict | None) -> dict:
-    record = {"name": name, "path": str(path), "config": config, "metrics": [], "test": None,
-              "oneshot": None, "status": "not started", "detail": ""}
-    try:
-        if (path / "config.json").exists():
-            record["config"] = json.loads((path / "config.json").read_text())
-        if (path / "metrics.csv").exists():
-            record["metrics"] = parse_metrics((path / "metrics.csv").read_text())
-        for extra in ("test", "oneshot"):
-            if (path / f"{extra}.json").exists():
-                record[extra] = json.loads((path / f"{extra}.json").read_text())
-    except (OSError, ValueError) as exc:
-        return {**record, "status": "unreadable", "detail": str(exc)}
-    if record["config"] is None:
-        return {**record, "status": "unreadable", "detail": "no config.json"}
-    try:  # keys added to RunConfig since the run started take their defaults, as on resume
-        record["config"] = RunConfig.from_dict(record["config"]).to_dict()
-    except (UserError, TypeError):
-        pass  # from a newer version: group it as it is
-    return {**record, **run_status(record["config"], record["metrics"])}
-
-
-def parse_metrics(text: str) -> list[dict]:
-    """metrics.csv text -> rows of ints/floats (None where empty)."""
-    rows = []
-    for row in csv.DictReader(io.StringIO(text)):
-        rows.append({k: None if v in ("", None) else (int(v) if k in _INT_METRICS else float(v))
-                     for k, v in row.items()})
-    return rows
-
-
-def run_status(config: dict, metrics: list[dict]) -> dict:
-    """``{status, detail}``: finished when metrics reach iteration ``config['iterations']``."""
-    total = config["iterations"] + 1
-    if metrics and metrics[-1]["iteration"] == config["iterations"] and len(metrics) == total:
-        return {"status": "finished", "detail": ""}
-    if metrics:
-        return {"status": "partial", "detail": f"{len(metrics)} of {total} iterations"}
-    return {"status": "not started", "detail": ""}
 
 
 # --- numbers (pure) ---------------------------------------------------------------------
 
-def configuration_label(name: str) -> str:
-    """A run name without its seed token: ``dadagger-M10-a0.1-s3`` -> ``dadagger-M10-a0.1``."""
-    return re.sub(r"-s\d+$", "", name)
+def _row(c: Configuration, expert: float | None, horizon: float | None) -> dict:
+    cfg, finals = c.config, [r["metrics"][-1] for r in c.runs]
+    returns = [f["eval_return_mean"] for f in finals]
+    rates = [f["eval_success_rate"] for f in finals]
+    row = {"configuration": c.label, "env": c.env, "method": cfg["method"],
+           "members": cfg["members"], "alpha": cfg["alpha"], "threshold": cfg.get("threshold"),
+           "seeds": len(c.runs), "recommended": cfg["method"] == rules.RECOMMENDED,
+           "final_return_mean": _mean(returns), "final_return_std": _std(returns),
+           "final_return_se": se(returns),
+           "queries_mean": float(np.mean([f["cumulative_queries"] for f in finals])),
+           "loop_queries_mean": float(np.mean([f["cumulative_queries"] - r["metrics"][0]["queries"]
+                                               for f, r in zip(finals, c.runs)])),
+           "success_pct": None, "success_se_pct": None, "success_binomial_pct": None,
+           "lap_success_pct": None, "lap_success_se_pct": None, "start_set": has_start_set(cfg),
+           "_key": c.key, "_dagger": counterpart_key(cfg, DAGGER),
+           "_random": counterpart_key(cfg, RANDOM),
+           **test_numbers([r["test"] for r in c.runs if r.get("test")]),
+           **oneshot_numbers([r["oneshot"] for r in c.runs if r.get("oneshot")]),
+           **efficiency.efficiency(c, expert, horizon),
+           "pct_of_expert_return": _pct(_mean(returns), expert)}
+    if rates and all(r is not None for r in rates):
+        laps = [100.0 * (r == 1.0) for r in rates]
+        episodes = sum(r["config"]["eval_episodes"] for r in c.runs)
+        row |= {"success_pct": 100 * float(np.mean(rates)), "success_se_pct": _scaled(se(rates)),
+                "success_binomial_pct": binomial_pct(float(np.mean(rates)), episodes),
+                "lap_success_pct": float(np.mean(laps)), "lap_success_se_pct": se(laps)}
+    return row
 
 
-def _group_key(config: dict) -> str:
-    return json.dumps({k: v for k, v in config.items() if k != "seed"}, sort_keys=True)
+def summarise(runs: list[dict], expert_return: Any = None, label_horizon: Any = None) -> list[dict]:
+    """One row per configuration (``records.configurations``) over its finished seeds.
 
-
-def _dagger_key(config: dict) -> str:
-    """What a configuration shares with its DAgger reference: all but the query rule."""
-    drop = {"seed", "method", "alpha", "threshold"}
-    if config.get("uncertainty") == "dropout":
-        drop.add("members")
-    return json.dumps({k: v for k, v in config.items() if k not in drop}, sort_keys=True)
-
-
-def _groups(runs: list[dict]) -> list[list[dict]]:
-    groups: dict[str, list[dict]] = {}
-    for run in runs:
-        if run["status"] == "finished":
-            groups.setdefault(_group_key(run["config"]), []).append(run)
-    return list(groups.values())
-
-
-def binomial_std_pct(p: float, n: int) -> float:
-    """Standard error of a success share ``p`` measured on ``n`` trials, in %."""
-    return 100.0 * math.sqrt(p * (1.0 - p) / n) if n else float("nan")
-
-
-def summarise(runs: list[dict], expert_return: float | None = None) -> list[dict]:
-    """One row per configuration (the config without its seed) over its finished seeds.
-
-    Final = the last iteration's evaluation. success: mean final success rate, binomial std over
-    all final evaluation episodes; lap success: share of seeds whose final policy succeeded on
-    every evaluation episode, binomial std over seeds. Stds over seeds are population stds.
-    ``test_*``: over the seeds that have a test.json, the mean test success rate with the
-    binomial std over all their test episodes, and the return over seeds.
-    ``oneshot_*``: the same over the seeds that have a oneshot.json (see ``oneshot_numbers``).
+    Final = the last iteration's evaluation. ``*_se``: standard error of the per-seed values
+    (sample std / sqrt(seeds)), the headline error; ``*_std``: population std over seeds;
+    ``*_binomial_pct``: sqrt(p(1-p)/n) pooled over all episodes (understates the seed noise).
+    lap success: share of seeds whose final policy succeeded on every evaluation episode.
+    ``test_*``/``oneshot_*``: over the seeds that have a test.json/oneshot.json. The label
+    efficiency columns are ``efficiency.efficiency``'s; ``expert_return`` and ``label_horizon``
+    are one number or ``{env: number}`` (``per_env``). ``_key``, ``_dagger``, ``_random``: the
+    grouping keys of the row and of its DAgger and random counterparts.
     """
-    rows = []
-    for group in _groups(runs):
-        cfg, finals = group[0]["config"], [r["metrics"][-1] for r in group]
-        returns = [f["eval_return_mean"] for f in finals]
-        rates = [f["eval_success_rate"] for f in finals]
-        row = {"configuration": configuration_label(group[0]["name"]), "method": cfg["method"],
-               "members": cfg["members"], "alpha": cfg["alpha"], "seeds": len(group),
-               "final_return_mean": _mean(returns), "final_return_std": _std(returns),
-               "queries_mean": float(np.mean([f["cumulative_queries"] for f in finals])),
-               "loop_queries_mean": float(np.mean([f["cumulative_queries"] - r["metrics"][0]["queries"]
-                                                   for f, r in zip(finals, group)])),
-               "success_pct": None, "success_std_pct": None, "lap_success_pct": None,
-               "lap_success_std_pct": None, "env": cfg["env"],
-               "initial_episodes": cfg["initial_episodes"], "_dagger_key": _dagger_key(cfg),
-               **test_numbers([r["test"] for r in group if r.get("test")]),
-               **oneshot_numbers([r["oneshot"] for r in group if r.get("oneshot")])}
-        if rates and all(r is not None for r in rates):
-            p, q = float(np.mean(rates)), float(np.mean([r == 1.0 for r in rates]))
-            episodes = sum(r["config"]["eval_episodes"] for r in group)
-            row |= {"success_pct": 100 * p, "success_std_pct": binomial_std_pct(p, episodes),
-                    "lap_success_pct": 100 * q,
-                    "lap_success_std_pct": binomial_std_pct(q, len(group))}
-        rows.append(row)
-    daggers = {r["_dagger_key"]: r for r in rows if r["method"] == "dagger"}
-    for row in rows:  # _dagger_key stays: the claim section pairs rows by it
-        ref = daggers.get(row["_dagger_key"])
-        row["pct_of_dagger_return"] = _pct(row["final_return_mean"],
-                                           ref and ref["final_return_mean"])
+    confs = configurations(runs)
+    envs = list(dict.fromkeys(c.env for c in confs))
+    experts = per_env(expert_return, envs, "expert_return")
+    horizon = efficiency.horizons(confs, per_env(label_horizon, envs, "label_horizon"))
+    rows = [_row(c, experts.get(c.env), horizon.get(c.env)) for c in confs]
+    by_key = {r["_key"]: r for r in rows}
+    for row in rows:
+        ref = by_key.get(row["_dagger"])
+        row["pct_of_dagger_return"] = _pct(row["final_return_mean"], ref and ref["final_return_mean"])
         row["pct_of_dagger_queries"] = _pct(row["queries_mean"], ref and ref["queries_mean"])
-        row["pct_of_expert_return"] = _pct(row["final_return_mean"], expert_return)
-    return sorted(rows, key=_order)
+    return rows
 
 
 def test_numbers(tests: list[dict], prefix: str = "") -> dict:
     """Over seeds' test records (test.json, or a oneshot.json's ``test_*`` keys with
-    ``prefix="test_"``): ``test_seeds``, ``test_success_pct`` ± binomial std over all their test
-    episodes, ``test_success_se_pct`` the standard error of the per-seed rates (their sample std
-    over sqrt(seeds): the seed-level noise, which the pooled binomial std understates),
-    ``test_return_mean`` ± std of the per-seed means."""
+    ``prefix="test_"``): ``test_seeds``, ``test_success_pct`` ± ``test_success_se_pct`` (the
+    per-seed rates' standard error) and ``test_success_binomial_pct`` (pooled over all their
+    test episodes), ``test_return_mean`` ± std of the per-seed means."""
     returns = [t[f"{prefix}return_mean"] for t in tests]
     out = {"test_seeds": len(tests), "test_return_mean": _mean(returns), "test_return_std": _std(returns),
-           "test_success_pct": None, "test_success_std_pct": None, "test_success_se_pct": None}
+           "test_success_pct": None, "test_success_se_pct": None, "test_success_binomial_pct": None}
     rates = [t.get(f"{prefix}success_rate") for t in tests]
     if tests and all(r is not None for r in rates):
         p = float(np.mean(rates))
-        out |= {"test_success_pct": 100 * p,
-                "test_success_std_pct": binomial_std_pct(p, sum(len(t[f"{prefix}returns"]) for t in tests)),
-                "test_success_se_pct": 100 * float(np.std(rates, ddof=1)) / math.sqrt(len(rates))
-                if len(rates) > 1 else None}
+        episodes = sum(len(t[f"{prefix}returns"]) for t in tests)
+        out |= {"test_success_pct": 100 * p, "test_success_se_pct": _scaled(se(rates)),
+                "test_success_binomial_pct": binomial_pct(p, episodes)}
     return out
 
 
 def oneshot_numbers(shots: list[dict]) -> dict:
     """Over seeds' oneshot.json: mean dataset size, return mean/std of the per-seed means, and
-    success % = share of seeds whose fresh policy succeeded on every evaluation episode, with
-    the binomial std over seeds."""
+    success % = share of seeds whose fresh policy succeeded on every evaluation episode ± its
+    standard error over seeds."""
     returns = [s["eval_return_mean"] for s in shots]
     out = {"oneshot_seeds": len(shots), "oneshot_return_mean": _mean(returns),
            "oneshot_return_std": _std(returns), "oneshot_success_pct": None,
-           "oneshot_success_std_pct": None,
+           "oneshot_success_se_pct": None,
            "oneshot_dataset_size": _mean([s["dataset_size"] for s in shots])}
     rates = [s.get("eval_success_rate") for s in shots]
     if shots and all(r is not None for r in rates):
-        q = float(np.mean([r == 1.0 for r in rates]))
-        out |= {"oneshot_success_pct": 100 * q,
-                "oneshot_success_std_pct": binomial_std_pct(q, len(shots))}
+        laps = [100.0 * (r == 1.0) for r in rates]
+        out |= {"oneshot_success_pct": float(np.mean(laps)), "oneshot_success_se_pct": se(laps)}
     tested = test_numbers([s for s in shots if "test_returns" in s], prefix="test_")
     out |= {"oneshot_test_success_pct": tested["test_success_pct"],
-            "oneshot_test_success_std_pct": tested["test_success_std_pct"]}
+            "oneshot_test_success_se_pct": tested["test_success_se_pct"]}
     return out
-
-
-def _order(row: dict) -> tuple:
-    rank = {"dadagger": 0, "threshold": 1, "random": 2, "dagger": 3}.get(row["method"], 4)
-    return rank, row["members"], row["alpha"], row["configuration"]
 
 
 def curves(runs: list[dict]) -> list[dict]:
     """Per configuration, per iteration reached by all its finished seeds: mean and std over
     seeds of the eval return and success rate (%), and the mean cumulative expert queries."""
     out = []
-    for group in _groups(runs):
-        n = min(len(r["metrics"]) for r in group)
+    for c in configurations(runs):
+        n = min(len(r["metrics"]) for r in c.runs)
         keys = ("eval_return_mean", "eval_success_rate", "cumulative_queries")
-        ret, succ, queries = (np.array([[_nan(row[k]) for row in r["metrics"][:n]] for r in group])
+        ret, succ, queries = (np.array([[_nan(row[k]) for row in r["metrics"][:n]] for r in c.runs])
                               for k in keys)
         succ = 100 * succ
-        out.append({"configuration": configuration_label(group[0]["name"]),
-                    "method": group[0]["config"]["method"], "seeds": len(group),
-                    "members": group[0]["config"]["members"], "alpha": group[0]["config"]["alpha"],
-                    "iteration": [r["iteration"] for r in group[0]["metrics"][:n]],
+        out.append({"configuration": c.label, "key": c.key, "env": c.env, "method": c.config["method"],
+                    "reference": c.reference,
+                    "seeds": len(c.runs),
+                    "iteration": [r["iteration"] for r in c.runs[0]["metrics"][:n]],
                     "queries": queries.mean(axis=0).tolist(),
-                    "return_mean": ret.mean(axis=0).tolist(),
-                    "return_std": ret.std(axis=0).tolist(),
-                    "success_mean": succ.mean(axis=0).tolist(),
-                    "success_std": succ.std(axis=0).tolist()})
-    return sorted(out, key=_order)
+                    "return_mean": ret.mean(axis=0).tolist(), "return_std": ret.std(axis=0).tolist(),
+                    "success_mean": succ.mean(axis=0).tolist(), "success_std": succ.std(axis=0).tolist()})
+    return out
+
+
+def _seconds(run: dict) -> dict:
+    out = {p: sum(row.get(f"{p}_seconds") or 0.0 for row in run["metrics"]) for p in PHASE_NAMES}
+    for extra in ("test", "oneshot"):
+        out[extra] = (run.get(extra) or {}).get("seconds") or 0.0
+    return out | {"total": sum(out.values())}
 
 
 def phase_times(runs: list[dict]) -> dict:
     """Mean per-run seconds of each loop phase (summed over iterations; the one-shot refit
     where there is one) per configuration of finished runs, and the sweep's total hours over
     every run with metrics, unfinished ones included."""
-    def seconds(run: dict) -> dict:
-        out = {p: sum(row.get(f"{p}_seconds") or 0.0 for row in run["metrics"])
-               for p in PHASE_NAMES}
-        for extra in ("test", "oneshot"):
-            out[extra] = (run.get(extra) or {}).get("seconds") or 0.0
-        return out | {"total": sum(out.values())}
-
     rows = []
-    for group in _groups(runs):
-        per_run = [seconds(r) for r in group]
-        rows.append({"configuration": configuration_label(group[0]["name"]), "runs": len(group),
-                     "method": group[0]["config"]["method"],
-                     "members": group[0]["config"]["members"],
-                     "alpha": group[0]["config"]["alpha"],
+    for c in configurations(runs):
+        per_run = [_seconds(r) for r in c.runs]
+        rows.append({"configuration": c.label, "runs": len(c.runs),
                      **{k: float(np.mean([s[k] for s in per_run])) for k in per_run[0]}})
-    counted = [seconds(r) for r in runs if r["metrics"]]
-    return {"rows": sorted(rows, key=_order), "runs_counted": len(counted),
+    counted = [_seconds(r) for r in runs if r["metrics"]]
+    return {"rows": rows, "runs_counted": len(counted),
             "sweep_hours": sum(s["total"] for s in counted) / 3600}
 
 
@@ -284,67 +211,131 @@ def _std(xs: list) -> float | None:
     return float(np.std(xs)) if xs else None
 
 
+def _scaled(x: float | None) -> float | None:
+    return None if x is None else 100.0 * x
+
+
 def _pct(x: float | None, ref: float | None) -> float | None:
     return None if x is None or not ref else 100.0 * x / ref
 
 
+# --- runs.csv (pure) --------------------------------------------------------------------
+
+def _varying_keys(runs: list[dict]) -> list[str]:
+    configs = [r["config"] for r in runs if r["config"]]
+    keys = list(dict.fromkeys(k for c in configs for k in c))
+    return [k for k in keys if k not in ("env", "method", "seed")
+            and len({json.dumps(c.get(k), sort_keys=True) for c in configs}) > 1]
+
+
+def runs_rows(runs: list[dict], experts: dict[str, float] | None = None,
+              horizon: dict[str, float] | None = None) -> list[dict]:
+    """runs.csv: one row per run with a config: the config keys that vary in the sweep, its
+    status, start set (iteration 0), final and test figures, queries, dataset size, episode
+    lengths, label efficiency and the seconds of each phase."""
+    experts, horizon = experts or {}, horizon or {}
+    keys, out = _varying_keys(runs), []
+    for run in (r for r in runs if r["config"]):
+        cfg, m = run["config"], run["metrics"]
+        first, last = (m[0], m[-1]) if m else ({}, {})
+        loop = [row["visited_states"] for row in m[1:] if row.get("visited_states") is not None]
+        test, shot = run.get("test") or {}, run.get("oneshot") or {}
+        row = {"name": run["name"], "status": run["status"], "env": cfg["env"], "method": cfg["method"],
+               "seed": cfg["seed"], **{k: cfg.get(k) for k in keys},
+               "iterations_done": last.get("iteration"), "start_labels": first.get("queries"),
+               "start_return": first.get("eval_return_mean"),
+               "start_success_rate": first.get("eval_success_rate"),
+               "queries": last.get("cumulative_queries"),
+               "loop_queries": last["cumulative_queries"] - first["queries"] if m else None,
+               "dataset_size": last.get("dataset_size"), "final_return": last.get("eval_return_mean"),
+               "final_success_rate": last.get("eval_success_rate"),
+               "final_episode_length": last.get("eval_episode_length"),
+               "rollout_states_mean": _mean(loop), "rollout_states_min": min(loop, default=None),
+               "rollout_states_max": max(loop, default=None),
+               "test_episodes": len(test.get("returns", [])) or None, "test_return": test.get("return_mean"),
+               "test_success_rate": test.get("success_rate"),
+               "oneshot_dataset_size": shot.get("dataset_size"), "oneshot_return": shot.get("eval_return_mean"),
+               "oneshot_success_rate": shot.get("eval_success_rate"),
+               "oneshot_test_success_rate": shot.get("test_success_rate")}
+        expert = efficiency.usable_expert(experts.get(cfg["env"]))
+        row |= efficiency.run_efficiency(run, expert, horizon.get(cfg["env"])) if m else {}
+        row |= {f"{k}_seconds": v for k, v in _seconds(run).items()} if m else {}
+        out.append(row)
+    return out
+
+
 # --- rendering --------------------------------------------------------------------------
 
-def summary_csv(summary: list[dict]) -> str:
+def _csv(rows: list[dict], columns: list[str]) -> str:
     buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=SUMMARY_COLUMNS, lineterminator="\n")
+    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n", extrasaction="ignore")
     writer.writeheader()
-    for row in summary:
-        writer.writerow({k: _csv_value(row.get(k)) for k in SUMMARY_COLUMNS})
+    for row in rows:
+        writer.writerow({k: _csv_value(row.get(k)) for k in columns})
     return buf.getvalue()
 
 
+def summary_csv(summary: list[dict]) -> str:
+    return _csv(summary, SUMMARY_COLUMNS)
+
+
+def runs_csv(rows: list[dict]) -> str:
+    return _csv(rows, list(dict.fromkeys(k for row in rows for k in row)))
+
+
 def _csv_value(x) -> str:
-    return "" if x is None else f"{x:.6g}" if isinstance(x, float) else str(x)
+    if isinstance(x, (list, dict)):
+        return json.dumps(x, sort_keys=True)
+    return "" if x is None else str(x).lower() if isinstance(x, bool) else \
+        f"{x:.6g}" if isinstance(x, float) else str(x)
 
 
 def summary_markdown(summary: list[dict], expert_known: bool) -> list[str]:
     success = any(r["success_pct"] is not None for r in summary)
-    header = ["configuration", "seeds", "final return", "% of DAgger's return"]
+    tested = any(r["test_seeds"] for r in summary)
+    header = ["configuration", "seeds", "final return (± std)", "% of DAgger's return"]
     header += ["% of expert's return"] * expert_known + ["total queries", "% of DAgger's queries"]
     header += ["success %", "lap success %"] * success
-    tested = any(r["test_seeds"] for r in summary)
-    header += ["test success %"] * tested
+    header += ["test success %", "test: ± pooled binomial"] * tested
     body = []
     for r in summary:
-        line = [r["configuration"], str(r["seeds"]),
-                _pm(r["final_return_mean"], r["final_return_std"], 1),
-                _f(r["pct_of_dagger_return"])]
+        line = [r["configuration"] + " *(recommended)*" * r["recommended"], str(r["seeds"]),
+                _pm(r["final_return_mean"], r["final_return_std"], 1), _f(r["pct_of_dagger_return"])]
         line += [_f(r["pct_of_expert_return"])] * expert_known
         line += [_f(r["queries_mean"], 0), _f(r["pct_of_dagger_queries"])]
         if success:
-            line += [_pm(r["success_pct"], r["success_std_pct"], 0),
-                     _pm(r["lap_success_pct"], r["lap_success_std_pct"], 0)]
-        line += [_pm(r["test_success_pct"], r["test_success_std_pct"], 0)] * tested
+            line += [_pm(r["success_pct"], r["success_se_pct"], 0),
+                     _pm(r["lap_success_pct"], r["lap_success_se_pct"], 0)]
+        if tested:
+            line += [_pm(r["test_success_pct"], r["test_success_se_pct"], 0),
+                     _f(r["test_success_binomial_pct"], 0)]
         body.append(line)
     return _md_table(header, body)
 
 
-DEFINITIONS = """\
+DEFINITIONS = f"""\
+- *seeds* are the independent samples: every ± of a success rate, a lap share, an AUC or a label
+  count is the standard error over seeds (sample std / sqrt(seeds)); ± of a return is the std
+  over seeds (population), as the return plots draw it; {TEST_RULE}.
 - *final*: the evaluation after the last iteration (the run's `eval_episodes` fixed-seed
-  episodes); returns are per-episode means, then mean ± std (population) over seeds.
-- *success %*: mean over seeds of the final success rate; ± is the binomial std
-  sqrt(p(1-p)/n)·100 with n = all final evaluation episodes of the configuration.
+  episodes); returns are per-episode means, then over seeds.
+- *success %*: mean over seeds of the final success rate (the binomial error pooled over all
+  final evaluation episodes is `success_binomial_pct` in summary.csv).
 - *lap success %*: share of seeds whose final policy succeeded on ALL its evaluation episodes
-  (the paper's Table 1: % of seeds whose final policy completes the lap); ± is
-  sqrt(q(1-q)/seeds)·100.
+  (the paper's Table 1: % of seeds whose final policy completes the lap).
 - *queries*: expert labels bought in total (`cumulative_queries` of the last iteration,
-  the initial expert episodes included; `loop_queries_mean` in summary.csv and "in the loop"
-  in Table 1 leave the initial set out); *% of DAgger's* compares means with the DAgger
-  configuration that differs only in the query rule (a ratio of means: with negative
-  returns, below 100 is better).
+  the start set included; `loop_queries_mean` in summary.csv and "in the loop" in Table 1
+  leave the start set out); *% of DAgger's* compares means with the DAgger configuration that
+  differs only in the query rule (a ratio of means: with negative returns, below 100 is better).
+- runs.csv has every run's own figures, from which each number here can be recomputed.
 """
 
 
 TEST_DEFINITION = """\
 - *test success %*: the final policy on `test_episodes` further episodes (seeds below
-  `eval_seed`, never rolled out or evaluated during the run; test.json): mean over seeds of
-  the success rate, ± the binomial std over all those episodes.
+  `eval_seed`, never rolled out or evaluated during the run; test.json): mean over seeds of the
+  success rate ± its standard error over seeds; *± pooled binomial*: sqrt(p(1-p)/n) over all
+  those episodes, which treats tracks of one policy as independent and so understates the noise.
 """
 
 
@@ -358,15 +349,15 @@ def oneshot_markdown(summary: list[dict], runs: list[dict]) -> list[str]:
              f"Paper (empty start): final dataset {PAPER_ONESHOT_SIZE} samples (the authors' "
              f"initial set: {PAPER_INITIAL_SIZE:,}); the fresh policy completes the lap. "
              "*success %*: share of seeds whose fresh policy succeeded on ALL its evaluation "
-             "episodes, ± sqrt(p(1-p)/seeds)·100; return: mean ± std over seeds.", ""]
+             "episodes ± its standard error over seeds; return: mean ± std over seeds.", ""]
     tested = any(r["oneshot_test_success_pct"] is not None for r in rows)
     lines += _md_table(
         ["configuration", "seeds", "final dataset size", "one-shot success %", "one-shot return",
          *["one-shot test success %"] * tested],
         [[r["configuration"], str(r["oneshot_seeds"]), _f(r["oneshot_dataset_size"], 0),
-          _pm(r["oneshot_success_pct"], r["oneshot_success_std_pct"], 0),
+          _pm(r["oneshot_success_pct"], r["oneshot_success_se_pct"], 0),
           _pm(r["oneshot_return_mean"], r["oneshot_return_std"], 1),
-          *[_pm(r["oneshot_test_success_pct"], r["oneshot_test_success_std_pct"], 0)] * tested]
+          *[_pm(r["oneshot_test_success_pct"], r["oneshot_test_success_se_pct"], 0)] * tested]
          for r in rows])
     if waiting:
         lines += ["", "Finished but without oneshot.json yet: " + ", ".join(waiting) + "."]
@@ -382,9 +373,9 @@ def timing_markdown(times: dict) -> list[str]:
     phases = [*PHASE_NAMES, *[x for x in ("test", "oneshot") if any(r[x] for r in times["rows"])]]
     lines = ["## Phase timings", "",
              "Mean wall time per run of each phase of the loop, summed over its iterations "
-             "(`*_seconds` in metrics.csv; test: the final policy's test episodes; oneshot: the "
-             "one-shot refit and its evaluation), "
-             "over finished runs; start-up and checkpoint writing are not timed.", ""]
+             "(`*_seconds` in metrics.csv and runs.csv; test: the final policy's test episodes; "
+             "oneshot: the one-shot refit and its evaluation), over finished runs; start-up and "
+             "checkpoint writing are not timed.", ""]
     lines += _md_table(["configuration", "runs", *phases, "total"],
                        [[r["configuration"], str(r["runs"]),
                          *[_dur(r[p]) for p in [*phases, "total"]]] for r in times["rows"]])
@@ -393,75 +384,93 @@ def timing_markdown(times: dict) -> list[str]:
                     "unfinished included).", ""]
 
 
-def render_markdown(meta: dict, runs: list[dict], summary: list[dict], sweep_dir: Path,
-                    expert_return: float | None, plots: list[str],
-                    histograms: list[str] = ()) -> str:
-    """report.md; ``histograms`` is the label-histogram section (figures.write_histograms)."""
+def _header(meta: dict, runs: list[dict], sweep_dir: Path, experts: dict[str, float]) -> list[str]:
     command = meta.get("command", "")
     source = command.removeprefix("dadagger sweep ").split(" --out")[0] or "<preset-or-file>"
     finished = [r for r in runs if r["status"] == "finished"]
     lines = [f"# Sweep report: {source}", ""]
     if meta.get("description"):
         lines += [meta["description"], ""]
-    expert = f" (expert return {expert_return:g})" if expert_return is not None else ""
+    given = "; ".join(f"{env} {v:g}" for env, v in experts.items()) if len(experts) > 1 else \
+        "".join(f"{v:g}" for v in experts.values())
     lines += [f"Produced by `dadagger sweep {source} --out {sweep_dir}` then "
-              f"`dadagger report {sweep_dir}`{expert}.", "",
+              f"`dadagger report {sweep_dir}`" + (f" (expert return {given})" if experts else "") + ".", "",
               f"Runs: {len(finished)} of {len(runs)} finished; tables and plots use finished runs "
-              "only.", ""]
+              "only; runs.csv lists every run.", ""]
     missing = [r for r in runs if r["status"] != "finished"]
     if missing:
         lines += ["Missing or unfinished runs:", ""]
         lines += [f"- {r['name']}: {r['status']}" + (f" ({r['detail']})" if r["detail"] else "")
                   for r in missing]
         lines.append("")
+    return lines
+
+
+def render_markdown(meta: dict, runs: list[dict], summary: list[dict], sweep_dir: Path,
+                    experts: dict[str, float], plots: list[str], histograms: list[str] = (),
+                    horizon: dict[str, float] | None = None, efficiency_plot: str | None = None) -> str:
+    """report.md; ``histograms`` is the label-histogram section (figures.write_histograms)."""
+    finished = [r for r in runs if r["status"] == "finished"]
+    lines = _header(meta, runs, sweep_dir, experts)
     lines += ["## Definitions", "", DEFINITIONS + TEST_DEFINITION * any(r["test_seeds"] for r in summary)]
     envs = {r["config"]["env"] for r in finished}
-    started = [r for r in summary if r["initial_episodes"] > 0]  # Table 1 had an initial set
+    started = [r for r in summary if r["start_set"]]  # Table 1 had an initial set
     table = table1(started) if envs == {CAR_RACING} and started else None
     if envs == {CAR_RACING} and started and not table:
         lines += ["(The paper's Table 1 is left out: the sweep varies keys other than the query "
                   "rule, M and alpha; see the summary.)", ""]
     if table:
         lines += ["## Car Racing: lap success % (the paper's Table 1)", "",
-                  "Ours: lap success % ± binomial std over seeds (n seeds); the paper's numbers "
-                  "beside ours; mean total expert queries per run.", ""]
+                  "Ours: lap success % ± its standard error over seeds (n seeds); the paper's "
+                  "numbers beside ours; mean total expert queries per run; test: success on the "
+                  "unseen test tracks ± its standard error over seeds.", ""]
         lines += table1_markdown(table) + [""]
     lines += ["## Summary (also in summary.csv)", ""]
-    lines += summary_markdown(summary, expert_return is not None) if summary else \
-        ["No finished runs yet."]
+    lines += summary_markdown(summary, bool(experts)) if summary else ["No finished runs yet."]
     lines.append("")
     for name in plots:
         lines += [f"![{name}]({name})", ""]
-    lines += claim_markdown(summary, envs, table, expert_return)
+    lines += claim_markdown(summary, envs, table, experts)
+    lines += efficiency.markdown(configurations(runs), {r["_key"]: r for r in summary}, experts,
+                                 horizon or {}, efficiency_plot)
     lines += oneshot_markdown(summary, runs) + list(histograms)
     if finished:
         lines += timing_markdown(phase_times(runs))
     return "\n".join(lines)
 
 
-def write_report(sweep_dir: str | Path, *, expert_return: float | None = None) -> list[Path]:
-    """Write report.md, summary.csv, return.png (and success.png where success is defined,
-    test_success.png where runs have test episodes, and label_histograms.png where the action
-    is 1-D steering)."""
+def write_report(sweep_dir: str | Path, *, expert_return: Any = None) -> list[Path]:
+    """Write report.md, summary.csv, runs.csv, return.png (and success.png where success is
+    defined, test_success.png where runs have test episodes, label_efficiency.png where the
+    expert's return is known, label_histograms.png where the action is 1-D steering).
+    ``expert_return`` overrides sweep.yaml's ``report.expert_return``."""
     root = Path(sweep_dir)
     meta, runs = read_sweep_dir(root)
-    if expert_return is None:
-        expert_return = (meta.get("report") or {}).get("expert_return")
-    summary = summarise(runs, expert_return)
-    curve_list = curves(runs)
-    written, plots = [root / "summary.csv"], []
+    settings = meta.get("report") or {}
+    confs = configurations(runs)
+    envs = list(dict.fromkeys(c.env for c in confs))
+    experts = per_env(settings.get("expert_return") if expert_return is None else expert_return,
+                      envs, "expert_return")
+    horizon = efficiency.horizons(confs, per_env(settings.get("label_horizon"), envs, "label_horizon"))
+    summary = summarise(runs, experts, horizon)
+    written, plots = [root / "summary.csv", root / "runs.csv"], []
     written[0].write_text(summary_csv(summary))
+    written[1].write_text(runs_csv(runs_rows(runs, experts, horizon)))
+    curve_list = curves(runs)
     if curve_list:
         success = any(not np.isnan(c["success_mean"]).all() for c in curve_list)
-        metrics = ["return", "success"] if success else ["return"]
-        for metric in metrics:
-            plot_curves(curve_list, root / f"{metric}.png", metric, expert_return)
+        for metric in ["return", "success"] if success else ["return"]:
+            plot_curves(curve_list, root / f"{metric}.png", metric, experts)
             plots.append(f"{metric}.png")
     if plot_test_success(summary, root / "test_success.png"):
         plots.append("test_success.png")
+    figure = "label_efficiency.png"
+    if not plot_label_efficiency(confs, root / figure, experts, horizon):
+        figure = None
     histograms = write_histograms(runs, root / "label_histograms.png")
+    extra = [root / figure] if figure else []
     if any("label_histograms.png" in line for line in histograms):
-        written.append(root / "label_histograms.png")
-    markdown = render_markdown(meta, runs, summary, root, expert_return, plots, histograms)
+        extra.append(root / "label_histograms.png")
+    markdown = render_markdown(meta, runs, summary, root, experts, plots, histograms, horizon, figure)
     (root / "report.md").write_text(markdown)
-    return [root / "report.md", *written, *(root / p for p in plots)]
+    return [root / "report.md", *written, *(root / p for p in plots), *extra]

@@ -1,0 +1,224 @@
+"""Run records of a sweep directory, its report settings per env, and the one grouping of runs
+into configurations that the report, its figures and runs.csv share; what a configuration's rule
+is comes from ``rules``.
+
+A run record is a plain dict ``{name, path, config, metrics, test, oneshot, status, detail}``;
+everything after ``read_sweep_dir`` is a pure function of such records.
+"""
+
+from __future__ import annotations
+
+import csv
+import io
+import json
+import re
+from dataclasses import dataclass
+from pathlib import Path
+from types import SimpleNamespace
+from typing import Any
+
+import yaml
+
+from dadagger import rules
+from dadagger.config import RunConfig
+from dadagger.errors import UserError
+
+# The reference every comparison uses (every visited state labelled), and the baseline that
+# picks as many states without looking at them; both are rules of these names.
+DAGGER, RANDOM = "dagger", "random"
+PHASE_NAMES = ("rollout", "score", "query", "fit", "eval")
+_INT_METRICS = {"iteration", "visited_states", "queries", "cumulative_queries", "dataset_size"}
+
+
+# --- reading ----------------------------------------------------------------------------
+
+def read_sweep_dir(sweep_dir: str | Path) -> tuple[dict, list[dict]]:
+    """``(sweep.yaml as a dict or {}, runs)``; ``status`` of a run is one of finished, partial,
+    not started, unreadable; ``test``/``oneshot`` its test.json/oneshot.json or None; ``path``
+    is under ``sweep_dir`` as given (relative stays relative)."""
+    root = Path(sweep_dir)
+    if not root.is_dir():
+        raise UserError(f"report: {root} is not a directory")
+    sweep_file = root / "sweep.yaml"
+    meta = (yaml.safe_load(sweep_file.read_text()) or {}) if sweep_file.exists() else {}
+    runs_dir = root / "runs" if (root / "runs").is_dir() else root
+    expected = dict(meta.get("runs") or {})
+    found = sorted(p.parent.name for p in runs_dir.glob("*/config.json"))
+    names = list(expected) + [n for n in found if n not in expected]
+    if not names:
+        raise UserError(f"report: {root} holds no sweep.yaml and no run directories")
+    return meta, [_read_run(runs_dir / name, name, expected.get(name)) for name in names]
+
+
+def _read_run(path: Path, name: str, config: dict | None) -> dict:
+    record = {"name": name, "path": str(path), "config": config, "metrics": [], "test": None,
+              "oneshot": None, "status": "not started", "detail": ""}
+    try:
+        if (path / "config.json").exists():
+            record["config"] = json.loads((path / "config.json").read_text())
+        if (path / "metrics.csv").exists():
+            record["metrics"] = parse_metrics((path / "metrics.csv").read_text())
+        for extra in ("test", "oneshot"):
+            if (path / f"{extra}.json").exists():
+                record[extra] = json.loads((path / f"{extra}.json").read_text())
+    except (OSError, ValueError) as exc:
+        return {**record, "status": "unreadable", "detail": str(exc)}
+    if record["config"] is None:
+        return {**record, "status": "unreadable", "detail": "no config.json"}
+    try:  # keys added to RunConfig since the run started take their defaults, as on resume
+        record["config"] = RunConfig.from_dict(record["config"]).to_dict()
+    except (UserError, TypeError):
+        pass  # from a newer version: group it as it is
+    return {**record, **run_status(record["config"], record["metrics"])}
+
+
+def parse_metrics(text: str) -> list[dict]:
+    """metrics.csv text -> rows of ints/floats (None where empty)."""
+    rows = []
+    for row in csv.DictReader(io.StringIO(text)):
+        rows.append({k: None if v in ("", None) else (int(v) if k in _INT_METRICS else float(v))
+                     for k, v in row.items()})
+    return rows
+
+
+def run_status(config: dict, metrics: list[dict]) -> dict:
+    """``{status, detail}``: finished when metrics reach iteration ``config['iterations']``."""
+    total = config["iterations"] + 1
+    if metrics and metrics[-1]["iteration"] == config["iterations"] and len(metrics) == total:
+        return {"status": "finished", "detail": ""}
+    if metrics:
+        return {"status": "partial", "detail": f"{len(metrics)} of {total} iterations"}
+    return {"status": "not started", "detail": ""}
+
+
+# --- sweep.yaml's report settings ------------------------------------------------------
+
+def per_env(value: Any, envs: list[str], what: str) -> dict[str, float]:
+    """``report.<what>`` of sweep.yaml (or the CLI's value) per env: one number for a one-env
+    sweep, or a mapping ``{env_id: number}`` (``null``: unknown for that env)."""
+    if value is None:
+        return {}
+    if isinstance(value, dict):  # an env given as null: not known (yet)
+        bad = {k: v for k, v in value.items()
+               if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)))}
+        if bad:
+            raise UserError(f"report.{what}: not numbers: {bad}")
+        return {str(k): float(v) for k, v in value.items() if v is not None}
+    if isinstance(value, bool) or not isinstance(value, (int, float)):
+        raise UserError(f"report.{what}: a number or a mapping {{env_id: number}}, got {value!r}")
+    if len(envs) > 1:
+        raise UserError(f"report.{what}: one number for a sweep of {len(envs)} envs "
+                        f"({', '.join(envs)}); give a mapping {{env_id: number}}")
+    return {env: float(value) for env in envs}
+
+
+# --- rules of configurations ------------------------------------------------------------
+
+def rule_of(config: dict) -> Any:
+    """The config's rule (``rules.get``); a user's rule that cannot be imported here stands in
+    as one that scores, reading the selection keys the config sets to a non-neutral value."""
+    try:
+        return rules.get(config["method"])
+    except UserError:
+        keys = tuple(k for k, v in rules.SELECTION_KEYS.items() if config.get(k, v) != v)
+        return SimpleNamespace(name=config["method"], keys=keys, needs_scores=True,
+                               description="(not importable here)")
+
+
+def rule_label(config: dict) -> str:
+    """A short human name of the configuration's rule (``rules.label``), e.g. dadagger M=10 α=0.1."""
+    try:
+        return rules.label(config)
+    except UserError:
+        return config["method"]
+
+
+def is_reference(config: dict) -> bool:
+    return config["method"] == DAGGER
+
+
+def has_start_set(config: dict) -> bool:
+    """Whether iteration 0 labels a start set (expert episodes or steps, or recorded data)."""
+    steps = config.get("initial_steps")
+    return bool(config.get("initial_data")) or (steps if steps is not None else config["initial_episodes"]) > 0
+
+
+def normalised(config: dict) -> dict:
+    """``config`` with the keys its rule ignores at the values a sweep gives them
+    (``rules.neutral``), so configurations that differ only there are one."""
+    return {**config, **rules.neutral(rule_of(config), config.get("uncertainty", "dropout"))}
+
+
+def group_key(config: dict) -> str:
+    """What identifies a configuration: its normalised config without the seed."""
+    return json.dumps({k: v for k, v in normalised(config).items() if k != "seed"}, sort_keys=True)
+
+
+def counterpart_key(config: dict, method: str) -> str:
+    """The grouping key of the configuration that differs from ``config`` only in its rule
+    being ``method``: DAgger's or random querying's at the same alpha, the comparisons' pairs."""
+    return group_key({**config, "method": method})
+
+
+# --- the grouping -----------------------------------------------------------------------
+
+def configuration_label(name: str) -> str:
+    """A run name without its seed token: ``dadagger-M10-a0.1-s3`` -> ``dadagger-M10-a0.1``."""
+    return re.sub(r"-s\d+$", "", name)
+
+
+@dataclass(frozen=True)
+class Configuration:
+    """The finished runs of one config, seeds aside. ``label``: the run name without its seed;
+    ``name``: the rule's human name (``rules.label``); ``rule``: the rule object."""
+
+    key: str
+    label: str
+    config: dict
+    runs: tuple[dict, ...]
+
+    @property
+    def rule(self) -> Any:
+        return rule_of(self.config)
+
+    @property
+    def name(self) -> str:
+        return rule_label(self.config)
+
+    @property
+    def env(self) -> str:
+        return self.config["env"]
+
+    @property
+    def reference(self) -> bool:
+        return is_reference(self.config)
+
+
+def configurations(runs: list[dict]) -> list[Configuration]:
+    """The finished runs grouped by their config without the seed, in report order: by env,
+    then rules that score disagreement, rules that do not, DAgger last; then M, alpha, threshold."""
+    groups: dict[str, list[dict]] = {}
+    for run in runs:
+        if run["status"] == "finished":
+            groups.setdefault(group_key(run["config"]), []).append(run)
+    out = [Configuration(key, configuration_label(g[0]["name"]), normalised(g[0]["config"]),
+                         tuple(sorted(g, key=lambda r: r["config"]["seed"])))
+           for key, g in groups.items()]
+    return sorted(out, key=order)
+
+
+def order(c: Configuration) -> tuple:
+    cfg, rule = c.config, c.rule
+
+    def num(x: float | None) -> tuple:
+        return (x is None, x or 0.0)
+
+    return (c.env, c.reference, not rule.needs_scores, rule.name, cfg["members"],
+            num(cfg.get("alpha")), num(cfg.get("threshold")), c.label)
+
+
+def display_names(confs: list[Configuration]) -> dict[str, str]:
+    """Configuration key -> the rule's human name where it is unique among ``confs``, else the
+    configuration label (which names every key that varies)."""
+    names = [c.name for c in confs]
+    return {c.key: c.name if names.count(c.name) == 1 else c.label for c in confs}
