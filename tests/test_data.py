@@ -1,12 +1,20 @@
-"""The dataset store: acknowledged samples survive any crash; torn writes never show up."""
+"""The dataset store: acknowledged samples survive any crash; torn writes never show up; damage,
+a missing segment or one from another store is refused; old single-file datasets still read."""
 
+import os
+import shutil
+import signal
+import subprocess
+import sys
+
+import h5py
 import numpy as np
 import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-import dadagger.data as data
-from dadagger.data import DatasetStore
+from dadagger import data
+from dadagger.data import EMPTY_SHA256, DatasetStore, content_sha256
 from dadagger.errors import UserError
 
 
@@ -14,6 +22,24 @@ def _batch(start: int, n: int) -> dict[str, np.ndarray]:
     ids = np.arange(start, start + n)
     return {"obs": np.stack([ids, -ids], axis=1).astype(np.float32), "action": ids[:, None] * 0.5,
             "iteration": ids.astype(np.int32), "score": ids * 0.1, "source": (ids % 2).astype(np.uint8)}
+
+
+def write_old_dataset(path, columns: dict[str, np.ndarray]) -> None:
+    """A dataset.h5 exactly as versions before segments wrote it (their ``_write_atomic``)."""
+    with h5py.File(path, "w") as f:
+        for name, arr in columns.items():
+            big = arr.ndim > 1 and arr.size > 1 << 16
+            f.create_dataset(name, data=arr, compression="lzf" if big else None)
+        f.attrs["rows"] = len(columns["obs"])
+        f.attrs["sha256"] = content_sha256(columns)
+        f.attrs["sources"] = "initial=0,queried=1"
+
+
+def _assert_holds(store: DatasetStore, n: int) -> None:
+    expected = _batch(0, n)
+    assert len(store) == n
+    for name in expected if n else ():
+        assert np.array_equal(store[name], expected[name]) and store[name].dtype == expected[name].dtype
 
 
 class Crash(Exception):
@@ -27,16 +53,16 @@ OPS = st.lists(st.tuples(st.sampled_from(["append", "crash", "reopen"]), st.inte
 @settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 @given(ops=OPS)
 def test_crashes_and_reopens_never_lose_or_invent_samples(tmp_path, monkeypatch, ops):
-    path = tmp_path / "dataset.h5"
-    path.unlink(missing_ok=True)
+    path = tmp_path / "dataset"
+    shutil.rmtree(path, ignore_errors=True)
     store, acknowledged = DatasetStore(path), 0
     for op, n, cut in ops:
         if op == "append":
             store.append(**_batch(acknowledged, n))
             acknowledged += n  # append returned: acknowledged
-        elif op == "crash":  # the process dies mid-write: the new file is torn at a random byte
+        elif op == "crash":  # the process dies mid-write: the new segment is torn at a random byte
             def torn(point, _cut=cut):
-                tmp = path.with_name(path.name + ".tmp")
+                (tmp,) = path.glob("*.tmp")
                 tmp.write_bytes(tmp.read_bytes()[: int(_cut * tmp.stat().st_size)])
                 raise Crash
 
@@ -47,28 +73,151 @@ def test_crashes_and_reopens_never_lose_or_invent_samples(tmp_path, monkeypatch,
             store = DatasetStore(path)  # restart after the crash
         else:
             store = DatasetStore(path)
-        expected = _batch(0, acknowledged)
-        assert len(store) == acknowledged
-        for name in expected if acknowledged else ():
-            assert np.array_equal(store[name], expected[name])
+        _assert_holds(store, acknowledged)
+        assert store.verify_prefix(acknowledged, store.checksum())
 
 
-def test_damage_to_a_committed_file_is_detected(tmp_path):
-    path = tmp_path / "dataset.h5"
-    DatasetStore(path).append(**_batch(0, 100))
-    raw = bytearray(path.read_bytes())
-    path.write_bytes(raw[: len(raw) // 2])  # truncated
-    with pytest.raises(UserError, match="dataset.h5"):
+APPENDER = """
+import sys
+import numpy as np
+from dadagger.data import DatasetStore
+store = DatasetStore(sys.argv[1])
+for k in range(4):
+    ids = np.arange(10 * k, 10 * k + 10)
+    store.append(obs=np.stack([ids, -ids], axis=1).astype(np.float32), action=ids[:, None] * 0.5,
+                 iteration=ids.astype(np.int32), score=ids * 0.1, source=(ids % 2).astype(np.uint8))
+    print(len(store), flush=True)
+"""
+
+
+def test_sigkill_between_write_and_rename_keeps_the_acknowledged_segments(tmp_path):
+    path = tmp_path / "dataset"
+    env = os.environ | {"DADAGGER_CRASH_AT": "write:3"}
+    killed = subprocess.run([sys.executable, "-c", APPENDER, str(path)], env=env, capture_output=True, text=True,
+                            check=False)
+    assert killed.returncode == -signal.SIGKILL, killed.stderr
+    assert killed.stdout.split() == ["10", "20"]  # acknowledged before the kill
+    assert [p.name for p in sorted(path.iterdir())] == ["part-000000.h5", "part-000001.h5", "part-000002.h5.tmp"]
+    store = DatasetStore(path)
+    _assert_holds(store, 20)
+    store.append(**_batch(20, 5))  # the next append takes the crashed one's place
+    assert max(p.name for p in path.iterdir()) == "part-000002.h5"
+    _assert_holds(DatasetStore(path), 25)
+
+
+def test_append_writes_one_new_file_and_reads_none(tmp_path, monkeypatch):
+    store = DatasetStore(tmp_path / "dataset")
+    for k in range(3):
+        store.append(**_batch(10 * k, 10))
+    opened = []
+    real = h5py.File
+    monkeypatch.setattr(data.h5py, "File", lambda name, mode="r", **kw: opened.append((str(name), mode)) or real(name, mode, **kw))
+    store.append(**_batch(30, 10))
+    assert opened == [(str(tmp_path / "dataset" / "part-000003.h5.tmp"), "w")]
+
+
+def test_checksum_chains_segments_and_pins_prefixes(tmp_path):
+    store = DatasetStore(tmp_path / "dataset")
+    assert store.checksum() == EMPTY_SHA256 and store.verify_prefix(0, EMPTY_SHA256)
+    sums = []
+    for k in range(3):
+        store.append(**_batch(10 * k, 10))
+        sums.append(store.checksum())
+    assert len(set(sums)) == 3
+    reopened = DatasetStore(tmp_path / "dataset")
+    assert reopened.checksum() == sums[-1]
+    assert reopened.verify_prefix(10, sums[0]) and reopened.verify_prefix(20, sums[1]) and reopened.verify_prefix(30, sums[2])
+    assert not reopened.verify_prefix(20, sums[0]) and not reopened.verify_prefix(15, sums[1])
+    assert not reopened.verify_prefix(40, sums[2])
+    other = DatasetStore(tmp_path / "other")  # same rows in other segments: another history
+    other.append(**_batch(0, 20))
+    assert not reopened.verify_prefix(20, other.checksum())
+
+
+def test_lazy_columns_read_any_rows_in_the_order_asked(tmp_path):
+    store = DatasetStore(tmp_path / "dataset")
+    for start, n in ((0, 7), (7, 1), (8, 30)):
+        store.append(**_batch(start, n))
+    full = _batch(0, 38)
+    rows = np.random.default_rng(0).integers(0, 38, 100)  # unsorted, with repeats
+    for name, column in store.columns.items():
+        with column:
+            assert column.shape == full[name].shape and column.nbytes == full[name].nbytes
+            assert np.array_equal(column.take(rows), full[name][rows])
+            assert np.array_equal(column.take(np.arange(5, 30)), full[name][5:30])
+            assert column.take(np.array([], int)).shape == (0, *full[name].shape[1:])
+    assert {k: v.tolist() for k, v in store.rows_of_iteration(9).items()} == \
+           {k: v[9:10].tolist() for k, v in full.items()}
+    assert store.rows_of_iteration(99) is None
+
+
+def test_columns_promote_across_segments_as_one_array_would(tmp_path):
+    store = DatasetStore(tmp_path / "dataset")
+    store.append(**_batch(0, 3))
+    later = _batch(3, 2) | {"action": np.ones((2, 1), np.float32), "score": np.ones(2, np.float32)}
+    store.append(**later)
+    for name in ("action", "score"):
+        assert np.array_equal(store[name], np.concatenate([_batch(0, 3)[name], later[name]]))
+        assert store[name].dtype == np.float64
+
+
+def test_damage_to_a_segment_is_refused_naming_the_file(tmp_path):
+    path = tmp_path / "dataset"
+    store = DatasetStore(path)
+    for k in range(3):
+        store.append(**_batch(100 * k, 100))
+    segment = path / "part-000001.h5"
+    raw = bytearray(segment.read_bytes())
+    segment.write_bytes(raw[: len(raw) // 2])  # truncated
+    with pytest.raises(UserError, match="part-000001.h5: damaged"):
         DatasetStore(path)
-    offset = bytes(raw).find(_batch(0, 100)["obs"][50].tobytes())
+    offset = bytes(raw).find(_batch(100, 100)["obs"][50].tobytes())
     raw[offset] ^= 0xFF  # one flipped byte inside the observations
-    path.write_bytes(bytes(raw))
-    with pytest.raises(UserError, match="checksum"):
+    segment.write_bytes(bytes(raw))
+    with pytest.raises(UserError, match="part-000001.h5: .*checksum"):
         DatasetStore(path)
+
+
+def test_a_missing_or_foreign_segment_is_refused(tmp_path):
+    path, other = tmp_path / "dataset", tmp_path / "other"
+    store, foreign = DatasetStore(path), DatasetStore(other)
+    for k in range(3):
+        store.append(**_batch(10 * k, 10))
+        foreign.append(**_batch(10 * k + 1, 10))
+    shutil.copy(other / "part-000001.h5", path / "part-000001.h5")
+    with pytest.raises(UserError, match="part-000001.h5: does not follow"):
+        DatasetStore(path)
+    (path / "part-000001.h5").unlink()
+    with pytest.raises(UserError, match="part-000001.h5: segment missing"):
+        DatasetStore(path)
+
+
+def test_an_old_single_file_dataset_reads_as_the_first_segment(tmp_path):
+    old = _batch(0, 30)
+    write_old_dataset(tmp_path / "dataset.h5", old)
+    store = DatasetStore(tmp_path / "dataset")
+    _assert_holds(store, 30)
+    assert store.checksum() == content_sha256(old)  # what state.json of an old run records
+    assert store.verify_prefix(30, content_sha256(old))
+    assert store.verify_prefix(12, content_sha256({k: v[:12] for k, v in old.items()}))  # crashed before commit
+    assert not store.verify_prefix(12, content_sha256(old))
+    store.append(**_batch(30, 5))
+    assert (tmp_path / "dataset" / "part-000001.h5").exists()
+    reopened = DatasetStore(tmp_path / "dataset.h5")  # the old name: the same store
+    _assert_holds(reopened, 35)
+    assert reopened.verify_prefix(30, content_sha256(old)) and reopened.verify_prefix(35, store.checksum())
+    raw = bytearray((tmp_path / "dataset.h5").read_bytes())
+    raw[bytes(raw).find(old["obs"][20].tobytes())] ^= 0xFF
+    (tmp_path / "dataset.h5").write_bytes(bytes(raw))
+    with pytest.raises(UserError, match="dataset.h5: contents do not match their checksum"):
+        DatasetStore(tmp_path / "dataset")
 
 
 def test_append_refuses_mismatched_columns(tmp_path):
-    store = DatasetStore(tmp_path / "d.h5")
+    store = DatasetStore(tmp_path / "d")
     store.append(**_batch(0, 3))
     with pytest.raises(ValueError):
         store.append(obs=np.zeros((2, 2), np.float32))
+    with pytest.raises(ValueError, match="column obs"):
+        store.append(**_batch(3, 2) | {"obs": np.zeros((2, 3), np.float32)})
+    assert len(DatasetStore(tmp_path / "d")) == 3

@@ -168,13 +168,14 @@ def test_discrete_and_image_envs_run(tmp_path):
 
 def test_existing_run_needs_resume_and_resume_of_finished_run_does_nothing(tmp_path, spy):
     run(tiny(), tmp_path, progress=False)
-    before = (tmp_path / "metrics.csv").read_bytes(), (tmp_path / "dataset.h5").stat().st_mtime_ns
+    segments = lambda: sorted((p.name, p.stat().st_mtime_ns) for p in (tmp_path / "dataset").iterdir())  # noqa: E731
+    before = (tmp_path / "metrics.csv").read_bytes(), segments()
     n_batches = len(spy.batches)
     with pytest.raises(UserError, match="--resume"):
         run(tiny(), tmp_path, progress=False)
     run(tiny(), tmp_path, resume=True, progress=False)
     assert len(spy.batches) == n_batches
-    assert before == ((tmp_path / "metrics.csv").read_bytes(), (tmp_path / "dataset.h5").stat().st_mtime_ns)
+    assert before == ((tmp_path / "metrics.csv").read_bytes(), segments())
     with pytest.raises(UserError, match="differs"):
         run(tiny(alpha=0.5), tmp_path, resume=True, progress=False)
 

@@ -1,5 +1,5 @@
 """Benchmarks: the cost of disagreement scoring, ensembles, the Car Racing renderer, the CNN's fit,
-and one loop iteration against its floor. ``python -m dadagger.bench [--json] [--quick]``; ratios come from one
+a dataset append at 1k and 100k rows, and one loop iteration against its floor. ``python -m dadagger.bench [--json] [--quick]``; ratios come from one
 run on one machine, so they compare like with like.
 """
 
@@ -107,10 +107,11 @@ def car_racing_steps(steps: int) -> dict[str, float]:
 
 
 def fit_speed(samples: int, repeats: int) -> dict[str, float]:
-    """Seconds of ``training.fit`` per 1,000 training samples per epoch (forward, backward and
-    optimiser step, the validation pass included) for the Car Racing presets' CNN learner
+    """CPU seconds of ``training.fit`` per 1,000 training samples per epoch (forward, backward
+    and optimiser step, the validation pass included) for the Car Racing presets' CNN learner
     (car-racing-tuned: 48x48 frames, batch 64, 20 classes), in fp32 and bf16 autocast; the best
-    of ``repeats`` one-epoch fits of each, interleaved so that both see the same machine load."""
+    of ``repeats`` one-epoch fits of each, interleaved. CPU time of this one-thread process, not
+    wall time, so that other jobs on a shared machine inflate it less."""
     from dadagger.experiments.sweep import load_sweep
     from dadagger.learner import Learner
     from dadagger.training import fit
@@ -126,14 +127,48 @@ def fit_speed(samples: int, repeats: int) -> dict[str, float]:
     best = dict.fromkeys(configs, float("inf"))
     for r in range(repeats + 1):  # the first round warms up (oneDNN builds its kernels)
         for p, c in configs.items():
-            start = time.perf_counter()
+            start = time.process_time()
             fit(learners[p], frames, steering, c, np.random.default_rng(r))
             if r:
-                best[p] = min(best[p], time.perf_counter() - start)
+                best[p] = min(best[p], time.process_time() - start)
     per_1k = {p: t / (samples * (1 - cfg.val_fraction) / 1000) for p, t in best.items()}
     return {"fit_seconds_per_1k_samples": per_1k[cfg.precision], "fit_precision": cfg.precision,
             "fit_seconds_per_1k_samples_fp32": per_1k["fp32"], "fit_seconds_per_1k_samples_bf16": per_1k["bf16"],
             "fit_fp32_over_bf16": per_1k["fp32"] / per_1k["bf16"]}
+
+
+def store_append(large_rows: int, repeats: int) -> dict[str, float]:
+    """Seconds to append 1,000 frames (96x96x3 uint8, random: the most bytes to write) to a
+    dataset store of 1,000 rows and to one of ``large_rows`` (built by appends of 1,000), the best
+    of ``repeats`` each, interleaved so that both see the same machine load; and the seconds to
+    open the large store (which checks every segment against its checksum)."""
+    from dadagger.data import DatasetStore
+
+    frames = np.random.default_rng(0).integers(0, 256, (1000, 96, 96, 3), dtype=np.uint8)
+    batch = {"obs": frames, "action": np.zeros((1000, 1), np.float32), "iteration": np.ones(1000, np.int32),
+             "score": np.zeros(1000), "source": np.ones(1000, np.uint8)}
+
+    def timed_append(store: DatasetStore) -> float:
+        start = time.perf_counter()
+        store.append(**batch)
+        return time.perf_counter() - start
+
+    with tempfile.TemporaryDirectory() as tmp:
+        large = DatasetStore(f"{tmp}/large")
+        for _ in range(large_rows // 1000):
+            large.append(**batch)
+        small, at_large = [], []
+        for r in range(repeats + 1):  # the first round warms up
+            store = DatasetStore(f"{tmp}/small-{r}")  # a fresh store of 1,000 rows each time
+            store.append(**batch)
+            small.append(timed_append(store))
+            at_large.append(timed_append(large))
+        start = time.perf_counter()
+        DatasetStore(large.path)
+        opened = time.perf_counter() - start
+    name, best_small, best_large = f"{large_rows // 1000}k", min(small[1:]), min(at_large[1:])
+    return {"store_append_1k_seconds": best_small, f"store_append_{name}_seconds": best_large,
+            f"store_append_{name}_over_1k": best_large / best_small, f"store_open_{name}_seconds": opened}
 
 
 class _EnvClock(gym.Wrapper):
@@ -197,7 +232,7 @@ def main() -> None:
     parser.add_argument("--json", action="store_true", help="print one JSON object")
     parser.add_argument("--quick", action="store_true", help="fewer repeats and steps (a smoke check)")
     parser.add_argument("--skip", nargs="*", default=[],
-                        choices=["scoring", "car-racing", "fit", "half-cheetah", "car-racing-iteration"])
+                        choices=["scoring", "car-racing", "fit", "store", "half-cheetah", "car-racing-iteration"])
     args = parser.parse_args()
     torch.set_num_threads(1)
     results: dict[str, object] = {"date": time.strftime("%Y-%m-%d"), "machine": platform.machine(),
@@ -208,6 +243,8 @@ def main() -> None:
         results |= car_racing_steps(200 if args.quick else 1000)
     if "fit" not in args.skip:
         results |= fit_speed(500 if args.quick else 2000, 1 if args.quick else 5)
+    if "store" not in args.skip:
+        results |= store_append(10_000 if args.quick else 100_000, 2 if args.quick else 5)
     if "half-cheetah" not in args.skip:
         results |= iteration_over_floor("half_cheetah", _preset_run("half-cheetah-paper", "dadagger-M25-a0.1-s0", args.quick))
     if "car-racing-iteration" not in args.skip:

@@ -1,18 +1,30 @@
-"""The aggregated dataset: samples with provenance, stored in ``dataset.h5``, crash-safe.
+"""The aggregated dataset: samples with provenance, kept as a directory of immutable HDF5 segments.
 
-Every append writes a complete new file beside the old one, fsyncs it and renames it over the
-old one, so the file on disk is always either the old or the new dataset, never a mix; a SHA-256
-of the contents, kept in the file and in the run's state, detects damage. Columns: ``obs``,
-``action`` (expert labels), ``iteration`` (0 = initial data), ``score`` (disagreement, NaN where
-not scored), ``source`` (0 initial expert episodes, 1 queried), and ``expert_input`` for experts
-that label from a privileged record.
+``dataset/part-000000.h5``, ``part-000001.h5``, ...: each append writes one new segment under a
+temporary name, fsyncs it, renames it into place and fsyncs the directory, so an append costs the
+same at any dataset size and a crash leaves only whole segments. Each segment records the SHA-256
+of its contents and the store's chained checksum up to it (``h_k = sha256(h_{k-1} || segment
+sha)``), so state.json pins a prefix of the dataset in O(1); opening a store checks every segment
+against both. Columns are read from disk on demand (``store.columns[name].take(rows)``), so a
+dataset larger than memory can be fitted. A run of older versions holds one ``dataset.h5``: it is
+read as a first, legacy segment (its checksum as before), so such runs resume as they are.
+
+Columns: ``obs``, ``action`` (expert labels), ``iteration`` (0 = initial data), ``score``
+(disagreement, NaN where not scored), ``source`` (0 initial expert episodes, 1 queried), and
+``expert_input`` for experts that label from a privileged record.
 """
 
 from __future__ import annotations
 
 import hashlib
+import itertools
+import math
 import os
+import re
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
+from typing import Self, TypeVar
 
 import h5py
 import numpy as np
@@ -21,37 +33,195 @@ from dadagger.errors import UserError
 from dadagger.faults import crash_point
 
 SOURCES = {"initial": 0, "queried": 1}
+FORMAT = "dadagger-segment-1"
+EMPTY_SHA256 = hashlib.sha256().hexdigest()  # the checksum of an empty store, before and now
+_PART = re.compile(r"part-(\d+)\.h5")
+_CHUNK_BYTES = 32 << 10  # about one 96x96x3 frame per HDF5 chunk: a random minibatch reads little
+_READ_BYTES = 64 << 20  # rows hashed at a time, so opening a large store needs little memory
+_T = TypeVar("_T")
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One file of a store: rows ``start .. start + rows - 1``, the SHA-256 of its contents, and
+    ``chain``, the store's checksum up to and including it."""
+
+    path: Path
+    start: int
+    rows: int
+    sha256: str
+    chain: str
+    legacy: bool
+    schema: dict[str, tuple[np.dtype, tuple[int, ...]]]
 
 
 class DatasetStore:
-    """In-memory columns mirrored to an HDF5 file; ``append`` returns once the file is durable."""
+    """The dataset of one run; ``append`` returns once the new rows are durable on disk.
+
+    ``path`` is the segment directory (``RUN/dataset``); a path ending in ``.h5`` (the old
+    single file, ``RUN/dataset.h5``) names the same store, and that file, where present, is
+    its first segment.
+
+    Examples:
+        >>> import tempfile
+        >>> store = DatasetStore(Path(tempfile.mkdtemp()) / "dataset")
+        >>> store.append(obs=np.zeros((3, 2), np.float32), iteration=np.array([0, 1, 1]))
+        >>> len(store), store.rows_of_iteration(1)["iteration"].tolist()
+        (3, [1, 1])
+    """
 
     def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
-        self.columns: dict[str, np.ndarray] = {}
-        self.path.with_name(self.path.name + ".tmp").unlink(missing_ok=True)  # a crashed write
-        if self.path.exists():
-            self.columns = _read(self.path)
+        self.path, self.legacy_path = _paths(path)
+        self.segments = _open_segments(self.path, self.legacy_path)
+
+    @staticmethod
+    def exists(path: str | Path) -> bool:
+        """Whether a store (either layout) is at ``path``."""
+        directory, legacy = _paths(path)
+        return legacy.exists() or (directory.is_dir() and any(directory.glob("part-*.h5")))
 
     def __len__(self) -> int:
-        return len(self.columns["obs"]) if self.columns else 0
+        return self.segments[-1].start + self.segments[-1].rows if self.segments else 0
+
+    @property
+    def columns(self) -> dict[str, Column]:
+        """Lazy readers of the columns, by name (nothing is read until asked)."""
+        return {name: Column(self.segments, name) for name in self.segments[0].schema} \
+            if self.segments else {}
 
     def __getitem__(self, name: str) -> np.ndarray:
-        return self.columns[name]
+        """A whole column in memory (small columns; ``columns[name]`` reads part of a large one)."""
+        with self.columns[name] as column:
+            return column.take(np.arange(len(self)))
+
+    def rows_of_iteration(self, i: int) -> dict[str, np.ndarray] | None:
+        """Every column's rows of iteration ``i``; None where it has none."""
+        if not self.segments:
+            return None
+        rows = np.flatnonzero(self["iteration"] == i)
+        if not len(rows):
+            return None
+        out = {}
+        for name, column in self.columns.items():
+            with column:
+                out[name] = column.take(rows)
+        return out
+
+    def checksum(self) -> str:
+        """The chained checksum of all rows, as state.json records it (O(1))."""
+        return self.segments[-1].chain if self.segments else EMPTY_SHA256
+
+    def verify_prefix(self, rows: int, sha256: str) -> bool:
+        """Whether the first ``rows`` rows are those whose ``checksum()`` was ``sha256``: a
+        segment boundary's chain, or (old runs) a hash of the first rows of the legacy file."""
+        if rows == 0 and sha256 == EMPTY_SHA256:
+            return True
+        for seg in self.segments:
+            end = seg.start + seg.rows
+            if end == rows:
+                return seg.chain == sha256
+            if end > rows:  # only an old run commits part of a segment
+                return seg.legacy and sha256 == _read_verified(seg.path, lambda f: _content_sha256(f, rows))
+        return False
 
     def append(self, **batch: np.ndarray) -> None:
+        """Write ``batch`` (columns of one length) as a new segment; returns once it is durable."""
         n = len(batch["obs"])
         if any(len(v) != n for v in batch.values()):
             raise ValueError("all columns of a batch need the same length")
-        if self.columns and set(batch) != set(self.columns):
-            raise ValueError(f"batch columns {sorted(batch)} differ from the store's {sorted(self.columns)}")
-        merged = {k: np.concatenate([self.columns[k], v]) if self.columns else np.asarray(v)
-                  for k, v in batch.items()}
-        _write_atomic(self.path, merged)
-        self.columns = merged
+        schema = self.segments[0].schema if self.segments else None
+        if schema and set(batch) != set(schema):
+            raise ValueError(f"batch columns {sorted(batch)} differ from the store's {sorted(schema)}")
+        batch = {k: np.ascontiguousarray(v) for k, v in batch.items()}
+        for name, arr in batch.items():
+            if schema and arr.shape[1:] != schema[name][1]:
+                raise ValueError(f"column {name}: rows of shape {arr.shape[1:]}, the store's are {schema[name][1]}")
+        if n == 0:
+            return
+        sha = content_sha256(batch)
+        chain = _chain(self.checksum(), sha)
+        path = self.path / f"part-{len(self.segments):06d}.h5"  # a legacy file is segment 0
+        if not self.path.is_dir():
+            self.path.mkdir(parents=True, exist_ok=True)
+            fsync(self.path.parent)
+        _write_segment(path, batch, sha, chain)
+        schema = {k: (v.dtype, v.shape[1:]) for k, v in batch.items()}
+        self.segments.append(Segment(path, len(self), n, sha, chain, False, schema))
 
-    def checksum(self) -> str:
-        return content_sha256(self.columns)
+
+class Column:
+    """One column of a store, read from its segments on demand; a context manager that closes
+    the files it opened. ``take(rows)`` returns those rows, in the order given.
+
+    Its dtype is that of all segments together (``np.concatenate``'s promotion), as if the
+    store were one array."""
+
+    def __init__(self, segments: list[Segment], name: str) -> None:
+        self.name, self.segments = name, list(segments)  # the store as it is now
+        self.dtype = np.result_type(*(s.schema[name][0] for s in segments))
+        self.row_shape = segments[0].schema[name][1]
+        self._starts = np.array([s.start for s in segments], np.int64)
+        self._files: dict[int, h5py.File] = {}
+
+    def __len__(self) -> int:
+        return self.segments[-1].start + self.segments[-1].rows
+
+    @property
+    def shape(self) -> tuple[int, ...]:
+        return (len(self), *self.row_shape)
+
+    @property
+    def nbytes(self) -> int:
+        return len(self) * math.prod(self.row_shape) * self.dtype.itemsize
+
+    def take(self, rows: np.ndarray) -> np.ndarray:
+        """The rows ``rows`` (any order, repeats allowed) as one array ``(len(rows), *row_shape)``."""
+        rows = np.asarray(rows, np.int64)
+        out = np.empty((len(rows), *self.row_shape), self.dtype)
+        if not len(rows):
+            return out
+        if rows.min() < 0 or rows.max() >= len(self):
+            raise IndexError(f"rows outside 0..{len(self) - 1}")
+        order = None if np.all(rows[1:] >= rows[:-1]) else np.argsort(rows, kind="stable")
+        wanted = rows if order is None else rows[order]
+        seg_of = np.searchsorted(self._starts, wanted, side="right") - 1
+        cuts = [0, *(np.flatnonzero(np.diff(seg_of)) + 1).tolist(), len(wanted)]
+        for a, b in itertools.pairwise(cuts):
+            k = int(seg_of[a])
+            part = self._read(k, wanted[a:b] - self.segments[k].start)
+            out[slice(a, b) if order is None else order[a:b]] = part
+        return out
+
+    def _read(self, k: int, local: np.ndarray) -> np.ndarray:
+        """Rows ``local`` (sorted, repeats allowed) of segment ``k``."""
+        path = self.segments[k].path
+        try:
+            if k not in self._files:
+                self._files[k] = h5py.File(path, "r")
+            data = self._files[k][self.name]
+            lo, hi = int(local[0]), int(local[-1]) + 1
+            if np.all(np.diff(local) == 1):  # a run of rows (a whole column, say)
+                return data[lo:hi]
+            unique, inverse = np.unique(local, return_inverse=True)
+            if hi - lo <= 2 * len(unique):  # dense: one read of the span
+                return data[lo:hi][unique - lo][inverse]
+            # sparse (a minibatch): one read per run of rows; h5py's fancy indexing is far slower
+            starts = np.flatnonzero(np.diff(unique, prepend=-2) != 1)
+            ends = [*starts[1:], len(unique)]
+            return np.concatenate([data[unique[a]:unique[a] + b - a] for a, b in zip(starts, ends)])[inverse]
+        except (OSError, KeyError) as exc:  # e.g. a chunk that fails its Fletcher-32 checksum
+            raise UserError(f"{path}: damaged, failed its checksum on reading ({exc})") from None
+
+    def close(self) -> None:
+        for f in self._files.values():
+            f.close()
+        self._files.clear()
+
+    def __enter__(self) -> Self:
+        return self
+
+    def __exit__(self, *_: object) -> None:
+        self.close()
 
 
 def content_sha256(columns: dict[str, np.ndarray]) -> str:
@@ -63,31 +233,107 @@ def content_sha256(columns: dict[str, np.ndarray]) -> str:
     return h.hexdigest()
 
 
-def _write_atomic(path: Path, columns: dict[str, np.ndarray]) -> None:
-    tmp = path.with_name(path.name + ".tmp")
+def _content_sha256(f: h5py.File, rows: int) -> str:
+    """``content_sha256`` of the first ``rows`` rows of every column of ``f``, read in slices."""
+    h = hashlib.sha256()
+    for name in sorted(f):
+        data = f[name]
+        h.update(f"{name}:{data.dtype.str}:{(rows, *data.shape[1:])}".encode())
+        step = max(1, _READ_BYTES // max(1, math.prod(data.shape[1:]) * data.dtype.itemsize))
+        for start in range(0, rows, step):
+            h.update(np.ascontiguousarray(data[start:min(start + step, rows)]).tobytes())
+    return h.hexdigest()
+
+
+def _paths(path: str | Path) -> tuple[Path, Path]:
+    """(segment directory, old single file) of the store named ``RUN/dataset`` or ``RUN/dataset.h5``."""
+    path = Path(path)
+    directory = path.with_suffix("") if path.suffix == ".h5" else path
+    return directory, directory.with_name(directory.name + ".h5")
+
+
+def _chain(previous: str, segment_sha256: str) -> str:
+    return hashlib.sha256(bytes.fromhex(previous) + bytes.fromhex(segment_sha256)).hexdigest()
+
+
+def _write_segment(path: Path, batch: dict[str, np.ndarray], sha: str, chain: str) -> None:
+    tmp = path.with_name(path.name + ".tmp")  # one left by a crash is overwritten here
     with h5py.File(tmp, "w") as f:
-        for name, arr in columns.items():
+        for name, arr in batch.items():
+            if arr.size == 0:
+                f.create_dataset(name, data=arr)
+                continue
+            rows = max(1, min(len(arr), _CHUNK_BYTES // (arr.itemsize * math.prod(arr.shape[1:]))))
             big = arr.ndim > 1 and arr.size > 1 << 16
-            f.create_dataset(name, data=arr, compression="lzf" if big else None)
-        f.attrs["rows"] = len(columns["obs"])
-        f.attrs["sha256"] = content_sha256(columns)
-        f.attrs["sources"] = "initial=0,queried=1"
+            f.create_dataset(name, data=arr, chunks=(rows, *arr.shape[1:]), fletcher32=True,
+                             compression="lzf" if big else None)
+        f.attrs.update(format=FORMAT, rows=len(batch["obs"]), sha256=sha, chain=chain,
+                       sources="initial=0,queried=1")
     fsync(tmp)
     crash_point("write")
     os.replace(tmp, path)
     fsync(path.parent)
 
 
-def _read(path: Path) -> dict[str, np.ndarray]:
-    try:
-        with h5py.File(path, "r") as f:
-            columns = {name: f[name][()] for name in f.keys()}
-            expected = str(f.attrs["sha256"])
-    except (OSError, KeyError) as exc:
-        raise UserError(f"{path}: damaged or not a dadagger dataset ({exc})") from None
-    if content_sha256(columns) != expected:
+def _open_segments(directory: Path, legacy: Path) -> list[Segment]:
+    """Every segment, each checked against its checksum and its predecessor's chain."""
+    segments = [_read_verified(legacy, _legacy)] if legacy.exists() else []
+    parts = sorted((int(m.group(1)), p) for p in (directory.iterdir() if directory.is_dir() else [])
+                   if (m := _PART.fullmatch(p.name)))
+    for k, (number, path) in enumerate(parts, len(segments)):
+        if number != k:
+            raise UserError(f"{directory / f'part-{k:06d}.h5'}: segment missing (the next is {path.name})")
+        start, previous = (segments[-1].start + segments[-1].rows, segments[-1].chain) if segments \
+            else (0, EMPTY_SHA256)
+        seg = _read_verified(path, lambda f, s=start, p=previous: _segment(f, s, p))
+        if segments and _row_shapes(seg) != _row_shapes(segments[0]):
+            raise UserError(f"{path}: its columns differ from those of {segments[0].path.name}")
+        segments.append(seg)
+    return segments
+
+
+def _segment(f: h5py.File, start: int, previous: str) -> Segment:
+    path = Path(f.filename)
+    if f.attrs.get("format") != FORMAT:
+        raise UserError(f"{path}: not a dadagger dataset segment (no {FORMAT} mark)")
+    rows, sha, chain = int(f.attrs["rows"]), str(f.attrs["sha256"]), str(f.attrs["chain"])
+    if _content_sha256(f, rows) != sha:
         raise UserError(f"{path}: contents do not match their checksum (the file was altered or damaged)")
-    return columns
+    if _chain(previous, sha) != chain:
+        raise UserError(f"{path}: does not follow the segment before it (from another run, or renumbered)")
+    return Segment(path, start, rows, sha, chain, False, _schema(f))
+
+
+def _legacy(f: h5py.File) -> Segment:
+    """The single ``dataset.h5`` of older versions: its checksum stays the store's, as it was."""
+    rows, sha, path = int(f.attrs["rows"]), str(f.attrs["sha256"]), Path(f.filename)
+    if _content_sha256(f, rows) != sha:
+        raise UserError(f"{path}: contents do not match their checksum (the file was altered or damaged)")
+    return Segment(path, 0, rows, sha, sha, True, _schema(f))
+
+
+def _read_verified(path: Path, read: Callable[[h5py.File], _T]) -> _T:
+    """``read(f)`` of the opened file; any failure to open or read it is the file's damage."""
+    try:
+        f = h5py.File(path, "r")
+    except OSError as exc:
+        raise UserError(f"{path}: damaged or not a dadagger dataset ({exc})") from None
+    with f:
+        try:
+            return read(f)
+        except KeyError as exc:
+            raise UserError(f"{path}: damaged or not a dadagger dataset (missing {exc})") from None
+        except (OSError, ValueError) as exc:  # e.g. a chunk failing its Fletcher-32 checksum
+            raise UserError(f"{path}: damaged, its contents fail their checksum or cannot be read "
+                            f"({exc})") from None
+
+
+def _row_shapes(seg: Segment) -> dict[str, tuple[int, ...]]:
+    return {name: shape for name, (_, shape) in seg.schema.items()}
+
+
+def _schema(f: h5py.File) -> dict[str, tuple[np.dtype, tuple[int, ...]]]:
+    return {name: (f[name].dtype, f[name].shape[1:]) for name in f}
 
 
 def fsync(path: Path) -> None:

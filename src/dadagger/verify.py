@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from dadagger.config import RunConfig
-from dadagger.data import DatasetStore, content_sha256
+from dadagger.data import DatasetStore
 from dadagger.errors import UserError
 from dadagger.rundir import sha256_file
 
@@ -41,20 +41,20 @@ def verify(path: str | Path) -> list[str]:
 
 def _check_dataset(path: Path, state: dict) -> list[str]:
     try:
-        store = DatasetStore(path / "dataset.h5")
+        store = DatasetStore(path / "dataset")  # opening checks every segment's checksum
     except UserError as exc:
         return [str(exc)]
     n = state["dataset_rows"]
     if len(store) < n:
-        return [f"dataset.h5: {len(store)} rows, state.json records {n}"]
-    prefix = {k: v[:n] for k, v in store.columns.items()}
-    if content_sha256(prefix) != state["dataset_sha256"]:
-        return ["dataset.h5: the committed rows do not match the checksum in state.json"]
+        return [f"dataset: {len(store)} rows, state.json records {n}"]
+    if not store.verify_prefix(n, state["dataset_sha256"]):
+        return ["dataset: the committed rows do not match the checksum in state.json"]
+    iterations = store["iteration"][:n] if n else np.zeros(0, int)  # small: 4 bytes a row
     problems = []
     for row in state["metrics"]:
-        labelled = int(np.sum(store["iteration"][:n] == row["iteration"])) if n else 0
+        labelled = int(np.sum(iterations == row["iteration"]))
         if labelled != row["queries"]:
-            problems.append(f"iteration {row['iteration']}: {labelled} labels in dataset.h5, metrics say {row['queries']}")
+            problems.append(f"iteration {row['iteration']}: {labelled} labels in the dataset, metrics say {row['queries']}")
     return problems
 
 
