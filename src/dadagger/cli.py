@@ -160,6 +160,21 @@ def expert_eval(
             typer.echo(f"{key}: {value}")
 
 
+@app.command("demo")
+def demo_cmd(
+    out: Annotated[Path, typer.Option(help="Sweep directory of the demo (rerun to resume).")] = Path("runs/demo"),
+    workers: Annotated[int, typer.Option(help="Runs at once.")] = 2,
+    seeds: Annotated[int, typer.Option(help="Seeds per rule.")] = 1,
+) -> None:
+    """In about a minute: the recommended rule, random querying and DAgger on HalfCheetah-v5 from
+    a 200-step start set; prints labels against return per rule and writes report.md and plots."""
+    from dadagger.experiments.demo import run_demo
+
+    if workers < 1 or seeds < 1:
+        raise UserError("--workers and --seeds must be >= 1")
+    run_demo(out, workers=workers, seeds=list(range(seeds)), echo=typer.echo)
+
+
 @app.command("methods")
 def methods_cmd(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON list.")] = False,
