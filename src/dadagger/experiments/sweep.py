@@ -12,7 +12,8 @@ A sweep file::
       - {method: [random], alpha: [0.1, 0.2, 0.4]}
       - {method: [dagger]}
     seeds: [0, 1, 2, 3, 4]                 # every configuration of every block, once per seed
-    report: {expert_return: 900.0}         # optional, read by `dadagger report`
+    report: {expert_return: 900.0}         # optional, read by `dadagger report`; per env in a
+                                           # multi-env sweep ({env_id: return}), label_horizon too
 
 A scalar in a block is a one-value list; a list-valued key (``hidden``) needs a list of lists.
 """
