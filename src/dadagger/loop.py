@@ -61,7 +61,8 @@ def run(cfg: RunConfig, out: str | Path, *, resume: bool = False, progress: bool
         if loop is not None:
             loop.close()
         # a run that failed before recording anything leaves nothing behind (no empty directory)
-        run_dir.close(remove_created=failed and not run_dir.config_path.exists())
+        run_dir.close(remove_created=failed and not run_dir.config_path.exists()
+                      and not DatasetStore.exists(run_dir.dataset_path))  # never paid labels
 
 
 class Loop:
@@ -219,7 +220,7 @@ class Loop:
             iteration=i, alpha=self.cfg.alpha, threshold=self.cfg.threshold,
             episode=np.repeat(np.arange(len(eps.lengths)), eps.lengths),
             features=lambda: self.learner.features(eps.obs),
-            labelled_features=lambda: self.learner.features(_spread_rows(self.store["obs"], 20_000)),
+            labelled_features=lambda: self.learner.features(_spread_rows(self.store.columns["obs"], 20_000)),
             past_scores=lambda: self.dir.past_scores(self.state, i))
         picked = _checked(self.rule.select(scores, context, _rng(self.cfg.seed, i, "select")),
                           len(scores), self.cfg.method)
@@ -344,9 +345,11 @@ def _checked(picked: object, n: int, method: str) -> np.ndarray:
     return out.astype(int)
 
 
-def _spread_rows(rows: np.ndarray, limit: int) -> np.ndarray:
-    """At most ``limit`` rows, evenly spaced (novelty against a large dataset stays cheap)."""
-    return rows if len(rows) <= limit else rows[np.linspace(0, len(rows) - 1, limit).astype(int)]
+def _spread_rows(column, limit: int) -> np.ndarray:
+    """At most ``limit`` rows of a dataset column, evenly spaced (novelty against a large dataset
+    stays cheap, and reads only those rows)."""
+    n = len(column)
+    return column.take(np.arange(n) if n <= limit else np.linspace(0, n - 1, limit).astype(int))
 
 
 def _env_kwargs(cfg: RunConfig) -> dict:
