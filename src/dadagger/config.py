@@ -63,7 +63,7 @@ class RunConfig:
     method: str = _f("dadagger", "Query rule: a name from `dadagger methods` (dadagger, random, dagger, threshold, sliced, kcenter, calibrated, novelty, novel-disagreement) or a user's rule as package.module:attr or path/file.py:attr.")
     uncertainty: Uncertainty = _f("dropout", "Disagreement source: dropout (M masks of one net), ensemble (M separately initialised nets, all fitted on the whole dataset) or bootstrap (M members, each fitted on its own resample of it).")
     members: int = _f(10, "M: dropout samples or ensemble members scored per state.")
-    alpha: float = _f(0.1, "Fraction of visited states sent to the expert (dadagger, random); in (0, 1].")
+    alpha: float = _f(0.1, "Fraction of visited states the rule sends to the expert (for calibrated: the target query rate); in (0, 1]. Rules that ignore it: see `dadagger methods`.")
     threshold: float | None = _f(None, "Absolute disagreement threshold for method=threshold.")
     disagreement: Literal["auto", "variance", "entropy"] = _f("auto", "auto (variance for regression, entropy of votes for classes), variance, or entropy.")
     iterations: int = _f(5, "Number of roll-out/query/fit iterations.")
