@@ -29,9 +29,11 @@ _help = flags.help_of
 _CONFIG_PANEL = "Config keys (also the keys of a --config file)"
 _RUN_OPTIONS = [
     ("out", Path, Path("runs/demo"), typer.Option(
-        "--out", metavar="DIR", help="Run directory (config.json, metrics.csv, dataset, checkpoints/).", rich_help_panel="Run")),
+        "--out", metavar="DIR", rich_help_panel="Run",
+        help="Run directory (config.json, metrics.csv, dataset, checkpoints/).")),
     ("config", Path | None, None, typer.Option(
-        "--config", metavar="FILE", help="JSON, YAML or TOML file of config keys; flags given here win over it.", show_default=False, rich_help_panel="Run")),
+        "--config", metavar="FILE", show_default=False, rich_help_panel="Run",
+        help="JSON, YAML or TOML file of config keys; flags given here win over it.")),
     ("resume", bool, False, typer.Option(
         "--resume", help="Continue the run in --out from its last completed iteration, with its saved config "
              f"(only {', '.join(sorted(EXTENDABLE_KEYS))} may change; --iterations extends it).",
@@ -69,7 +71,8 @@ def _run_signature() -> inspect.Signature:
     own = [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, annotation=Annotated[hint, option],
                              default=default) for name, hint, default, option in _RUN_OPTIONS]
     ctx = inspect.Parameter("ctx", inspect.Parameter.KEYWORD_ONLY, annotation=typer.Context)
-    keys = flags.config_parameters(_CONFIG_PANEL, taken={"ctx", "out", "config", "resume", "quiet", "set", "set_"})
+    taken = {"ctx", "out", "config", "resume", "quiet", "set", "set_"}
+    keys = flags.config_parameters(_CONFIG_PANEL, taken=taken)
     return inspect.Signature([ctx, *own, *keys])
 
 
@@ -98,7 +101,8 @@ def _resolve_config(out: Path, config: Path | None, given: dict[str, Any], resum
             raise UserError(f"--resume: {'; '.join(refusals)} ({saved})")
         return cfg
     if resume and not _holds_labels(out):
-        raise UserError(f"--resume: {out} holds no run to resume (no {saved.name}); leave out --resume to start one")
+        raise UserError(f"--resume: {out} holds no run to resume (no {saved.name}); "
+                        "leave out --resume to start one")
     return RunConfig.from_dict({**data, **given}, source=source)
 
 
