@@ -21,7 +21,9 @@ from dadagger.remote.server import open_server
 ANSWER = {
     "point-mass": lambda q: toy.point_mass_expert(np.asarray(q["obs"], np.float32)).tolist(),
     "chain": lambda q: toy.chain_expert(np.asarray(q["obs"], np.float32)),
-    "pixel-point": lambda q: toy.pixel_point_expert(np.asarray(q["expert_input"], np.float32)).tolist(),
+    "pixel-point": lambda q: toy.pixel_point_expert(
+        np.asarray(q["expert_input"], np.float32)
+    ).tolist(),
 }
 
 
@@ -39,8 +41,14 @@ def serving(run_dir):
         server.server_close()
 
 
-def call(base: str, method: str, path: str, token: str | None, body: object = None,
-         raw: bytes | None = None) -> tuple[int, dict]:
+def call(
+    base: str,
+    method: str,
+    path: str,
+    token: str | None,
+    body: object = None,
+    raw: bytes | None = None,
+) -> tuple[int, dict]:
     data = raw if raw is not None else (None if body is None else json.dumps(body).encode())
     headers = {"Authorization": f"Bearer {token}"} if token is not None else {}
     request = urllib.request.Request(base + path, data=data, method=method, headers=headers)
@@ -75,22 +83,40 @@ class Labeller:
             left = None if self.budget is None else self.budget - len(self.answered)
             if left == 0:
                 return
-            status, body = call(self.base, "GET", f"/api/v1/queries?limit={min(left or 100, 100)}", self.token)
+            status, body = call(
+                self.base, "GET", f"/api/v1/queries?limit={min(left or 100, 100)}", self.token
+            )
             assert status == 200, body
             if body["queries"]:
                 labels = [{"id": q["id"], "action": self.answer(q)} for q in body["queries"]]
-                status, reply = call(self.base, "POST", "/api/v1/labels", self.token, {"labels": labels})
+                status, reply = call(
+                    self.base, "POST", "/api/v1/labels", self.token, {"labels": labels}
+                )
                 assert status == 200 and reply["accepted"] == len(labels), reply
                 self.answered += [q["id"] for q in body["queries"]]
             time.sleep(0.05)
 
 
-def cli_run(args: list[str], out, *, resume: bool = False, env: dict | None = None,
-            background: bool = False):
+def cli_run(
+    args: list[str], out, *, resume: bool = False, env: dict | None = None, background: bool = False
+):
     """``dadagger run`` in a fresh process (torch's default seed, as any run starts with)."""
-    command = [sys.executable, "-m", "dadagger.cli", "run", *args, "--out", str(out), "--quiet",
-               *(["--resume"] if resume else [])]
+    command = [
+        sys.executable,
+        "-m",
+        "dadagger.cli",
+        "run",
+        *args,
+        "--out",
+        str(out),
+        "--quiet",
+        *(["--resume"] if resume else []),
+    ]
     environ = os.environ | {"DADAGGER_UNDO_SECONDS": "0.2"} | (env or {})
     if background:
-        return subprocess.Popen(command, env=environ, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
-    return subprocess.run(command, check=False, env=environ, capture_output=True, text=True, timeout=300)
+        return subprocess.Popen(
+            command, env=environ, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True
+        )
+    return subprocess.run(
+        command, check=False, env=environ, capture_output=True, text=True, timeout=300
+    )

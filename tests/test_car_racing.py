@@ -54,8 +54,9 @@ def test_preset_settings_shape_the_observation():
     assert np.array_equal(env.render(), obs)
 
 
-@pytest.mark.parametrize("kwargs", [{"renderer": "opengl"}, {"max_steps": 0},
-                                    {"action_repeat": 0}, {"obs_size": 50}])
+@pytest.mark.parametrize(
+    "kwargs", [{"renderer": "opengl"}, {"max_steps": 0}, {"action_repeat": 0}, {"obs_size": 50}]
+)
 def test_bad_settings_are_refused(kwargs):
     with pytest.raises(ValueError):
         make_car_racing(**kwargs)

@@ -84,18 +84,25 @@ def episode(env, driver: str, seed: int, max_decisions: int) -> dict:
         total += float(reward)
         if terminated or truncated:
             break
-    summary = {"decisions": steps, "return": total, "termination": info.get("termination"),
-               "is_success": info.get("is_success"), "progress": info["progress"],
-               "final_expert_input": info["expert_input"].tolist(),
-               "final_obs_mean": float(obs.mean())}
+    summary = {
+        "decisions": steps,
+        "return": total,
+        "termination": info.get("termination"),
+        "is_success": info.get("is_success"),
+        "progress": info["progress"],
+        "final_expert_input": info["expert_input"].tolist(),
+        "final_obs_mean": float(obs.mean()),
+    }
     return {"driver": driver, "seed": seed, "summary": summary, "sha256": digest.hexdigests()}
 
 
 def run_case(name: str) -> dict:
     kwargs, episodes = CASES[name]
     env = make_env("dadagger/CarRacing-v0", **kwargs)
-    spaces = {"observation_space": repr(env.observation_space),
-              "action_space": repr(env.action_space)}
+    spaces = {
+        "observation_space": repr(env.observation_space),
+        "action_space": repr(env.action_space),
+    }
     runs = [episode(env, *spec) for spec in episodes]
     env.close()
     return {"env_kwargs": kwargs, **spaces, "episodes": runs}

@@ -108,8 +108,9 @@ def test_downsample_area_averages_blocks_rounding():
     obs, _ = env.reset(seed=0)
     assert env.observation_space.shape == (2, 3, 3) and obs.dtype == np.uint8
     image = Stub().reset()[0].astype(np.float64)
-    expected = np.rint((image[0::2, 0::2] + image[0::2, 1::2] + image[1::2, 0::2]
-                        + image[1::2, 1::2]) / 4)
+    expected = np.rint(
+        (image[0::2, 0::2] + image[0::2, 1::2] + image[1::2, 0::2] + image[1::2, 1::2]) / 4
+    )
     assert np.array_equal(obs, expected)
     with pytest.raises(ValueError, match="factor"):
         Downsample(Stub(), factor=4)  # 6 is not a multiple of 4

@@ -20,8 +20,13 @@ from dadagger.errors import UserError
 
 def _batch(start: int, n: int) -> dict[str, np.ndarray]:
     ids = np.arange(start, start + n)
-    return {"obs": np.stack([ids, -ids], axis=1).astype(np.float32), "action": ids[:, None] * 0.5,
-            "iteration": ids.astype(np.int32), "score": ids * 0.1, "source": (ids % 2).astype(np.uint8)}
+    return {
+        "obs": np.stack([ids, -ids], axis=1).astype(np.float32),
+        "action": ids[:, None] * 0.5,
+        "iteration": ids.astype(np.int32),
+        "score": ids * 0.1,
+        "source": (ids % 2).astype(np.uint8),
+    }
 
 
 def write_old_dataset(path, columns: dict[str, np.ndarray]) -> None:
@@ -39,18 +44,28 @@ def _assert_holds(store: DatasetStore, n: int) -> None:
     expected = _batch(0, n)
     assert len(store) == n
     for name in expected if n else ():
-        assert np.array_equal(store[name], expected[name]) and store[name].dtype == expected[name].dtype
+        assert (
+            np.array_equal(store[name], expected[name])
+            and store[name].dtype == expected[name].dtype
+        )
 
 
 class Crash(Exception):
     pass
 
 
-OPS = st.lists(st.tuples(st.sampled_from(["append", "crash", "reopen"]), st.integers(1, 40),
-                         st.floats(0.0, 1.0)), min_size=1, max_size=12)
+OPS = st.lists(
+    st.tuples(
+        st.sampled_from(["append", "crash", "reopen"]), st.integers(1, 40), st.floats(0.0, 1.0)
+    ),
+    min_size=1,
+    max_size=12,
+)
 
 
-@settings(max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
+@settings(
+    max_examples=40, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture]
+)
 @given(ops=OPS)
 def test_crashes_and_reopens_never_lose_or_invent_samples(tmp_path, monkeypatch, ops):
     path = tmp_path / "dataset"
@@ -61,6 +76,7 @@ def test_crashes_and_reopens_never_lose_or_invent_samples(tmp_path, monkeypatch,
             store.append(**_batch(acknowledged, n))
             acknowledged += n  # append returned: acknowledged
         elif op == "crash":  # the process dies mid-write: the new segment is torn at a random byte
+
             def torn(point, _cut=cut):
                 (tmp,) = path.glob("*.tmp")
                 tmp.write_bytes(tmp.read_bytes()[: int(_cut * tmp.stat().st_size)])
@@ -93,11 +109,20 @@ for k in range(4):
 def test_sigkill_between_write_and_rename_keeps_the_acknowledged_segments(tmp_path):
     path = tmp_path / "dataset"
     env = os.environ | {"DADAGGER_CRASH_AT": "write:3"}
-    killed = subprocess.run([sys.executable, "-c", APPENDER, str(path)], env=env, capture_output=True, text=True,
-                            check=False)
+    killed = subprocess.run(
+        [sys.executable, "-c", APPENDER, str(path)],
+        env=env,
+        capture_output=True,
+        text=True,
+        check=False,
+    )
     assert killed.returncode == -signal.SIGKILL, killed.stderr
     assert killed.stdout.split() == ["10", "20"]  # acknowledged before the kill
-    assert [p.name for p in sorted(path.iterdir())] == ["part-000000.h5", "part-000001.h5", "part-000002.h5.tmp"]
+    assert [p.name for p in sorted(path.iterdir())] == [
+        "part-000000.h5",
+        "part-000001.h5",
+        "part-000002.h5.tmp",
+    ]
     store = DatasetStore(path)
     _assert_holds(store, 20)
     store.append(**_batch(20, 5))  # the next append takes the crashed one's place
@@ -111,7 +136,11 @@ def test_append_writes_one_new_file_and_reads_none(tmp_path, monkeypatch):
         store.append(**_batch(10 * k, 10))
     opened = []
     real = h5py.File
-    monkeypatch.setattr(data.h5py, "File", lambda name, mode="r", **kw: opened.append((str(name), mode)) or real(name, mode, **kw))
+    monkeypatch.setattr(
+        data.h5py,
+        "File",
+        lambda name, mode="r", **kw: opened.append((str(name), mode)) or real(name, mode, **kw),
+    )
     store.append(**_batch(30, 10))
     assert opened == [(str(tmp_path / "dataset" / "part-000003.h5.tmp"), "w")]
 
@@ -126,7 +155,11 @@ def test_checksum_chains_segments_and_pins_prefixes(tmp_path):
     assert len(set(sums)) == 3
     reopened = DatasetStore(tmp_path / "dataset")
     assert reopened.checksum() == sums[-1]
-    assert reopened.verify_prefix(10, sums[0]) and reopened.verify_prefix(20, sums[1]) and reopened.verify_prefix(30, sums[2])
+    assert (
+        reopened.verify_prefix(10, sums[0])
+        and reopened.verify_prefix(20, sums[1])
+        and reopened.verify_prefix(30, sums[2])
+    )
     assert not reopened.verify_prefix(20, sums[0]) and not reopened.verify_prefix(15, sums[1])
     assert not reopened.verify_prefix(40, sums[2])
     other = DatasetStore(tmp_path / "other")  # same rows in other segments: another history
@@ -146,8 +179,9 @@ def test_lazy_columns_read_any_rows_in_the_order_asked(tmp_path):
             assert np.array_equal(column.take(rows), full[name][rows])
             assert np.array_equal(column.take(np.arange(5, 30)), full[name][5:30])
             assert column.take(np.array([], int)).shape == (0, *full[name].shape[1:])
-    assert {k: v.tolist() for k, v in store.rows_of_iteration(9).items()} == \
-           {k: v[9:10].tolist() for k, v in full.items()}
+    assert {k: v.tolist() for k, v in store.rows_of_iteration(9).items()} == {
+        k: v[9:10].tolist() for k, v in full.items()
+    }
     assert store.rows_of_iteration(99) is None
 
 
@@ -199,13 +233,17 @@ def test_an_old_single_file_dataset_reads_as_the_first_segment(tmp_path):
     _assert_holds(store, 30)
     assert store.checksum() == content_sha256(old)  # what state.json of an old run records
     assert store.verify_prefix(30, content_sha256(old))
-    assert store.verify_prefix(12, content_sha256({k: v[:12] for k, v in old.items()}))  # crashed before commit
+    assert store.verify_prefix(
+        12, content_sha256({k: v[:12] for k, v in old.items()})
+    )  # crashed before commit
     assert not store.verify_prefix(12, content_sha256(old))
     store.append(**_batch(30, 5))
     assert (tmp_path / "dataset" / "part-000001.h5").exists()
     reopened = DatasetStore(tmp_path / "dataset.h5")  # the old name: the same store
     _assert_holds(reopened, 35)
-    assert reopened.verify_prefix(30, content_sha256(old)) and reopened.verify_prefix(35, store.checksum())
+    assert reopened.verify_prefix(30, content_sha256(old)) and reopened.verify_prefix(
+        35, store.checksum()
+    )
     raw = bytearray((tmp_path / "dataset.h5").read_bytes())
     raw[bytes(raw).find(old["obs"][20].tobytes())] ^= 0xFF
     (tmp_path / "dataset.h5").write_bytes(bytes(raw))

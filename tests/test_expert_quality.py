@@ -7,5 +7,7 @@ from dadagger.evaluation import evaluate_expert
 
 @pytest.mark.slow
 def test_half_cheetah_sac_reaches_6000():
-    report = evaluate_expert("HalfCheetah-v5", "half-cheetah-sac", episodes=10, seed=1000, num_envs=5)
+    report = evaluate_expert(
+        "HalfCheetah-v5", "half-cheetah-sac", episodes=10, seed=1000, num_envs=5
+    )
     assert report["return_mean"] >= 6000, report

@@ -15,11 +15,19 @@ from dadagger.metric_sinks import scalars
 from tests.conftest import tiny
 
 # metrics.csv column -> one of its tags
-COLUMNS = {"eval_return_mean": "eval/mean_reward", "eval_episode_length": "eval/mean_ep_length",
-           "eval_success_rate": "eval/success_rate", "train_loss": "train/loss", "val_loss": "train/val_loss",
-           "queries": "dadagger/queries", "cumulative_queries": "dadagger/cumulative_queries",
-           "dataset_size": "dadagger/dataset_size", "mean_score": "dadagger/mean_score",
-           "iteration": "dadagger/iteration", "fit_seconds": "time/fit_seconds"}
+COLUMNS = {
+    "eval_return_mean": "eval/mean_reward",
+    "eval_episode_length": "eval/mean_ep_length",
+    "eval_success_rate": "eval/success_rate",
+    "train_loss": "train/loss",
+    "val_loss": "train/val_loss",
+    "queries": "dadagger/queries",
+    "cumulative_queries": "dadagger/cumulative_queries",
+    "dataset_size": "dadagger/dataset_size",
+    "mean_score": "dadagger/mean_score",
+    "iteration": "dadagger/iteration",
+    "fit_seconds": "time/fit_seconds",
+}
 
 
 def _csv(path):
@@ -37,7 +45,9 @@ def _assert_tensorboard_equals_csv(path):
     rows, events = _csv(path), _events(path)
     assert len(rows) == 3
     for column, tag in COLUMNS.items():
-        expected = [(int(r["cumulative_queries"]), np.float32(r[column])) for r in rows if r[column] != ""]
+        expected = [
+            (int(r["cumulative_queries"]), np.float32(r[column])) for r in rows if r[column] != ""
+        ]
         assert expected, column
         assert events[tag] == expected, tag
     assert events["charts/episodic_return"] == events["eval/mean_reward"]
@@ -54,7 +64,9 @@ def test_tensorboard_holds_the_metrics_csv_numbers_at_cumulative_queries(tmp_pat
 def test_resumes_and_a_sink_added_on_resume_show_each_iteration_once(tmp_path):
     run(tiny(iterations=1), tmp_path, progress=False)  # no sink yet
     assert not (tmp_path / "tb").exists()
-    run(tiny(iterations=1, log=["tensorboard"]), tmp_path, resume=True, progress=False)  # finished: backfills
+    run(
+        tiny(iterations=1, log=["tensorboard"]), tmp_path, resume=True, progress=False
+    )  # finished: backfills
     run(tiny(iterations=2, log=["tensorboard"]), tmp_path, resume=True, progress=False)  # extends
     assert len(list((tmp_path / "tb").iterdir())) == 2
     _assert_tensorboard_equals_csv(tmp_path)
@@ -70,8 +82,12 @@ class FakeWandb(types.ModuleType):
     def init(self, **kwargs):
         self.inits.append(kwargs)
         fake = self
-        return types.SimpleNamespace(summary=self.summary, log=lambda d: fake.logged.append(d),
-                                     define_metric=lambda *a, **k: None, finish=lambda: None)
+        return types.SimpleNamespace(
+            summary=self.summary,
+            log=lambda d: fake.logged.append(d),
+            define_metric=lambda *a, **k: None,
+            finish=lambda: None,
+        )
 
 
 def test_wandb_logs_each_committed_row_once_and_resumes_its_run(tmp_path, monkeypatch):

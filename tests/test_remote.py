@@ -21,9 +21,29 @@ from dadagger.remote.expert import png
 from dadagger.remote.queue import LabelQueue, Query, check_action
 from tests.remote_helpers import Labeller, call, cli_run, serving
 
-BASE = ["--iterations", "2", "--rollout-episodes", "2", "--eval-episodes", "2", "--alpha", "0.2",
-        "--members", "4", "--set", "epochs=3", "--set", "hidden=[16]", "--set", "num_envs=2"]
-ENVS = {"point-mass": "dadagger/PointMass-v0", "chain": "dadagger/Chain-v0", "pixel-point": "dadagger/PixelPoint-v0"}
+BASE = [
+    "--iterations",
+    "2",
+    "--rollout-episodes",
+    "2",
+    "--eval-episodes",
+    "2",
+    "--alpha",
+    "0.2",
+    "--members",
+    "4",
+    "--set",
+    "epochs=3",
+    "--set",
+    "hidden=[16]",
+    "--set",
+    "num_envs=2",
+]
+ENVS = {
+    "point-mass": "dadagger/PointMass-v0",
+    "chain": "dadagger/Chain-v0",
+    "pixel-point": "dadagger/PixelPoint-v0",
+}
 
 
 def _args(expert: str, label_with: str, *extra: str) -> list[str]:
@@ -42,7 +62,9 @@ def _outcome(path):
 def _same_dataset(remote: dict, direct: dict) -> None:
     assert set(remote) == set(direct) | {"label_seconds"}
     for name, column in direct.items():
-        assert remote[name].dtype == column.dtype and remote[name].tobytes() == column.tobytes(), name
+        assert remote[name].dtype == column.dtype and remote[name].tobytes() == column.tobytes(), (
+            name
+        )
 
 
 @pytest.fixture(scope="module")
@@ -53,10 +75,13 @@ def demos(tmp_path_factory):
     def make(expert: str):
         if expert not in made:
             out = tmp_path_factory.mktemp("demos") / expert
-            done = cli_run(_args(expert, expert, "--initial-episodes", "1", "--iterations", "1"), out)
+            done = cli_run(
+                _args(expert, expert, "--initial-episodes", "1", "--iterations", "1"), out
+            )
             assert done.returncode == 0, done.stderr
             made[expert] = out / "dataset.h5"
         return made[expert]
+
     return make
 
 
@@ -72,22 +97,38 @@ def reference(tmp_path_factory):
     return _outcome(out)
 
 
-@pytest.mark.parametrize("expert, start", [("point-mass", "initial-data"), ("chain", "empty"),
-                                           ("pixel-point", "initial-data")])
-def test_run_labelled_through_the_api_equals_the_run_labelled_directly(tmp_path, demos, expert, start):
-    extra = ["--initial-data", str(demos(expert))] if start == "initial-data" else ["--initial-episodes", "0"]
+@pytest.mark.parametrize(
+    "expert, start",
+    [("point-mass", "initial-data"), ("chain", "empty"), ("pixel-point", "initial-data")],
+)
+def test_run_labelled_through_the_api_equals_the_run_labelled_directly(
+    tmp_path, demos, expert, start
+):
+    extra = (
+        ["--initial-data", str(demos(expert))]
+        if start == "initial-data"
+        else ["--initial-episodes", "0"]
+    )
     direct = cli_run(_args(expert, expert, *extra), tmp_path / "direct")
     assert direct.returncode == 0, direct.stderr
     with serving(tmp_path / "remote") as (base, token), Labeller(base, token, expert) as labeller:
         done = cli_run(_args("remote", expert, *extra), tmp_path / "remote")
     assert done.returncode == 0, done.stderr
-    (metrics, data), (ref_metrics, ref_data) = _outcome(tmp_path / "remote"), _outcome(tmp_path / "direct")
+    (metrics, data), (ref_metrics, ref_data) = (
+        _outcome(tmp_path / "remote"),
+        _outcome(tmp_path / "direct"),
+    )
     assert metrics == ref_metrics
     _same_dataset(data, ref_data)
     queried = data["source"] == 1
     assert len(labeller.answered) == len(set(labeller.answered)) == queried.sum() > 0
-    assert np.all(data["label_seconds"][queried] >= 0) and np.isnan(data["label_seconds"][~queried]).all()
-    assert ("expert_input" in data) == (expert == "pixel-point")  # privileged inputs travel with the query
+    assert (
+        np.all(data["label_seconds"][queried] >= 0)
+        and np.isnan(data["label_seconds"][~queried]).all()
+    )
+    assert ("expert_input" in data) == (
+        expert == "pixel-point"
+    )  # privileged inputs travel with the query
 
 
 def _wait_for(predicate, timeout: float = 120.0) -> None:
@@ -97,7 +138,9 @@ def _wait_for(predicate, timeout: float = 120.0) -> None:
         time.sleep(0.1)
 
 
-@pytest.mark.parametrize("crash", ["loop-killed-while-waiting", "loop-killed-after-taking", "server-restarted"])
+@pytest.mark.parametrize(
+    "crash", ["loop-killed-while-waiting", "loop-killed-after-taking", "server-restarted"]
+)
 def test_either_side_killed_loses_no_accepted_label_and_asks_none_twice(tmp_path, reference, crash):
     args = _args("remote", "point-mass", *ONE_ITERATION)
     run_dir, answered = tmp_path / "remote", []
@@ -115,7 +158,9 @@ def test_either_side_killed_loses_no_accepted_label_and_asks_none_twice(tmp_path
         if crash != "server-restarted":
             loop.communicate(timeout=120)
             assert loop.returncode == -signal.SIGKILL
-        assert call(base, "GET", "/api/v1/status", token)[1]["labelled"] == budget  # durable once accepted
+        assert (
+            call(base, "GET", "/api/v1/status", token)[1]["labelled"] == budget
+        )  # durable once accepted
     with serving(run_dir) as (base, token):  # a new server on the same directory: the same queue
         with Labeller(base, token, "point-mass") as rest:
             if crash == "server-restarted":  # the loop waited through the server's absence
@@ -136,9 +181,17 @@ def test_either_side_killed_loses_no_accepted_label_and_asks_none_twice(tmp_path
 def api(tmp_path):
     """A queue with three PointMass queries of iteration 1 and a server on it."""
     q = LabelQueue(tmp_path)
-    space = {"type": "box", "shape": [2], "dtype": "float32", "low": [-1.0, -1.0], "high": [1.0, 1.0]}
+    space = {
+        "type": "box",
+        "shape": [2],
+        "dtype": "float32",
+        "low": [-1.0, -1.0],
+        "high": [1.0, 1.0],
+    }
     q.bind({"run": 1}, space)
-    q.ask(1, [Query(j, f"{j:064x}", json.dumps([0.1 * j, 0.2]), "null", "[]", "[]") for j in range(3)])
+    q.ask(
+        1, [Query(j, f"{j:064x}", json.dumps([0.1 * j, 0.2]), "null", "[]", "[]") for j in range(3)]
+    )
     with serving(tmp_path) as (base, token):
         yield base, token, q
 
@@ -172,7 +225,10 @@ def test_queries_are_leased_so_two_labellers_never_get_the_same_state(api, monke
     status, body = call(base, "GET", "/api/v1/queries?limit=2", token)
     assert status == 200 and body["remaining"] == 3
     first = [q["id"] for q in body["queries"]]
-    assert body["queries"][0]["action_space"]["type"] == "box" and body["queries"][0]["expert_input"] is None
+    assert (
+        body["queries"][0]["action_space"]["type"] == "box"
+        and body["queries"][0]["expert_input"] is None
+    )
     second = _ids(base, token)
     assert len(first) == 2 and len(second) == 1 and not set(first) & set(second)
     assert _ids(base, token) == []
@@ -181,26 +237,35 @@ def test_queries_are_leased_so_two_labellers_never_get_the_same_state(api, monke
     assert set(_ids(base, token)) == set(first + second)
 
 
-@pytest.mark.parametrize("label, status, words", [
-    ({"action": [0.1]}, 400, "shape"),
-    ({"action": [[0.1, 0.2]]}, 400, "shape"),
-    ({"action": [0.1, 2.0]}, 400, "outside"),
-    ({"action": [float("nan"), 0.0]}, 400, "NaN"),
-    ({"action": [1e999, 0.0]}, 400, "NaN or infinite"),
-    ({"action": ["0.1", 0.0]}, 400, "numbers"),
-    ({"action": [True, 0.0]}, 400, "numbers"),
-    ({"action": [0.1, 0.1], "seconds": -1}, 400, "seconds"),
-    ({"action": [0.1, 0.1], "extra": 1}, 400, "unknown field"),
-    ({"id": "1-0-nonexistent", "action": [0.1, 0.1]}, 404, "unknown query id"),
-])
-def test_a_bad_label_is_refused_by_name_and_nothing_of_its_request_is_stored(api, label, status, words):
+@pytest.mark.parametrize(
+    "label, status, words",
+    [
+        ({"action": [0.1]}, 400, "shape"),
+        ({"action": [[0.1, 0.2]]}, 400, "shape"),
+        ({"action": [0.1, 2.0]}, 400, "outside"),
+        ({"action": [float("nan"), 0.0]}, 400, "NaN"),
+        ({"action": [1e999, 0.0]}, 400, "NaN or infinite"),
+        ({"action": ["0.1", 0.0]}, 400, "numbers"),
+        ({"action": [True, 0.0]}, 400, "numbers"),
+        ({"action": [0.1, 0.1], "seconds": -1}, 400, "seconds"),
+        ({"action": [0.1, 0.1], "extra": 1}, 400, "unknown field"),
+        ({"id": "1-0-nonexistent", "action": [0.1, 0.1]}, 404, "unknown query id"),
+    ],
+)
+def test_a_bad_label_is_refused_by_name_and_nothing_of_its_request_is_stored(
+    api, label, status, words
+):
     base, token, q = api
     ids = _ids(base, token)
     good = {"id": ids[0], "action": [0.5, -0.5]}
     bad = {"id": ids[1], **label}
     raw = json.dumps({"labels": [good, bad]}).encode()  # NaN / Infinity as JSON numbers, as sent
     code, body = call(base, "POST", "/api/v1/labels", token, raw=raw)
-    assert code == status and words in body["error"] and "nothing of this request was stored" in body["error"]
+    assert (
+        code == status
+        and words in body["error"]
+        and "nothing of this request was stored" in body["error"]
+    )
     assert body["problems"][0]["index"] == 1
     assert q.status()["labelled"] == 0
 
@@ -208,15 +273,24 @@ def test_a_bad_label_is_refused_by_name_and_nothing_of_its_request_is_stored(api
 def test_labels_are_answered_once_and_an_undo_reopens_one(api):
     base, token, q = api
     ids = _ids(base, token)
-    code, body = call(base, "POST", "/api/v1/labels", token, {"labels": [{"id": ids[0], "action": [0.5, -0.5]}]})
+    code, body = call(
+        base, "POST", "/api/v1/labels", token, {"labels": [{"id": ids[0], "action": [0.5, -0.5]}]}
+    )
     assert (code, body) == (200, {"accepted": 1})
-    code, body = call(base, "POST", "/api/v1/labels", token, {"labels": [{"id": ids[0], "action": [0.5, -0.5]}]})
+    code, body = call(
+        base, "POST", "/api/v1/labels", token, {"labels": [{"id": ids[0], "action": [0.5, -0.5]}]}
+    )
     assert code == 409 and "already answered" in body["error"]
     dup = {"labels": [{"id": ids[1], "action": [0, 0]}, {"id": ids[1], "action": [0, 0]}]}
     assert call(base, "POST", "/api/v1/labels", token, dup)[0] == 400
     assert call(base, "DELETE", f"/api/v1/labels/{ids[0]}", token) == (200, {"retracted": 1})
-    assert call(base, "GET", "/api/v1/status", token)[1] | {"lease_seconds": 0} == \
-        {"iteration": 1, "labelled": 0, "remaining": 3, "leased": 3, "lease_seconds": 0}
+    assert call(base, "GET", "/api/v1/status", token)[1] | {"lease_seconds": 0} == {
+        "iteration": 1,
+        "labelled": 0,
+        "remaining": 3,
+        "leased": 3,
+        "lease_seconds": 0,
+    }
     labels = [{"id": i, "action": [0.25, 0.5], "seconds": 1.5} for i in ids]
     assert call(base, "POST", "/api/v1/labels", token, {"labels": labels}) == (200, {"accepted": 3})
     assert q.outstanding(1)[0] == 0
@@ -225,18 +299,34 @@ def test_labels_are_answered_once_and_an_undo_reopens_one(api):
     assert code == 409 and "already in the dataset" in body["error"]
 
 
-@pytest.mark.parametrize("path", ["/api/v1/queries?limit=0", "/api/v1/queries?limit=101",
-                                  "/api/v1/queries?limit=ten", "/api/v1/queries?limit=-1",
-                                  "/api/v1/queries?context=2"])
+@pytest.mark.parametrize(
+    "path",
+    [
+        "/api/v1/queries?limit=0",
+        "/api/v1/queries?limit=101",
+        "/api/v1/queries?limit=ten",
+        "/api/v1/queries?limit=-1",
+        "/api/v1/queries?context=2",
+    ],
+)
 def test_limit_is_bounded(api, path):
     base, token, _ = api
     code, body = call(base, "GET", path, token)
     assert code == 400 and "must be an integer" in body["error"]
 
 
-@pytest.mark.parametrize("raw, status", [(b"{", 400), (b"\xff\xfe", 400), (b"[]", 400), (b'{"labels": 3}', 400),
-                                         (b'{"labels": []}', 400), (b'{"labels": [], "x": 1}', 400),
-                                         (b'{"labels": ' + b"[" * 100_000, 400)])
+@pytest.mark.parametrize(
+    "raw, status",
+    [
+        (b"{", 400),
+        (b"\xff\xfe", 400),
+        (b"[]", 400),
+        (b'{"labels": 3}', 400),
+        (b'{"labels": []}', 400),
+        (b'{"labels": [], "x": 1}', 400),
+        (b'{"labels": ' + b"[" * 100_000, 400),
+    ],
+)
 def test_malformed_bodies_get_a_4xx_and_the_server_goes_on(api, raw, status):
     base, token, _ = api
     assert call(base, "POST", "/api/v1/labels", token, raw=raw)[0] == status
@@ -247,8 +337,10 @@ def test_a_body_over_the_limit_gets_413_unread(api):
     base, token, _ = api
     host, port = base.removeprefix("http://").split(":")
     with socket.create_connection((host, int(port)), timeout=5) as s:
-        s.sendall(f"POST /api/v1/labels HTTP/1.1\r\nAuthorization: Bearer {token}\r\n"
-                  f"Content-Length: {(1 << 20) + 1}\r\n\r\n{{".encode())
+        s.sendall(
+            f"POST /api/v1/labels HTTP/1.1\r\nAuthorization: Bearer {token}\r\n"
+            f"Content-Length: {(1 << 20) + 1}\r\n\r\n{{".encode()
+        )
         assert s.recv(1000).startswith(b"HTTP/1.0 413")
     assert call(base, "GET", "/api/v1/status", token)[0] == 200
 
@@ -256,8 +348,12 @@ def test_a_body_over_the_limit_gets_413_unread(api):
 def test_garbage_on_the_socket_and_unknown_routes_never_stop_the_server(api):
     base, token, _ = api
     host, port = base.removeprefix("http://").split(":")
-    for junk in [b"\x00\x01garbage\r\n\r\n", b"GET\r\n\r\n", b"POST /api/v1/labels HTTP/1.1\r\nContent-Length: 99\r\n\r\n{",
-                 b"GET /" + b"a" * 70000 + b" HTTP/1.1\r\n\r\n"]:
+    for junk in [
+        b"\x00\x01garbage\r\n\r\n",
+        b"GET\r\n\r\n",
+        b"POST /api/v1/labels HTTP/1.1\r\nContent-Length: 99\r\n\r\n{",
+        b"GET /" + b"a" * 70000 + b" HTTP/1.1\r\n\r\n",
+    ]:
         with socket.create_connection((host, int(port)), timeout=5) as s:
             s.sendall(junk)
             s.shutdown(socket.SHUT_WR)
@@ -296,10 +392,19 @@ def test_a_resumed_ask_keeps_answers_and_refuses_a_changed_state(tmp_path):
         LabelQueue(tmp_path).bind({"run": 2}, {"type": "discrete", "n": 3})
 
 
-@pytest.mark.parametrize("space, action, expected", [
-    ({"type": "discrete", "n": 3}, 2, 2), ({"type": "discrete", "n": 3}, [1], 1), ({"type": "discrete", "n": 3}, 2.0, 2),
-    ({"type": "box", "shape": [1], "dtype": "float32", "low": [-1.0], "high": [1.0]}, [1.0], [1.0]),
-])
+@pytest.mark.parametrize(
+    "space, action, expected",
+    [
+        ({"type": "discrete", "n": 3}, 2, 2),
+        ({"type": "discrete", "n": 3}, [1], 1),
+        ({"type": "discrete", "n": 3}, 2.0, 2),
+        (
+            {"type": "box", "shape": [1], "dtype": "float32", "low": [-1.0], "high": [1.0]},
+            [1.0],
+            [1.0],
+        ),
+    ],
+)
 def test_check_action_accepts(space, action, expected):
     assert check_action(space, action) == expected
 
@@ -314,7 +419,9 @@ def test_png_round_trips():
     from matplotlib.image import imread
 
     img = np.random.default_rng(0).integers(0, 256, (5, 7, 3), dtype=np.uint8)
-    assert np.array_equal((imread(io.BytesIO(png(img)), format="png") * 255).round().astype(np.uint8), img)
+    assert np.array_equal(
+        (imread(io.BytesIO(png(img)), format="png") * 255).round().astype(np.uint8), img
+    )
 
 
 def test_remote_is_no_expert_outside_a_run():
@@ -324,7 +431,9 @@ def test_remote_is_no_expert_outside_a_run():
 
 def test_initial_data_must_carry_what_the_expert_reads(tmp_path, demos):
     point_mass = demos("point-mass")
-    done = cli_run(_args("pixel-point", "pixel-point", "--initial-data", str(point_mass)), tmp_path / "a")
+    done = cli_run(
+        _args("pixel-point", "pixel-point", "--initial-data", str(point_mass)), tmp_path / "a"
+    )
     assert done.returncode == 2 and "expert_input" in done.stderr, done.stderr
     done = cli_run(_args("chain", "chain", "--initial-data", str(point_mass)), tmp_path / "b")
     assert done.returncode == 2 and "--initial-data" in done.stderr, done.stderr
@@ -341,24 +450,35 @@ def test_a_vector_state_travels_with_its_replayed_picture_and_the_frames_before(
     cfg = RunConfig(env="Pendulum-v1", expert="remote", max_episode_steps=12)
     envs = [make_env("Pendulum-v1", max_episode_steps=12) for _ in range(2)]
     rng = np.random.default_rng(0)
-    eps = run_episodes(envs, lambda obs, _: rng.uniform(-2, 2, (len(obs), 1)).astype(np.float32), [5, 6],
-                       record_expert_input=False)
-    remote = RemoteExpert.open(tmp_path, cfg, envs[0].action_space, template=None,
-                               make_env=lambda **kw: make_env("Pendulum-v1", max_episode_steps=12, **kw))
+    eps = run_episodes(
+        envs,
+        lambda obs, _: rng.uniform(-2, 2, (len(obs), 1)).astype(np.float32),
+        [5, 6],
+        record_expert_input=False,
+    )
+    remote = RemoteExpert.open(
+        tmp_path,
+        cfg,
+        envs[0].action_space,
+        template=None,
+        make_env=lambda **kw: make_env("Pendulum-v1", max_episode_steps=12, **kw),
+    )
     assert not remote.uses_privileged  # Pendulum gives no expert_input
     picked = np.array([2, 12 + 7])  # episode 0, step 2; episode 1, step 7
     remote.describe(1, eps, picked, np.array([5, 6]))
     _, queries = remote._asked
     frames = [json.loads(q.frames) for q in queries]
     assert [len(f) for f in frames] == [3, 5]  # the state and up to 4 before it, within its episode
-    assert json.loads(queries[1].context) == eps.obs[12 + 3:12 + 7].tolist()
+    assert json.loads(queries[1].context) == eps.obs[12 + 3 : 12 + 7].tolist()
     env = make_env("Pendulum-v1", render_mode="rgb_array", max_episode_steps=12)
     env.reset(seed=6)
     for t in range(7):
         env.step(eps.actions[12 + t])
     picture = imread(io.BytesIO(base64.b64decode(frames[1][-1].split(",", 1)[1])), format="png")
     stride = -(-500 // MAX_SIDE)
-    assert np.array_equal((picture * 255).round().astype(np.uint8), env.render()[::stride, ::stride])
+    assert np.array_equal(
+        (picture * 255).round().astype(np.uint8), env.render()[::stride, ::stride]
+    )
 
 
 OUTSIDE = '''
@@ -417,9 +537,14 @@ def test_an_env_and_expert_from_outside_the_package_labelled_through_the_api(tmp
     assert direct.returncode == 0, direct.stderr
     program = lambda q: module.answer(np.asarray(q["expert_input"], np.float32)).tolist()  # noqa: E731
     with serving(tmp_path / "remote") as (base, token), Labeller(base, token, program) as labeller:
-        done = cli_run(args + ["--expert", f"remote:{tmp_path / 'outside.py'}:Expert"], tmp_path / "remote")
+        done = cli_run(
+            args + ["--expert", f"remote:{tmp_path / 'outside.py'}:Expert"], tmp_path / "remote"
+        )
     assert done.returncode == 0, done.stderr
-    (metrics, data), (ref_metrics, ref_data) = _outcome(tmp_path / "remote"), _outcome(tmp_path / "direct")
+    (metrics, data), (ref_metrics, ref_data) = (
+        _outcome(tmp_path / "remote"),
+        _outcome(tmp_path / "direct"),
+    )
     assert metrics == ref_metrics and len(labeller.answered) == len(data["obs"]) > 0
     _same_dataset(data, ref_data)
 
@@ -433,6 +558,11 @@ def test_initial_data_reads_a_parquet_export_as_the_dataset_it_came_from(tmp_pat
     h5 = demos("pixel-point")
     parquet = export.export_parquet(h5.parent, tmp_path / "demos.parquet")
     env = make_env("dadagger/PixelPoint-v0")
-    a, b = (load_initial(p, env.observation_space, env.action_space, expert_input=True) for p in (h5, parquet))
+    a, b = (
+        load_initial(p, env.observation_space, env.action_space, expert_input=True)
+        for p in (h5, parquet)
+    )
     for name in ("obs", "expert_input", "actions"):
-        assert getattr(a, name).tobytes() == getattr(b, name).tobytes() and len(getattr(a, name)) > 0
+        assert (
+            getattr(a, name).tobytes() == getattr(b, name).tobytes() and len(getattr(a, name)) > 0
+        )

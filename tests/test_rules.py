@@ -38,7 +38,9 @@ def _platform_fingerprint() -> str:
         opt.zero_grad()
         loss.backward()
         opt.step()
-    return hashlib.sha256(b"".join(p.detach().numpy().tobytes() for p in net.parameters())).hexdigest()
+    return hashlib.sha256(
+        b"".join(p.detach().numpy().tobytes() for p in net.parameters())
+    ).hexdigest()
 
 
 @pytest.mark.parametrize("case", [k for k in GOLDEN if not k.startswith("_")])
@@ -49,8 +51,18 @@ def test_original_rules_reproduce_their_runs_bitwise(tmp_path, case):
         pytest.skip("this CPU's kernels round differently from the recording machine's")
     from dadagger.data import DatasetStore
 
-    base = dict(env="dadagger/PointMass-v0", expert="point-mass", iterations=2, initial_episodes=1,
-                rollout_episodes=1, eval_episodes=2, epochs=3, hidden=[16, 16], num_envs=2, seed=3)
+    base = dict(
+        env="dadagger/PointMass-v0",
+        expert="point-mass",
+        iterations=2,
+        initial_episodes=1,
+        rollout_episodes=1,
+        eval_episodes=2,
+        epochs=3,
+        hidden=[16, 16],
+        num_envs=2,
+        seed=3,
+    )
     result = run(RunConfig(**base, **GOLDEN[case]["config"]), tmp_path, progress=False)
     store = DatasetStore(tmp_path / "dataset.h5")
     assert len(store) == GOLDEN[case]["rows"]
@@ -78,7 +90,7 @@ def test_every_rule_runs_and_the_expert_labels_exactly_what_it_selected(tmp_path
     asked = np.concatenate(spy.batches)
     assert len(asked) == len(data) == result.metrics[-1]["cumulative_queries"]
     queried = data["source"] == 1
-    loop_batches = [b for b in spy.batches[-tiny().iterations:]]
+    loop_batches = [b for b in spy.batches[-tiny().iterations :]]
     assert np.array_equal(np.concatenate(loop_batches), data["obs"][queried])
     if method not in ("dagger", "threshold", "calibrated"):
         for row in result.metrics[1:]:
@@ -97,7 +109,8 @@ def test_a_users_rule_loads_from_a_file_and_a_bad_answer_is_refused(tmp_path, sp
         "        return np.array([len(scores) - 1])\n"
         "class Broken(Last):\n"
         "    def select(self, scores, context, rng):\n"
-        "        return np.array([len(scores) + 5])\n")
+        "        return np.array([len(scores) + 5])\n"
+    )
     result = run(tiny(method=f"{path}:Last"), tmp_path / "ok", progress=False)
     assert [r["queries"] for r in result.metrics[1:]] == [1, 1]
     with pytest.raises(UserError, match="outside"):
@@ -141,16 +154,27 @@ def test_calibrated_rate_follows_the_target_then_falls_as_scores_drop():
     ctx = rules.Context(iteration=1, alpha=0.1, threshold=None, episode=np.zeros(1000, int))
     assert abs(len(rule.select(first, ctx, rng)) - 100) <= 2
     confident = first * 0.5  # the learner became twice as sure everywhere
-    ctx2 = rules.Context(iteration=2, alpha=0.1, threshold=None, episode=np.zeros(1000, int),
-                         past_scores=lambda: first)
+    ctx2 = rules.Context(
+        iteration=2,
+        alpha=0.1,
+        threshold=None,
+        episode=np.zeros(1000, int),
+        past_scores=lambda: first,
+    )
     assert len(rule.select(confident, ctx2, rng)) < 10
 
 
 def test_novelty_picks_states_far_from_the_labelled_set():
     rng = np.random.default_rng(0)
     visited = np.array([[0.0], [0.1], [3.0], [0.05]])
-    ctx = rules.Context(iteration=1, alpha=0.25, threshold=None, episode=np.zeros(4, int),
-                        features=lambda: visited, labelled_features=lambda: np.array([[0.0]]))
+    ctx = rules.Context(
+        iteration=1,
+        alpha=0.25,
+        threshold=None,
+        episode=np.zeros(4, int),
+        features=lambda: visited,
+        labelled_features=lambda: np.array([[0.0]]),
+    )
     assert rules.get("novelty").select(np.full(4, np.nan), ctx, rng).tolist() == [2]
     both = rules.get("novel-disagreement").select(np.array([0.9, 0.1, 0.5, 0.2]), ctx, rng)
     assert both.tolist() == [2]  # second in disagreement, first in novelty
@@ -185,15 +209,24 @@ def test_missed_diagnostic_never_touches_the_dataset_and_dagger_misses_nothing(t
 
     plain = run(tiny(method="dadagger"), tmp_path / "plain", progress=False)
     diag = run(tiny(method="dadagger", diagnose_missed=True), tmp_path / "diag", progress=False)
-    a, b = DatasetStore(tmp_path / "plain" / "dataset.h5"), DatasetStore(tmp_path / "diag" / "dataset.h5")
+    a, b = (
+        DatasetStore(tmp_path / "plain" / "dataset.h5"),
+        DatasetStore(tmp_path / "diag" / "dataset.h5"),
+    )
     assert _columns_sha(a) == _columns_sha(b)
     assert [r["queries"] for r in plain.metrics] == [r["queries"] for r in diag.metrics]
     rows = diag.metrics[1:]
     assert all(r["diagnostic_queries"] == r["visited_states"] for r in rows)
     assert all(0 <= r["wrong_share"] <= 1 for r in rows)
-    dagger = run(tiny(method="dagger", diagnose_missed=True, wrong_tolerance=1e-6), tmp_path / "dagger",
-                 progress=False)
+    dagger = run(
+        tiny(method="dagger", diagnose_missed=True, wrong_tolerance=1e-6),
+        tmp_path / "dagger",
+        progress=False,
+    )
     assert all(r["missed_wrong_share"] == 0.0 for r in dagger.metrics[1:])
-    random = run(tiny(method="random", alpha=0.05, diagnose_missed=True, wrong_tolerance=1e-6),
-                 tmp_path / "random", progress=False)
+    random = run(
+        tiny(method="random", alpha=0.05, diagnose_missed=True, wrong_tolerance=1e-6),
+        tmp_path / "random",
+        progress=False,
+    )
     assert all(r["missed_wrong_share"] > 0.5 for r in random.metrics[1:])

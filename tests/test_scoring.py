@@ -44,11 +44,15 @@ def test_identical_ensemble_members_score_zero():
             p.copy_(p[:1].expand_as(p))
     obs = np.random.default_rng(0).normal(size=(20, 3)).astype(np.float32)
     assert np.allclose(learner.scores(obs), 0.0)
-    assert (_learner(uncertainty="ensemble", dropout=0.0).scores(obs) > 0).all()  # separately initialised
+    assert (
+        _learner(uncertainty="ensemble", dropout=0.0).scores(obs) > 0
+    ).all()  # separately initialised
 
 
 def test_classification_scores_are_vote_entropies():
     cfg = RunConfig(head="classification", bins=5, hidden=[16], dropout=0.5, members=6)
-    learner = Learner(cfg, gym.spaces.Box(-1, 1, (3,), np.float32), gym.spaces.Box(-1, 1, (1,), np.float32))
+    learner = Learner(
+        cfg, gym.spaces.Box(-1, 1, (3,), np.float32), gym.spaces.Box(-1, 1, (1,), np.float32)
+    )
     scores = learner.scores(np.random.default_rng(0).normal(size=(30, 3)).astype(np.float32))
     assert (scores >= 0).all() and (scores <= math.log(5) + 1e-6).all() and scores.max() > 0

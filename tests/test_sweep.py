@@ -26,18 +26,25 @@ from dadagger.experiments.sweep import (
 )
 from dadagger.rundir import RunDir
 
-PAPER_GRID = [{"method": ["dadagger"], "members": [10, 25], "alpha": [0.1, 0.2, 0.4]},
-              {"method": ["random"], "alpha": [0.1, 0.2, 0.4]},
-              {"method": ["dagger"]}]
+PAPER_GRID = [
+    {"method": ["dadagger"], "members": [10, 25], "alpha": [0.1, 0.2, 0.4]},
+    {"method": ["random"], "alpha": [0.1, 0.2, 0.4]},
+    {"method": ["dagger"]},
+]
 
 
 def test_paper_grid_expands_to_ten_configurations_per_seed():
     runs = expand({"iterations": 1}, PAPER_GRID, [0, 1, 2, 3, 4])
     names = [n for n, _ in runs]
     assert len(runs) == 10 * 5 == len(set(names))
-    assert {"dadagger-M10-a0.1-s0", "dadagger-M25-a0.4-s4", "random-a0.2-s3", "dagger-s1"} <= set(names)
+    assert {"dadagger-M10-a0.1-s0", "dadagger-M25-a0.4-s4", "random-a0.2-s3", "dagger-s1"} <= set(
+        names
+    )
     by_name = dict(runs)
-    assert by_name["dadagger-M25-a0.2-s2"].members == 25 and by_name["dadagger-M25-a0.2-s2"].alpha == 0.2
+    assert (
+        by_name["dadagger-M25-a0.2-s2"].members == 25
+        and by_name["dadagger-M25-a0.2-s2"].alpha == 0.2
+    )
     assert by_name["dadagger-M25-a0.2-s2"].seed == 2
     assert by_name["dagger-s1"].alpha == 1.0 and by_name["dagger-s1"].members == 1
     assert by_name["random-a0.4-s0"].members == 1
@@ -45,20 +52,43 @@ def test_paper_grid_expands_to_ten_configurations_per_seed():
 
 
 def test_keys_a_method_ignores_collapse_duplicates():
-    grid = [{"method": ["dagger"], "alpha": [0.1, 0.2], "members": [10, 25]},
-            {"method": ["random"], "alpha": [0.3], "members": [10, 25]},
-            {"method": ["dagger"]}]
-    assert [n for n, _ in expand({}, grid, [0, 1])] == ["dagger-s0", "random-s0", "dagger-s1", "random-s1"]
+    grid = [
+        {"method": ["dagger"], "alpha": [0.1, 0.2], "members": [10, 25]},
+        {"method": ["random"], "alpha": [0.3], "members": [10, 25]},
+        {"method": ["dagger"]},
+    ]
+    assert [n for n, _ in expand({}, grid, [0, 1])] == [
+        "dagger-s0",
+        "random-s0",
+        "dagger-s1",
+        "random-s1",
+    ]
 
 
 def test_names_carry_every_varying_key_and_stay_filesystem_safe():
-    grid = [{"method": ["dadagger"], "lr": [1e-3, 1e-2], "hidden": [[64], [64, 64]],
-             "env": ["dadagger/PointMass-v0"]}]
+    grid = [
+        {
+            "method": ["dadagger"],
+            "lr": [1e-3, 1e-2],
+            "hidden": [[64], [64, 64]],
+            "env": ["dadagger/PointMass-v0"],
+        }
+    ]
     names = [n for n, _ in expand({"alpha": 0.2}, grid, [7])]
-    assert names == ["dadagger-lr0.001-hidden64-s7", "dadagger-lr0.001-hidden64x64-s7",
-                     "dadagger-lr0.01-hidden64-s7", "dadagger-lr0.01-hidden64x64-s7"]
-    env_names = [n for n, _ in expand({}, [{"env": ["dadagger/PointMass-v0", "dadagger/Chain-v0"],
-                                            "expert": ["point-mass"]}], [0])]
+    assert names == [
+        "dadagger-lr0.001-hidden64-s7",
+        "dadagger-lr0.001-hidden64x64-s7",
+        "dadagger-lr0.01-hidden64-s7",
+        "dadagger-lr0.01-hidden64x64-s7",
+    ]
+    env_names = [
+        n
+        for n, _ in expand(
+            {},
+            [{"env": ["dadagger/PointMass-v0", "dadagger/Chain-v0"], "expert": ["point-mass"]}],
+            [0],
+        )
+    ]
     assert env_names == ["dadagger-PointMass-v0-s0", "dadagger-Chain-v0-s0"]
     assert all("/" not in n and " " not in n for n in env_names)
 
@@ -68,14 +98,17 @@ def test_ensemble_members_matter_to_every_method():
     assert [n for n, _ in runs] == ["dagger-M3-s0", "dagger-M5-s0"]
 
 
-@pytest.mark.parametrize("data, message", [
-    ({"grid": [{"nope": [1]}]}, "unknown key"),
-    ({"grid": [{"alpha": []}]}, "empty list"),
-    ({"grid": [{"seed": [1, 2]}]}, "seeds"),
-    ({"seeds": []}, "seeds"),
-    ({"grid": [{"alpha": [2.0]}]}, "alpha"),
-    ({"bogus": 1}, "unknown key"),
-])
+@pytest.mark.parametrize(
+    "data, message",
+    [
+        ({"grid": [{"nope": [1]}]}, "unknown key"),
+        ({"grid": [{"alpha": []}]}, "empty list"),
+        ({"grid": [{"seed": [1, 2]}]}, "seeds"),
+        ({"seeds": []}, "seeds"),
+        ({"grid": [{"alpha": [2.0]}]}, "alpha"),
+        ({"bogus": 1}, "unknown key"),
+    ],
+)
 def test_bad_sweep_files_are_user_errors(data, message):
     with pytest.raises(UserError, match=message):
         parse_sweep(data, source="test.yaml")
@@ -83,7 +116,9 @@ def test_bad_sweep_files_are_user_errors(data, message):
 
 def test_presets_are_listed_described_and_valid():
     presets = list_presets()
-    assert {"smoke", "car-racing-paper", "half-cheetah-paper", "dataset-construction-paper"} <= set(presets)
+    assert {"smoke", "car-racing-paper", "half-cheetah-paper", "dataset-construction-paper"} <= set(
+        presets
+    )
     assert all(text for text in presets.values())
     for name in presets:
         assert load_sweep(name).runs
@@ -98,7 +133,9 @@ def test_presets_are_listed_described_and_valid():
     empty_start = load_sweep("dataset-construction-paper").runs
     assert [c.initial_episodes for _, c in empty_start] == [0, 0, 0]
     tuned_start = load_sweep("dataset-construction-tuned").runs
-    assert all(c.initial_episodes == 0 and c.oneshot and c.test_episodes == 20 for _, c in tuned_start)
+    assert all(
+        c.initial_episodes == 0 and c.oneshot and c.test_episodes == 20 for _, c in tuned_start
+    )
 
 
 def test_unknown_sweep_name_is_a_clear_error(tmp_path):
@@ -111,7 +148,10 @@ def test_unknown_sweep_name_is_a_clear_error(tmp_path):
 
 def _metrics(path: Path) -> list[dict]:
     with open(path / "metrics.csv") as fh:
-        return [{k: v for k, v in row.items() if not k.endswith("_seconds")} for row in csv.DictReader(fh)]
+        return [
+            {k: v for k, v in row.items() if not k.endswith("_seconds")}
+            for row in csv.DictReader(fh)
+        ]
 
 
 def _check_finished_once(out: Path, names: list[str], iterations: int) -> None:
@@ -126,11 +166,16 @@ def _check_finished_once(out: Path, names: list[str], iterations: int) -> None:
 def local_smoke(tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("local")
     lines: list[str] = []
-    outcome = run_sweep(load_sweep("smoke"), out, backend="local", workers=2, progress=False,
-                        log=lines.append)
+    outcome = run_sweep(
+        load_sweep("smoke"), out, backend="local", workers=2, progress=False, log=lines.append
+    )
     assert not outcome.failed and len(outcome.finished) == 8
     assert sum(line.endswith(": queued") for line in lines) == 8
-    assert sum(": started" in line for line in lines) == sum(": finished" in line for line in lines) == 8
+    assert (
+        sum(": started" in line for line in lines)
+        == sum(": finished" in line for line in lines)
+        == 8
+    )
     return out
 
 
@@ -141,15 +186,21 @@ def test_local_sweep_writes_every_run_and_skips_them_next_time(local_smoke):
     assert list(saved["runs"]) == [n for n, _ in sweep.runs]
     assert saved["command"].startswith("dadagger sweep smoke --out")
     lines: list[str] = []
-    again = run_sweep(sweep, local_smoke, backend="local", workers=2, progress=False, log=lines.append)
-    assert len(again.skipped) == 8 and not again.finished and all("skipped" in line for line in lines)
+    again = run_sweep(
+        sweep, local_smoke, backend="local", workers=2, progress=False, log=lines.append
+    )
+    assert (
+        len(again.skipped) == 8 and not again.finished and all("skipped" in line for line in lines)
+    )
 
 
 def test_ray_backend_gives_the_same_metrics(local_smoke, tmp_path):
     ray = pytest.importorskip("ray")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
-        outcome = run_sweep(load_sweep("smoke"), tmp_path, backend="ray", progress=False, log=lambda _: None)
+        outcome = run_sweep(
+            load_sweep("smoke"), tmp_path, backend="ray", progress=False, log=lambda _: None
+        )
     finally:
         ray.shutdown()
     assert not outcome.failed and len(outcome.finished) == 8
@@ -158,13 +209,28 @@ def test_ray_backend_gives_the_same_metrics(local_smoke, tmp_path):
 
 
 def test_a_failed_or_locked_run_is_reported_and_the_rest_go_on(tmp_path):
-    sweep = parse_sweep({"base": {"iterations": 1, "initial_episodes": 1, "eval_episodes": 1,
-                                  "num_envs": 1, "epochs": 1, "hidden": [8]},
-                         "grid": [{"method": ["dagger", "random"]},
-                                  {"method": ["dadagger"], "expert": ["no_such_module:expert"]}]})
+    sweep = parse_sweep(
+        {
+            "base": {
+                "iterations": 1,
+                "initial_episodes": 1,
+                "eval_episodes": 1,
+                "num_envs": 1,
+                "epochs": 1,
+                "hidden": [8],
+            },
+            "grid": [
+                {"method": ["dagger", "random"]},
+                {"method": ["dadagger"], "expert": ["no_such_module:expert"]},
+            ],
+        }
+    )
     names = [n for n, _ in sweep.runs]
-    assert names == ["dagger-expertpoint-mass-s0", "random-expertpoint-mass-s0",
-                     "dadagger-expertno_such_module_expert-s0"]
+    assert names == [
+        "dagger-expertpoint-mass-s0",
+        "random-expertpoint-mass-s0",
+        "dadagger-expertno_such_module_expert-s0",
+    ]
     lock = RunDir(tmp_path / "runs" / names[1])  # another process holds this run
     lines: list[str] = []
     try:
@@ -176,9 +242,23 @@ def test_a_failed_or_locked_run_is_reported_and_the_rest_go_on(tmp_path):
     assert "another dadagger process" in outcome.failed[names[1]]
     assert "cannot import" in outcome.failed[names[2]]
     assert any(line.startswith(f"{names[1]}: failed:") and "for now" in line for line in lines)
-    cli = subprocess.run([sys.executable, "-m", "dadagger.cli", "sweep", str(tmp_path / "sweep.yaml"),
-                          "--out", str(tmp_path), "--quiet", "--workers", "1"],
-                         capture_output=True, text=True, timeout=120)
+    cli = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dadagger.cli",
+            "sweep",
+            str(tmp_path / "sweep.yaml"),
+            "--out",
+            str(tmp_path),
+            "--quiet",
+            "--workers",
+            "1",
+        ],
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert cli.returncode == 1 and f"{names[2]}: failed" in cli.stderr
     assert completed_iteration(tmp_path / "runs" / names[1]) == 1  # the lock is gone: it ran
 
@@ -194,14 +274,31 @@ def _wait_for_locks(runs: Path, timeout: float = 20.0) -> None:
                     fcntl.flock(fh, fcntl.LOCK_UN)
                     break
                 except BlockingIOError:
-                    assert time.monotonic() < deadline, f"{lock} still held after the sweep was killed"
+                    assert time.monotonic() < deadline, (
+                        f"{lock} still held after the sweep was killed"
+                    )
                     time.sleep(0.1)
 
 
 def test_a_killed_sweep_finishes_every_run_exactly_once_when_restarted(tmp_path):
-    cmd = [sys.executable, "-m", "dadagger.cli", "sweep", "smoke", "--out", str(tmp_path), "--workers", "2"]
-    proc = subprocess.Popen(cmd, stderr=subprocess.PIPE, stdout=subprocess.DEVNULL, text=True,
-                            env={**os.environ, "PYTHONUNBUFFERED": "1"})
+    cmd = [
+        sys.executable,
+        "-m",
+        "dadagger.cli",
+        "sweep",
+        "smoke",
+        "--out",
+        str(tmp_path),
+        "--workers",
+        "2",
+    ]
+    proc = subprocess.Popen(
+        cmd,
+        stderr=subprocess.PIPE,
+        stdout=subprocess.DEVNULL,
+        text=True,
+        env={**os.environ, "PYTHONUNBUFFERED": "1"},
+    )
     try:
         for line in proc.stderr:
             if ": finished in" in line:
@@ -222,20 +319,39 @@ def test_a_killed_sweep_finishes_every_run_exactly_once_when_restarted(tmp_path)
 
 
 def test_only_selects_runs_by_name():
-    done = subprocess.run([sys.executable, "-m", "dadagger.cli", "sweep", "smoke", "--dry-run", "--only", "dagger-*"],
-                          capture_output=True, text=True, timeout=60)
+    done = subprocess.run(
+        [sys.executable, "-m", "dadagger.cli", "sweep", "smoke", "--dry-run", "--only", "dagger-*"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert done.returncode == 0 and done.stdout.split() == ["dagger-s0", "dagger-s1"]
-    none = subprocess.run([sys.executable, "-m", "dadagger.cli", "sweep", "smoke", "--dry-run", "--only", "nope"],
-                          capture_output=True, text=True, timeout=60)
+    none = subprocess.run(
+        [sys.executable, "-m", "dadagger.cli", "sweep", "smoke", "--dry-run", "--only", "nope"],
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
     assert none.returncode == 2 and "no run of smoke matches" in none.stderr
 
 
 def test_a_multi_env_sweep_names_runs_by_env_not_by_the_keys_that_follow_it():
     base = {"iterations": 1}
-    grid = [{"env": "dadagger/PointMass-v0", "expert": "point-mass", "hidden": [[16]],
-             "method": ["random", "dadagger"], "alpha": [0.1, 0.2]},
-            {"env": "dadagger/Chain-v0", "expert": "chain", "hidden": [[8]], "method": ["dagger"]}]
+    grid = [
+        {
+            "env": "dadagger/PointMass-v0",
+            "expert": "point-mass",
+            "hidden": [[16]],
+            "method": ["random", "dadagger"],
+            "alpha": [0.1, 0.2],
+        },
+        {"env": "dadagger/Chain-v0", "expert": "chain", "hidden": [[8]], "method": ["dagger"]},
+    ]
     names = [name for name, _ in expand(base, grid, [0])]
-    assert names == ["random-PointMass-v0-a0.1-s0", "random-PointMass-v0-a0.2-s0",
-                     "dadagger-PointMass-v0-a0.1-s0", "dadagger-PointMass-v0-a0.2-s0",
-                     "dagger-Chain-v0-s0"]
+    assert names == [
+        "random-PointMass-v0-a0.1-s0",
+        "random-PointMass-v0-a0.2-s0",
+        "dadagger-PointMass-v0-a0.1-s0",
+        "dadagger-PointMass-v0-a0.2-s0",
+        "dagger-Chain-v0-s0",
+    ]

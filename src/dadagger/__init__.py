@@ -1,7 +1,7 @@
 """dadagger: query-efficient interactive imitation learning (DADAgger, DAgger, random querying).
 
-    >>> from dadagger import RunConfig, run
-    >>> result = run(RunConfig(env="dadagger/PointMass-v0", expert="point-mass"), "runs/demo")
+>>> from dadagger import RunConfig, run
+>>> result = run(RunConfig(env="dadagger/PointMass-v0", expert="point-mass"), "runs/demo")
 """
 
 from typing import Any

@@ -86,8 +86,11 @@ class DatasetStore:
     @property
     def columns(self) -> dict[str, Column]:
         """Lazy readers of the columns, by name (nothing is read until asked)."""
-        return {name: Column(self.segments, name) for name in self.segments[0].schema} \
-            if self.segments else {}
+        return (
+            {name: Column(self.segments, name) for name in self.segments[0].schema}
+            if self.segments
+            else {}
+        )
 
     def __getitem__(self, name: str) -> np.ndarray:
         """A whole column in memory (small columns; ``columns[name]`` reads part of a large one)."""
@@ -121,7 +124,9 @@ class DatasetStore:
             if end == rows:
                 return seg.chain == sha256
             if end > rows:  # only an old run commits part of a segment
-                return seg.legacy and sha256 == _read_verified(seg.path, lambda f: _content_sha256(f, rows))
+                return seg.legacy and sha256 == _read_verified(
+                    seg.path, lambda f: _content_sha256(f, rows)
+                )
         return False
 
     def append(self, **batch: np.ndarray) -> None:
@@ -131,11 +136,15 @@ class DatasetStore:
             raise ValueError("all columns of a batch need the same length")
         schema = self.segments[0].schema if self.segments else None
         if schema and set(batch) != set(schema):
-            raise ValueError(f"batch columns {sorted(batch)} differ from the store's {sorted(schema)}")
+            raise ValueError(
+                f"batch columns {sorted(batch)} differ from the store's {sorted(schema)}"
+            )
         batch = {k: np.ascontiguousarray(v) for k, v in batch.items()}
         for name, arr in batch.items():
             if schema and arr.shape[1:] != schema[name][1]:
-                raise ValueError(f"column {name}: rows of shape {arr.shape[1:]}, the store's are {schema[name][1]}")
+                raise ValueError(
+                    f"column {name}: rows of shape {arr.shape[1:]}, the store's are {schema[name][1]}"
+                )
         if n == 0:
             return
         sha = content_sha256(batch)
@@ -208,7 +217,9 @@ class Column:
             # sparse (a minibatch): one read per run of rows; h5py's fancy indexing is far slower
             starts = np.flatnonzero(np.diff(unique, prepend=-2) != 1)
             ends = [*starts[1:], len(unique)]
-            return np.concatenate([data[unique[a]:unique[a] + b - a] for a, b in zip(starts, ends)])[inverse]
+            return np.concatenate(
+                [data[unique[a] : unique[a] + b - a] for a, b in zip(starts, ends)]
+            )[inverse]
         except (OSError, KeyError) as exc:  # e.g. a chunk that fails its Fletcher-32 checksum
             raise UserError(f"{path}: damaged, failed its checksum on reading ({exc})") from None
 
@@ -241,7 +252,7 @@ def _content_sha256(f: h5py.File, rows: int) -> str:
         h.update(f"{name}:{data.dtype.str}:{(rows, *data.shape[1:])}".encode())
         step = max(1, _READ_BYTES // max(1, math.prod(data.shape[1:]) * data.dtype.itemsize))
         for start in range(0, rows, step):
-            h.update(np.ascontiguousarray(data[start:min(start + step, rows)]).tobytes())
+            h.update(np.ascontiguousarray(data[start : min(start + step, rows)]).tobytes())
     return h.hexdigest()
 
 
@@ -265,10 +276,20 @@ def _write_segment(path: Path, batch: dict[str, np.ndarray], sha: str, chain: st
                 continue
             rows = max(1, min(len(arr), _CHUNK_BYTES // (arr.itemsize * math.prod(arr.shape[1:]))))
             big = arr.ndim > 1 and arr.size > 1 << 16
-            f.create_dataset(name, data=arr, chunks=(rows, *arr.shape[1:]), fletcher32=True,
-                             compression="lzf" if big else None)
-        f.attrs.update(format=FORMAT, rows=len(batch["obs"]), sha256=sha, chain=chain,
-                       sources="initial=0,queried=1")
+            f.create_dataset(
+                name,
+                data=arr,
+                chunks=(rows, *arr.shape[1:]),
+                fletcher32=True,
+                compression="lzf" if big else None,
+            )
+        f.attrs.update(
+            format=FORMAT,
+            rows=len(batch["obs"]),
+            sha256=sha,
+            chain=chain,
+            sources="initial=0,queried=1",
+        )
     fsync(tmp)
     crash_point("write")
     os.replace(tmp, path)
@@ -278,13 +299,21 @@ def _write_segment(path: Path, batch: dict[str, np.ndarray], sha: str, chain: st
 def _open_segments(directory: Path, legacy: Path) -> list[Segment]:
     """Every segment, each checked against its checksum and its predecessor's chain."""
     segments = [_read_verified(legacy, _legacy)] if legacy.exists() else []
-    parts = sorted((int(m.group(1)), p) for p in (directory.iterdir() if directory.is_dir() else [])
-                   if (m := _PART.fullmatch(p.name)))
+    parts = sorted(
+        (int(m.group(1)), p)
+        for p in (directory.iterdir() if directory.is_dir() else [])
+        if (m := _PART.fullmatch(p.name))
+    )
     for k, (number, path) in enumerate(parts, len(segments)):
         if number != k:
-            raise UserError(f"{directory / f'part-{k:06d}.h5'}: segment missing (the next is {path.name})")
-        start, previous = (segments[-1].start + segments[-1].rows, segments[-1].chain) if segments \
+            raise UserError(
+                f"{directory / f'part-{k:06d}.h5'}: segment missing (the next is {path.name})"
+            )
+        start, previous = (
+            (segments[-1].start + segments[-1].rows, segments[-1].chain)
+            if segments
             else (0, EMPTY_SHA256)
+        )
         seg = _read_verified(path, lambda f, s=start, p=previous: _segment(f, s, p))
         if segments and _row_shapes(seg) != _row_shapes(segments[0]):
             raise UserError(f"{path}: its columns differ from those of {segments[0].path.name}")
@@ -298,9 +327,13 @@ def _segment(f: h5py.File, start: int, previous: str) -> Segment:
         raise UserError(f"{path}: not a dadagger dataset segment (no {FORMAT} mark)")
     rows, sha, chain = int(f.attrs["rows"]), str(f.attrs["sha256"]), str(f.attrs["chain"])
     if _content_sha256(f, rows) != sha:
-        raise UserError(f"{path}: contents do not match their checksum (the file was altered or damaged)")
+        raise UserError(
+            f"{path}: contents do not match their checksum (the file was altered or damaged)"
+        )
     if _chain(previous, sha) != chain:
-        raise UserError(f"{path}: does not follow the segment before it (from another run, or renumbered)")
+        raise UserError(
+            f"{path}: does not follow the segment before it (from another run, or renumbered)"
+        )
     return Segment(path, start, rows, sha, chain, False, _schema(f))
 
 
@@ -308,7 +341,9 @@ def _legacy(f: h5py.File) -> Segment:
     """The single ``dataset.h5`` of older versions: its checksum stays the store's, as it was."""
     rows, sha, path = int(f.attrs["rows"]), str(f.attrs["sha256"]), Path(f.filename)
     if _content_sha256(f, rows) != sha:
-        raise UserError(f"{path}: contents do not match their checksum (the file was altered or damaged)")
+        raise UserError(
+            f"{path}: contents do not match their checksum (the file was altered or damaged)"
+        )
     return Segment(path, 0, rows, sha, sha, True, _schema(f))
 
 
@@ -324,8 +359,9 @@ def _read_verified(path: Path, read: Callable[[h5py.File], _T]) -> _T:
         except KeyError as exc:
             raise UserError(f"{path}: damaged or not a dadagger dataset (missing {exc})") from None
         except (OSError, ValueError) as exc:  # e.g. a chunk failing its Fletcher-32 checksum
-            raise UserError(f"{path}: damaged, its contents fail their checksum or cannot be read "
-                            f"({exc})") from None
+            raise UserError(
+                f"{path}: damaged, its contents fail their checksum or cannot be read ({exc})"
+            ) from None
 
 
 def _row_shapes(seg: Segment) -> dict[str, tuple[int, ...]]:

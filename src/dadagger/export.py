@@ -36,8 +36,10 @@ def read_run(run_dir: str | Path) -> tuple[RunConfig, dict[str, Any]]:
     """The config and committed state of the run in ``run_dir`` (a clear error if there is none)."""
     run_dir = Path(run_dir)
     if not (run_dir / "state.json").is_file() or not (run_dir / "config.json").is_file():
-        raise UserError(f"{run_dir}: not a run directory (no config.json and state.json), or no "
-                        "iteration of it has finished yet")
+        raise UserError(
+            f"{run_dir}: not a run directory (no config.json and state.json), or no "
+            "iteration of it has finished yet"
+        )
     try:
         config = json.loads((run_dir / "config.json").read_text())
         state = json.loads((run_dir / "state.json").read_text())
@@ -57,21 +59,34 @@ def export_parquet(run_dir: str | Path, out: str | Path) -> Path:
     n = int(state["dataset_rows"])
     if n == 0:
         raise UserError(f"{run_dir}: no labelled states yet")
-    meta = {"format": PARQUET_FORMAT, "rows": n, "sources": SOURCES, "run": run_dir.name,
-            "config": cfg.to_dict()}
+    meta = {
+        "format": PARQUET_FORMAT,
+        "rows": n,
+        "sources": SOURCES,
+        "run": run_dir.name,
+        "config": cfg.to_dict(),
+    }
     with ExitStack() as opened:  # the segment files a column reads, closed at the end
         readers = store.columns
-        columns = {name: opened.enter_context(readers[name]) for name in _COLUMNS if name in readers}
+        columns = {
+            name: opened.enter_context(readers[name]) for name in _COLUMNS if name in readers
+        }
         _write_parquet(pa, pq, columns, n, out, meta)
     return out
 
 
-def _write_parquet(pa, pq, columns: dict[str, Any], n: int, out: Path, meta: dict[str, Any]) -> None:
+def _write_parquet(
+    pa, pq, columns: dict[str, Any], n: int, out: Path, meta: dict[str, Any]
+) -> None:
     """The first ``n`` rows of ``columns`` (the store's lazy readers) to ``out``, atomically."""
-    layout = {name: {"dtype": c.dtype.str, "shape": list(c.row_shape)} for name, c in columns.items()}
+    layout = {
+        name: {"dtype": c.dtype.str, "shape": list(c.row_shape)} for name, c in columns.items()
+    }
     meta = {**meta, "columns": layout}
     fields = [(name, _arrow_type(pa, c.dtype, c.row_shape)) for name, c in columns.items()]
-    schema = pa.schema(fields + [("source_name", pa.string())], metadata={"dadagger": json.dumps(meta)})
+    schema = pa.schema(
+        fields + [("source_name", pa.string())], metadata={"dadagger": json.dumps(meta)}
+    )
     row_bytes = sum(np.dtype(c["dtype"]).itemsize * math.prod(c["shape"]) for c in layout.values())
     step = max(1, _ROWS_PER_GROUP_BYTES // max(1, row_bytes))
     out.parent.mkdir(parents=True, exist_ok=True)
@@ -99,16 +114,24 @@ def read_parquet_dataset(path: str | Path) -> dict[str, np.ndarray]:
     except (OSError, pa.ArrowException) as exc:
         raise UserError(f"{path}: not a readable Parquet file ({exc})") from None
     raw = (table.schema.metadata or {}).get(b"dadagger")
-    layout = json.loads(raw)["columns"] if raw else dict.fromkeys(c for c in _COLUMNS if c in table.column_names)
+    layout = (
+        json.loads(raw)["columns"]
+        if raw
+        else dict.fromkeys(c for c in _COLUMNS if c in table.column_names)
+    )
     missing = {"obs", "action"} - set(layout)
     if missing:
-        raise UserError(f"{path}: no {' or '.join(sorted(missing))} column "
-                        f"(columns: {', '.join(table.column_names)})")
+        raise UserError(
+            f"{path}: no {' or '.join(sorted(missing))} column "
+            f"(columns: {', '.join(table.column_names)})"
+        )
     out = {}
     for name, spec in layout.items():
         column = _from_arrow(pa, table.column(name), path, name)
         if spec is not None:
-            column = column.astype(np.dtype(spec["dtype"]), copy=False).reshape(len(table), *spec["shape"])
+            column = column.astype(np.dtype(spec["dtype"]), copy=False).reshape(
+                len(table), *spec["shape"]
+            )
         out[name] = column
     return out
 
@@ -128,21 +151,31 @@ def export_minari(run_dir: str | Path, root: str | Path, dataset_id: str | None 
     run_dir, root = Path(run_dir), Path(root)
     cfg, state = read_run(run_dir)
     if not cfg.record_rollouts:
-        raise UserError(f"{run_dir}: its roll-outs were not recorded (record_rollouts is false); a run "
-                        "started with --record-rollouts (record_rollouts: true) can be exported to Minari")
-    dataset_id = dataset_id or f"dadagger/{re.sub(r'[^A-Za-z0-9_.:]+', '-', run_dir.name).strip('-')}-v0"
+        raise UserError(
+            f"{run_dir}: its roll-outs were not recorded (record_rollouts is false); a run "
+            "started with --record-rollouts (record_rollouts: true) can be exported to Minari"
+        )
+    dataset_id = (
+        dataset_id or f"dadagger/{re.sub(r'[^A-Za-z0-9_.:]+', '-', run_dir.name).strip('-')}-v0"
+    )
     buffers = [EpisodeBuffer(id=k, **ep) for k, ep in enumerate(_episodes(run_dir, state))]
     if not buffers:
         raise UserError(f"{run_dir}: no recorded roll-out episodes yet")
     env = _make_env(cfg)
     with _minari_root(root), warnings.catch_warnings():
-        warnings.filterwarnings("ignore", message=r".*(set to None|is None).*", category=UserWarning)
+        warnings.filterwarnings(
+            "ignore", message=r".*(set to None|is None).*", category=UserWarning
+        )
         try:
             minari.create_dataset_from_buffers(
-                dataset_id, buffers, env=env, algorithm_name=f"dadagger:{cfg.method}",
+                dataset_id,
+                buffers,
+                env=env,
+                algorithm_name=f"dadagger:{cfg.method}",
                 description=f"Roll-outs of the dadagger run {run_dir.name} ({cfg.method}, {cfg.env}, "
-                            f"seed {cfg.seed}); infos hold the expert's label on the queried steps.",
-                jpeg_encoding=False)
+                f"seed {cfg.seed}); infos hold the expert's label on the queried steps.",
+                jpeg_encoding=False,
+            )
         except ValueError as exc:
             raise UserError(f"--out {root}: {exc}") from None
     return dataset_id
@@ -165,22 +198,30 @@ def _episodes(run_dir: Path, state: dict[str, Any]) -> Iterator[dict[str, Any]]:
             steps = slice(int(start), int(end))
             truncations = rec["truncated"][steps].copy()
             truncations[-1] |= not rec["terminated"][steps][-1]  # cut short: truncated
-            yield {"seed": int(rec["seeds"][e]),
-                   "observations": np.concatenate([rec["obs"][steps], rec["final_obs"][e:e + 1]]),
-                   "actions": rec["actions"][steps], "rewards": rec["rewards"][steps],
-                   "terminations": rec["terminated"][steps], "truncations": truncations,
-                   "infos": _infos(rec, steps, entry["iteration"])}
+            yield {
+                "seed": int(rec["seeds"][e]),
+                "observations": np.concatenate([rec["obs"][steps], rec["final_obs"][e : e + 1]]),
+                "actions": rec["actions"][steps],
+                "rewards": rec["rewards"][steps],
+                "terminations": rec["terminated"][steps],
+                "truncations": truncations,
+                "infos": _infos(rec, steps, entry["iteration"]),
+            }
 
 
 def _infos(rec: dict[str, np.ndarray], steps: slice, iteration: int) -> dict[str, np.ndarray]:
     """Per-observation infos, one entry more than the steps (the final observation's)."""
+
     def padded(column: np.ndarray, fill: Any) -> np.ndarray:
         return np.concatenate([column[steps], np.full((1, *column.shape[1:]), fill, column.dtype)])
 
     n = steps.stop - steps.start + 1
-    infos = {"queried": padded(rec["queried"], False),
-             "expert_action": padded(rec["expert_action"], np.nan),
-             "score": padded(rec["scores"], np.nan), "iteration": np.full(n, iteration, np.int32)}
+    infos = {
+        "queried": padded(rec["queried"], False),
+        "expert_action": padded(rec["expert_action"], np.nan),
+        "score": padded(rec["scores"], np.nan),
+        "iteration": np.full(n, iteration, np.int32),
+    }
     if "expert_input" in rec and np.issubdtype(rec["expert_input"].dtype, np.floating):
         infos["expert_input"] = padded(rec["expert_input"], np.nan)
     return infos
@@ -222,7 +263,9 @@ def _arrow_type(pa, dtype: np.dtype, shape: tuple[int, ...]):
 
 def _to_arrow(pa, arr: np.ndarray):
     flat = pa.array(np.ascontiguousarray(arr).reshape(-1))
-    return pa.FixedSizeListArray.from_arrays(flat, math.prod(arr.shape[1:])) if arr.ndim > 1 else flat
+    return (
+        pa.FixedSizeListArray.from_arrays(flat, math.prod(arr.shape[1:])) if arr.ndim > 1 else flat
+    )
 
 
 def _from_arrow(pa, column, path: Path, name: str) -> np.ndarray:
@@ -244,8 +287,10 @@ def _import_pyarrow():
         import pyarrow as pa
         import pyarrow.parquet as pq
     except ImportError as exc:
-        raise UserError(f'--format parquet needs pyarrow: pip install pyarrow (or pip install '
-                        f'"dadagger[export]"); {exc}') from None
+        raise UserError(
+            f"--format parquet needs pyarrow: pip install pyarrow (or pip install "
+            f'"dadagger[export]"); {exc}'
+        ) from None
     return pa, pq
 
 
@@ -254,6 +299,8 @@ def _import_minari():
         import minari
         from minari.data_collector import EpisodeBuffer
     except ImportError as exc:
-        raise UserError(f'--format minari needs minari: pip install minari (or pip install '
-                        f'"dadagger[export]"); {exc}') from None
+        raise UserError(
+            f"--format minari needs minari: pip install minari (or pip install "
+            f'"dadagger[export]"); {exc}'
+        ) from None
     return minari, EpisodeBuffer

@@ -94,7 +94,9 @@ class WandbSink:
     kept in ``RUN_DIR/wandb_id``, so a resumed run continues the same W&B run and logs only the
     committed rows W&B does not have yet (by the last ``dadagger/iteration`` it holds)."""
 
-    def __init__(self, run_dir: Path, config: dict[str, Any], history: list[dict[str, Any]]) -> None:
+    def __init__(
+        self, run_dir: Path, config: dict[str, Any], history: list[dict[str, Any]]
+    ) -> None:
         try:
             import wandb
         except ImportError:
@@ -102,9 +104,14 @@ class WandbSink:
         id_path = run_dir / "wandb_id"
         if not id_path.exists():
             atomic_write_bytes(id_path, uuid.uuid4().hex[:12].encode())
-        self.run = wandb.init(project=os.environ.get("WANDB_PROJECT", "dadagger"), name=run_dir.name,
-                              id=id_path.read_text().strip(), resume="allow", dir=str(run_dir),
-                              config=config)
+        self.run = wandb.init(
+            project=os.environ.get("WANDB_PROJECT", "dadagger"),
+            name=run_dir.name,
+            id=id_path.read_text().strip(),
+            resume="allow",
+            dir=str(run_dir),
+            config=config,
+        )
         self.run.define_metric("dadagger/cumulative_queries")
         self.run.define_metric("*", step_metric="dadagger/cumulative_queries")
         logged = self.run.summary.get("dadagger/iteration")
@@ -135,8 +142,9 @@ class Sinks:
         self.sinks = []
 
 
-def open_sinks(names: list[str], run_dir: Path, config: dict[str, Any],
-               history: list[dict[str, Any]]) -> Sinks:
+def open_sinks(
+    names: list[str], run_dir: Path, config: dict[str, Any], history: list[dict[str, Any]]
+) -> Sinks:
     """The sinks ``names`` (``csv`` is metrics.csv, always written by the run directory) for the
     run in ``run_dir``, given its committed rows ``history``."""
     opened: list[Sink] = []

@@ -27,7 +27,9 @@ def import_attr(spec: str, option: str) -> object:
     except UserError:
         raise
     except Exception as exc:  # the user's module failed to import: say so, no traceback
-        raise UserError(f"{option} {spec!r}: cannot import {where}: {type(exc).__name__}: {exc}") from None
+        raise UserError(
+            f"{option} {spec!r}: cannot import {where}: {type(exc).__name__}: {exc}"
+        ) from None
     if not hasattr(module, attr):
         raise UserError(f"{option} {spec!r}: {where} has no attribute {attr!r}")
     return getattr(module, attr)

@@ -49,9 +49,15 @@ class Episodes:
         return float(np.mean(known)) if known else None
 
 
-def run_episodes(envs: Sequence[gym.Env], driver: Driver, seeds: Sequence[int], *,
-                 record_expert_input: bool, record_steps: bool = False,
-                 max_steps: int | None = None) -> Episodes:
+def run_episodes(
+    envs: Sequence[gym.Env],
+    driver: Driver,
+    seeds: Sequence[int],
+    *,
+    record_expert_input: bool,
+    record_steps: bool = False,
+    max_steps: int | None = None,
+) -> Episodes:
     """Play one episode per seed on ``envs`` (len(envs) at a time); ``driver(obs, expert_input)``
     gets the stacked inputs of the active envs and returns their actions. ``record_steps`` adds
     the per-step ``Steps`` (for ``record_rollouts``); nothing else changes with it. With
@@ -69,8 +75,18 @@ def run_episodes(envs: Sequence[gym.Env], driver: Driver, seeds: Sequence[int], 
             return
         ep, seed = pending.pop()
         obs, info = envs[i].reset(seed=int(seed))
-        slots[i] = {"ep": ep, "obs": obs, "info": info, "rec_obs": [], "rec_in": [], "acts": [],
-                    "ret": 0.0, "success": None, "steps": [], "seed": int(seed)}
+        slots[i] = {
+            "ep": ep,
+            "obs": obs,
+            "info": info,
+            "rec_obs": [],
+            "rec_in": [],
+            "acts": [],
+            "ret": 0.0,
+            "success": None,
+            "steps": [],
+            "seed": int(seed),
+        }
 
     for i in range(len(envs)):
         start(i)
@@ -78,7 +94,11 @@ def run_episodes(envs: Sequence[gym.Env], driver: Driver, seeds: Sequence[int], 
     while any(s is not None for s in slots) and recorded != max_steps:
         active = [i for i, s in enumerate(slots) if s is not None]
         obs = np.stack([slots[i]["obs"] for i in active])
-        exp_in = np.stack([slots[i]["info"]["expert_input"] for i in active]) if record_expert_input else None
+        exp_in = (
+            np.stack([slots[i]["info"]["expert_input"] for i in active])
+            if record_expert_input
+            else None
+        )
         actions = driver(obs, exp_in)
         for j, i in enumerate(active):
             s = slots[i]
@@ -103,9 +123,13 @@ def _collect(eps: list[dict], with_input: bool, with_steps: bool) -> Episodes:
     steps = None
     if with_steps:
         rewards, terminated, truncated = zip(*[step for e in eps for step in e["steps"]])
-        steps = Steps(rewards=np.array(rewards, np.float64), terminated=np.array(terminated, bool),
-                      truncated=np.array(truncated, bool), final_obs=np.stack([e["obs"] for e in eps]),
-                      seeds=np.array([e["seed"] for e in eps], np.int64))
+        steps = Steps(
+            rewards=np.array(rewards, np.float64),
+            terminated=np.array(terminated, bool),
+            truncated=np.array(truncated, bool),
+            final_obs=np.stack([e["obs"] for e in eps]),
+            seeds=np.array([e["seed"] for e in eps], np.int64),
+        )
     return Episodes(
         obs=np.concatenate([np.asarray(e["rec_obs"]) for e in eps]),
         expert_input=np.concatenate([np.asarray(e["rec_in"]) for e in eps]) if with_input else None,
@@ -117,8 +141,9 @@ def _collect(eps: list[dict], with_input: bool, with_steps: bool) -> Episodes:
     )
 
 
-def rollout_record(eps: Episodes, picked: np.ndarray, labels: np.ndarray | None,
-                   scores: np.ndarray) -> dict[str, np.ndarray]:
+def rollout_record(
+    eps: Episodes, picked: np.ndarray, labels: np.ndarray | None, scores: np.ndarray
+) -> dict[str, np.ndarray]:
     """A roll-out played with ``record_steps`` as flat columns (``rollouts/iter_NNNN.npz``): the
     ``Episodes`` and ``Steps`` fields, and per step ``queried`` (the expert was asked),
     ``expert_action`` (its answer; NaN where not asked) and ``scores`` (NaN where not scored)."""
@@ -126,13 +151,23 @@ def rollout_record(eps: Episodes, picked: np.ndarray, labels: np.ndarray | None,
         raise ValueError("rollout_record needs episodes played with record_steps=True")
     queried = np.zeros(len(eps.obs), bool)
     queried[picked] = True
-    expert_action = np.full(eps.actions.shape, np.nan, np.result_type(eps.actions.dtype, np.float32))
+    expert_action = np.full(
+        eps.actions.shape, np.nan, np.result_type(eps.actions.dtype, np.float32)
+    )
     if labels is not None:
         expert_action[picked] = labels
-    record = {"obs": eps.obs, "actions": eps.actions, "lengths": eps.lengths, "queried": queried,
-              "expert_action": expert_action, "scores": np.asarray(scores, np.float64),
-              **{name: getattr(eps.steps, name)
-                 for name in ("rewards", "terminated", "truncated", "final_obs", "seeds")}}
+    record = {
+        "obs": eps.obs,
+        "actions": eps.actions,
+        "lengths": eps.lengths,
+        "queried": queried,
+        "expert_action": expert_action,
+        "scores": np.asarray(scores, np.float64),
+        **{
+            name: getattr(eps.steps, name)
+            for name in ("rewards", "terminated", "truncated", "final_obs", "seeds")
+        },
+    }
     if eps.expert_input is not None:
         record["expert_input"] = eps.expert_input
     return record

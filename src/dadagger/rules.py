@@ -132,8 +132,10 @@ class TimeSliced:
 @dataclass(frozen=True)
 class KCenter:
     name: str = "kcenter"
-    description: str = ("ceil(alpha*N) states by greedy k-center in feature space, distances "
-                        "weighted by disagreement (uncertain and spread out)")
+    description: str = (
+        "ceil(alpha*N) states by greedy k-center in feature space, distances "
+        "weighted by disagreement (uncertain and spread out)"
+    )
     keys: tuple[str, ...] = ("alpha",)
     needs_scores: bool = True
 
@@ -145,8 +147,10 @@ class KCenter:
 @dataclass(frozen=True)
 class Calibrated:
     name: str = "calibrated"
-    description: str = ("disagreement above the (1 - alpha) quantile of all scores seen so far "
-                        "(ThriftyDAgger): labels fall as the learner grows confident")
+    description: str = (
+        "disagreement above the (1 - alpha) quantile of all scores seen so far "
+        "(ThriftyDAgger): labels fall as the learner grows confident"
+    )
     keys: tuple[str, ...] = ("alpha",)
     needs_scores: bool = True
 
@@ -172,8 +176,10 @@ class Novelty:
 @dataclass(frozen=True)
 class NovelDisagreement:
     name: str = "novel-disagreement"
-    description: str = ("the alpha fraction ranked by disagreement times novelty (distance to "
-                        "the labelled set), each as a rank fraction")
+    description: str = (
+        "the alpha fraction ranked by disagreement times novelty (distance to "
+        "the labelled set), each as a rank fraction"
+    )
     keys: tuple[str, ...] = ("alpha",)
     needs_scores: bool = True
 
@@ -184,9 +190,20 @@ class NovelDisagreement:
         return selection.top_alpha(combined, context.alpha, rng)
 
 
-RULES: dict[str, Rule] = {r.name: r for r in (
-    TopAlpha(), RandomAlpha(), Dagger(), Threshold(), TimeSliced(), KCenter(), Calibrated(),
-    Novelty(), NovelDisagreement())}
+RULES: dict[str, Rule] = {
+    r.name: r
+    for r in (
+        TopAlpha(),
+        RandomAlpha(),
+        Dagger(),
+        Threshold(),
+        TimeSliced(),
+        KCenter(),
+        Calibrated(),
+        Novelty(),
+        NovelDisagreement(),
+    )
+}
 # Chosen from the label-efficiency benchmark (results/label-efficiency/README.md says why).
 RECOMMENDED = "sliced"
 
@@ -197,19 +214,25 @@ def get(method: str) -> Rule:
     if method in RULES:
         return RULES[method]
     if ":" not in method:
-        raise UserError(f"--method {method!r}: not a built-in rule ({', '.join(RULES)}; see "
-                        "`dadagger methods`) and not of the form module:attr or file.py:attr")
+        raise UserError(
+            f"--method {method!r}: not a built-in rule ({', '.join(RULES)}; see "
+            "`dadagger methods`) and not of the form module:attr or file.py:attr"
+        )
     obj = import_attr(method, "--method")
     if isinstance(obj, type):
         obj = obj()
     missing = [a for a in ("description", "keys", "needs_scores", "select") if not hasattr(obj, a)]
     if missing:
-        raise UserError(f"--method {method!r}: not a rule (missing {', '.join(missing)}; "
-                        "see dadagger.rules.Rule)")
+        raise UserError(
+            f"--method {method!r}: not a rule (missing {', '.join(missing)}; "
+            "see dadagger.rules.Rule)"
+        )
     unknown = sorted(set(obj.keys) - set(SELECTION_KEYS))
     if unknown:
-        raise UserError(f"--method {method!r}: keys {unknown} are not selection keys "
-                        f"({', '.join(SELECTION_KEYS)})")
+        raise UserError(
+            f"--method {method!r}: keys {unknown} are not selection keys "
+            f"({', '.join(SELECTION_KEYS)})"
+        )
     return obj
 
 
@@ -236,8 +259,10 @@ def problems(rule: Rule, cfg: Any) -> list[str]:
     """What a config lacks for this rule (config validation asks here, never by name)."""
     out = [f"method={cfg.method} needs --{k}" for k in rule.keys if getattr(cfg, k) is None]
     if rule.needs_scores and cfg.members < 2:
-        out.append(f"members (M) must be >= 2 to measure disagreement with {cfg.uncertainty}, "
-                   f"got {cfg.members}")
+        out.append(
+            f"members (M) must be >= 2 to measure disagreement with {cfg.uncertainty}, "
+            f"got {cfg.members}"
+        )
     if rule.needs_scores and cfg.uncertainty == "dropout" and cfg.dropout <= 0:
         out.append("dropout scoring needs dropout > 0 (or use uncertainty=ensemble)")
     return out
@@ -247,8 +272,13 @@ def describe(method: str) -> dict[str, Any]:
     """One rule as `dadagger methods --json` lists it."""
     rule = get(method)
     keys = [*rule.keys, *(SCORING_KEYS if rule.needs_scores else ())]
-    return {"name": method, "description": rule.description, "keys": keys,
-            "needs_scores": rule.needs_scores, "recommended": method == RECOMMENDED}
+    return {
+        "name": method,
+        "description": rule.description,
+        "keys": keys,
+        "needs_scores": rule.needs_scores,
+        "recommended": method == RECOMMENDED,
+    }
 
 
 def label(config: dict[str, Any]) -> str:
@@ -257,6 +287,9 @@ def label(config: dict[str, Any]) -> str:
     parts = [config["method"]]
     if uses(rule, "members", config.get("uncertainty", "dropout")) and rule.needs_scores:
         parts.append(f"M={config['members']}")
-    parts += [f"{'α' if k == 'alpha' else k}={config[k]:g}" for k in rule.keys
-              if config.get(k) is not None]
+    parts += [
+        f"{'α' if k == 'alpha' else k}={config[k]:g}"
+        for k in rule.keys
+        if config.get(k) is not None
+    ]
     return " ".join(parts)

@@ -25,11 +25,27 @@ from dadagger.data import fsync
 from dadagger.errors import UserError
 
 METRIC_COLUMNS = [
-    "iteration", "visited_states", "queries", "cumulative_queries", "dataset_size",
-    "eval_return_mean", "eval_return_std", "eval_success_rate", "eval_episode_length",
-    "train_loss", "val_loss", "mean_score", "selected_mean_score",
-    "rollout_seconds", "score_seconds", "query_seconds", "fit_seconds", "eval_seconds",
-    "wrong_share", "missed_wrong_share", "diagnostic_queries",
+    "iteration",
+    "visited_states",
+    "queries",
+    "cumulative_queries",
+    "dataset_size",
+    "eval_return_mean",
+    "eval_return_std",
+    "eval_success_rate",
+    "eval_episode_length",
+    "train_loss",
+    "val_loss",
+    "mean_score",
+    "selected_mean_score",
+    "rollout_seconds",
+    "score_seconds",
+    "query_seconds",
+    "fit_seconds",
+    "eval_seconds",
+    "wrong_share",
+    "missed_wrong_share",
+    "diagnostic_queries",
 ]
 
 
@@ -50,7 +66,9 @@ def check_dir_path(path: Path, option: str) -> None:
     for p in (path, *path.parents):
         if p.exists():
             if not p.is_dir():
-                raise UserError(f"{option} {path}: {'' if p == path else f'{p} '}exists and is not a directory")
+                raise UserError(
+                    f"{option} {path}: {'' if p == path else f'{p} '}exists and is not a directory"
+                )
             return
 
 
@@ -72,12 +90,16 @@ class RunDir:
             (self.path / "checkpoints").mkdir(exist_ok=True)
             self._lock_file = open(self.path / ".lock", "w")  # noqa: SIM115 (held for the run's life)
         except OSError as exc:
-            raise UserError(f"--out {self.path}: cannot create the run directory ({exc.strerror})") from None
+            raise UserError(
+                f"--out {self.path}: cannot create the run directory ({exc.strerror})"
+            ) from None
         try:
             fcntl.flock(self._lock_file, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
             self._lock_file.close()
-            raise UserError(f"{self.path}: another dadagger process is using this run directory") from None
+            raise UserError(
+                f"{self.path}: another dadagger process is using this run directory"
+            ) from None
 
     def close(self, *, remove_created: bool = False) -> None:
         """Release the lock; ``remove_created``: also remove what this RunDir created (for a run
@@ -130,7 +152,10 @@ class RunDir:
             net_state = type(net_state)((k, v.cpu()) for k, v in net_state.items())
         torch.save(net_state, buf)
         atomic_write_bytes(path, buf.getvalue())
-        return {"file": str(path.relative_to(self.path)), "sha256": hashlib.sha256(buf.getvalue()).hexdigest()}
+        return {
+            "file": str(path.relative_to(self.path)),
+            "sha256": hashlib.sha256(buf.getvalue()).hexdigest(),
+        }
 
     def save_array(self, name: str, array: np.ndarray) -> dict[str, str]:
         """``arrays/NAME.npy`` written atomically; the entry (file, sha256) goes in state.json."""
@@ -139,7 +164,10 @@ class RunDir:
         np.save(buf, array, allow_pickle=False)
         path = self.path / "arrays" / f"{name}.npy"
         atomic_write_bytes(path, buf.getvalue())
-        return {"file": str(path.relative_to(self.path)), "sha256": hashlib.sha256(buf.getvalue()).hexdigest()}
+        return {
+            "file": str(path.relative_to(self.path)),
+            "sha256": hashlib.sha256(buf.getvalue()).hexdigest(),
+        }
 
     def load_array(self, entry: dict[str, str]) -> np.ndarray:
         path = self.path / entry["file"]
@@ -169,14 +197,20 @@ class RunDir:
         path = self.rollouts_path(iteration)
         if not path.exists():
             return None
-        return {"iteration": iteration, "file": str(path.relative_to(self.path)), "sha256": sha256_file(path)}
+        return {
+            "iteration": iteration,
+            "file": str(path.relative_to(self.path)),
+            "sha256": sha256_file(path),
+        }
 
     def load_checkpoint(self, entry: dict[str, str]) -> dict[str, torch.Tensor]:
         path = self.path / entry["file"]
         if not path.exists():
             raise UserError(f"{path}: checkpoint missing")
         if sha256_file(path) != entry["sha256"]:
-            raise UserError(f"{path}: checkpoint does not match its checksum in state.json (damaged or altered)")
+            raise UserError(
+                f"{path}: checkpoint does not match its checksum in state.json (damaged or altered)"
+            )
         return torch.load(path, map_location="cpu", weights_only=True)
 
 

@@ -46,13 +46,21 @@ def time_sliced_top(scores: np.ndarray, alpha: float, rng: np.random.Generator) 
     if np.isnan(scores).any():
         raise ValueError("disagreement scores contain NaN")
     edges = np.linspace(0, len(scores), k + 1).round().astype(int)
-    picks = [start + top_alpha(scores[start:stop], 1.0 / (stop - start), rng)[0]
-             for start, stop in zip(edges[:-1], edges[1:]) if stop > start]
+    picks = [
+        start + top_alpha(scores[start:stop], 1.0 / (stop - start), rng)[0]
+        for start, stop in zip(edges[:-1], edges[1:])
+        if stop > start
+    ]
     return _by_score(np.array(picks, dtype=int), scores)
 
 
-def weighted_k_center(features: np.ndarray, weights: np.ndarray, k: int,
-                      rng: np.random.Generator, anchors: np.ndarray | None = None) -> np.ndarray:
+def weighted_k_center(
+    features: np.ndarray,
+    weights: np.ndarray,
+    k: int,
+    rng: np.random.Generator,
+    anchors: np.ndarray | None = None,
+) -> np.ndarray:
     """Greedy k-center with each state's distance scaled by its weight: the first pick is the
     heaviest state, each next one maximises ``weight * distance to the nearest pick (or anchor)``.
     Returns indices in pick order. ``features (N, F)``, ``weights (N,) >= 0``.
@@ -92,9 +100,9 @@ def nearest_distance(queries: np.ndarray, points: np.ndarray, chunk: int = 2048)
     p_sq = (p * p).sum(axis=1)
     out = np.empty(len(q))
     for start in range(0, len(q), chunk):
-        block = q[start:start + chunk]
+        block = q[start : start + chunk]
         d2 = (block * block).sum(axis=1)[:, None] - 2 * block @ p.T + p_sq[None, :]
-        out[start:start + chunk] = np.sqrt(np.maximum(d2.min(axis=1), 0.0))
+        out[start : start + chunk] = np.sqrt(np.maximum(d2.min(axis=1), 0.0))
     return out
 
 

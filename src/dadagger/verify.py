@@ -54,7 +54,9 @@ def _check_dataset(path: Path, state: dict) -> list[str]:
     for row in state["metrics"]:
         labelled = int(np.sum(iterations == row["iteration"]))
         if labelled != row["queries"]:
-            problems.append(f"iteration {row['iteration']}: {labelled} labels in the dataset, metrics say {row['queries']}")
+            problems.append(
+                f"iteration {row['iteration']}: {labelled} labels in the dataset, metrics say {row['queries']}"
+            )
     return problems
 
 
@@ -66,4 +68,8 @@ def _check_metrics(path: Path, state: dict) -> list[str]:
         return [f"metrics.csv: {exc}"]
     iterations = [int(r["iteration"]) for r in rows]
     expected = [r["iteration"] for r in state["metrics"]]
-    return [] if iterations == expected else [f"metrics.csv: iterations {iterations}, state.json has {expected}"]
+    return (
+        []
+        if iterations == expected
+        else [f"metrics.csv: iterations {iterations}, state.json has {expected}"]
+    )

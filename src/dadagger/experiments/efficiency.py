@@ -45,15 +45,19 @@ DEFINITION = f"""\
 
 # --- one run (pure) ---------------------------------------------------------------------
 
+
 def return_curve(run: dict) -> tuple[np.ndarray, np.ndarray]:
     """``(labels, returns)`` of the run's evaluated iterations, in iteration order."""
     rows = [m for m in run["metrics"] if m.get("eval_return_mean") is not None]
-    return (np.array([m["cumulative_queries"] for m in rows], dtype=float),
-            np.array([m["eval_return_mean"] for m in rows], dtype=float))
+    return (
+        np.array([m["cumulative_queries"] for m in rows], dtype=float),
+        np.array([m["eval_return_mean"] for m in rows], dtype=float),
+    )
 
 
-def labels_to_reach(labels: np.ndarray, returns: np.ndarray, line: float
-                    ) -> tuple[float | None, float | None]:
+def labels_to_reach(
+    labels: np.ndarray, returns: np.ndarray, line: float
+) -> tuple[float | None, float | None]:
     """``(first, stays)``: labels at the first evaluation at or above ``line``, and at the one
     from which every later evaluation is (None: never).
 
@@ -71,7 +75,9 @@ def labels_to_reach(labels: np.ndarray, returns: np.ndarray, line: float
     return first, float(labels[below[-1] + 1 if len(below) else 0])
 
 
-def _upto(labels: np.ndarray, returns: np.ndarray, x: float) -> tuple[np.ndarray, np.ndarray] | None:
+def _upto(
+    labels: np.ndarray, returns: np.ndarray, x: float
+) -> tuple[np.ndarray, np.ndarray] | None:
     """The curve from 0 labels to ``x`` as points (None: the run ends before ``x``)."""
     if not len(labels) or labels[-1] < x:
         return None
@@ -96,7 +102,9 @@ def value_at(labels: np.ndarray, returns: np.ndarray, x: float) -> float | None:
     return None if points is None else float(points[1][-1])
 
 
-def auc_norm(labels: np.ndarray, returns: np.ndarray, horizon: float, expert: float) -> float | None:
+def auc_norm(
+    labels: np.ndarray, returns: np.ndarray, horizon: float, expert: float
+) -> float | None:
     """Trapezoid area under the curve over [0, horizon] / (expert × horizon).
 
     Examples:
@@ -116,13 +124,16 @@ def run_efficiency(run: dict, expert: float | None, horizon: float | None) -> di
     labels, returns = return_curve(run)
     out: dict = {}
     for level in LEVELS:
-        first, stays = labels_to_reach(labels, returns, expert * level / 100) if expert else (None, None)
+        first, stays = (
+            labels_to_reach(labels, returns, expert * level / 100) if expert else (None, None)
+        )
         out |= {f"labels_to_{level}pct_expert": first, f"labels_to_{level}pct_expert_stays": stays}
     out["auc_norm"] = auc_norm(labels, returns, horizon, expert) if expert and horizon else None
     return out
 
 
 # --- configurations ---------------------------------------------------------------------
+
 
 def horizons(confs: list[Configuration], given: dict[str, float]) -> dict[str, float]:
     """Per env: ``given`` (report.label_horizon) or the smallest final label count of its runs."""
@@ -149,7 +160,10 @@ def efficiency(conf: Configuration, expert: float | None, horizon: float | None)
         values = [p[col] for p in per_run]
         have = [v for v in values if v is not None]
         every = len(have) == len(values)
-        out |= {col: float(np.mean(have)) if every else None, f"{col}_se": se(have) if every else None}
+        out |= {
+            col: float(np.mean(have)) if every else None,
+            f"{col}_se": se(have) if every else None,
+        }
         if col != "auc_norm":
             out[f"{col}_seeds"] = len(have)
     return out
@@ -164,13 +178,19 @@ def _at_labels(conf: Configuration, x: float) -> tuple[float | None, float | Non
 
 def label_points(confs: list[Configuration], horizon: float) -> list[float]:
     """``POINTS`` label counts from the env's largest start set (first evaluation) to ``horizon``."""
-    start = max(float(return_curve(r)[0][0]) for c in confs for r in c.runs if return_curve(r)[0].size)
+    start = max(
+        float(return_curve(r)[0][0]) for c in confs for r in c.runs if return_curve(r)[0].size
+    )
     if horizon <= start:
         return [horizon]
-    return sorted({float(round(start + (horizon - start) * k / POINTS)) for k in range(1, POINTS + 1)})
+    return sorted(
+        {float(round(start + (horizon - start) * k / POINTS)) for k in range(1, POINTS + 1)}
+    )
 
 
-def mean_curve(conf: Configuration, n: int = 60) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+def mean_curve(
+    conf: Configuration, n: int = 60
+) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
     """``(labels, mean, se)`` over seeds on ``n`` label counts that every seed's evaluations
     cover (from the largest first to the smallest last); None where that range is empty."""
     curves = [return_curve(r) for r in conf.runs]
@@ -187,15 +207,18 @@ def mean_curve(conf: Configuration, n: int = 60) -> tuple[np.ndarray, np.ndarray
 
 # --- markdown ---------------------------------------------------------------------------
 
+
 def _cell(x: float | None, err: float | None, digits: int = 0) -> str:
     return pm(x, err, digits) or "–"
 
 
 def _labels_cell(row: dict, level: int) -> str:
     col = f"labels_to_{level}pct_expert"
-    parts = [f"{_cell(row[col], row[f'{col}_se'])} ({row[f'{col}_seeds']}/{row['seeds']})",
-             f"stays {_cell(row[f'{col}_stays'], row[f'{col}_stays_se'])} "
-             f"({row[f'{col}_stays_seeds']}/{row['seeds']})"]
+    parts = [
+        f"{_cell(row[col], row[f'{col}_se'])} ({row[f'{col}_seeds']}/{row['seeds']})",
+        f"stays {_cell(row[f'{col}_stays'], row[f'{col}_stays_se'])} "
+        f"({row[f'{col}_stays_seeds']}/{row['seeds']})",
+    ]
     return "; ".join(parts)
 
 
@@ -208,7 +231,10 @@ def _word(a: float | None, err_a: float | None, other: tuple | None) -> str:
 
 def _baselines(c: Configuration, keys: set[str]) -> list[tuple[str, str]]:
     """(name, key) of the random and DAgger configurations ``c`` is compared with, where run."""
-    out = [(name, counterpart_key(c.config, method)) for name, method in (("random", RANDOM), ("DAgger", DAGGER))]
+    out = [
+        (name, counterpart_key(c.config, method))
+        for name, method in (("random", RANDOM), ("DAgger", DAGGER))
+    ]
     return [(name, key) for name, key in out if key in keys and key != c.key]
 
 
@@ -216,36 +242,63 @@ def _name(c: Configuration, names: dict[str, str]) -> str:
     return names[c.key] + " *(recommended)*" * (c.config["method"] == rules.RECOMMENDED)
 
 
-def _efficiency_table(mine: list[Configuration], rows: dict[str, dict], names: dict[str, str]) -> list[str]:
-    header = ["configuration", "seeds", *[f"labels to {lv}%" for lv in LEVELS], "AUC",
-              "AUC vs random", "AUC vs DAgger"]
+def _efficiency_table(
+    mine: list[Configuration], rows: dict[str, dict], names: dict[str, str]
+) -> list[str]:
+    header = [
+        "configuration",
+        "seeds",
+        *[f"labels to {lv}%" for lv in LEVELS],
+        "AUC",
+        "AUC vs random",
+        "AUC vs DAgger",
+    ]
     body = []
     for c in mine:
         r = rows[c.key]
         vs = dict.fromkeys(("random", "DAgger"), "")
         for name, key in _baselines(c, set(rows)):
-            vs[name] = _word(r["auc_norm"], r["auc_norm_se"], (rows[key]["auc_norm"], rows[key]["auc_norm_se"]))
-        body.append([_name(c, names), str(r["seeds"]),
-                     *[_labels_cell(r, lv) for lv in LEVELS], _cell(r["auc_norm"], r["auc_norm_se"], 3),
-                     *vs.values()])
+            vs[name] = _word(
+                r["auc_norm"], r["auc_norm_se"], (rows[key]["auc_norm"], rows[key]["auc_norm_se"])
+            )
+        body.append(
+            [
+                _name(c, names),
+                str(r["seeds"]),
+                *[_labels_cell(r, lv) for lv in LEVELS],
+                _cell(r["auc_norm"], r["auc_norm_se"], 3),
+                *vs.values(),
+            ]
+        )
     return md_table(header, body)
 
 
-def _equal_labels_table(mine: list[Configuration], horizon: float, names: dict[str, str]) -> list[str]:
+def _equal_labels_table(
+    mine: list[Configuration], horizon: float, names: dict[str, str]
+) -> list[str]:
     points = label_points(mine, horizon)
     at = {c.key: [_at_labels(c, x) for x in points] for c in mine}
     body = []
     for c in mine:
         cells = []
         for k, (value, err) in enumerate(at[c.key]):
-            vs = [f"{name}: {_word(value, err, at[key][k])}" for name, key in _baselines(c, set(at))]
-            cells.append(_cell(value, err) + (f" ({'; '.join(vs)})" if vs and value is not None else ""))
+            vs = [
+                f"{name}: {_word(value, err, at[key][k])}" for name, key in _baselines(c, set(at))
+            ]
+            cells.append(
+                _cell(value, err) + (f" ({'; '.join(vs)})" if vs and value is not None else "")
+            )
         body.append([_name(c, names), *cells])
     return md_table(["configuration", *[f"{x:,.0f} labels" for x in points]], body)
 
 
-def markdown(confs: list[Configuration], rows: dict[str, dict], experts: dict[str, float],
-             horizon: dict[str, float], figure: str | None) -> list[str]:
+def markdown(
+    confs: list[Configuration],
+    rows: dict[str, dict],
+    experts: dict[str, float],
+    horizon: dict[str, float],
+    figure: str | None,
+) -> list[str]:
     """The report's label-efficiency section; ``rows``: summary rows by configuration key."""
     envs = [env for env in dict.fromkeys(c.env for c in confs) if usable_expert(experts.get(env))]
     if not envs:
@@ -256,11 +309,21 @@ def markdown(confs: list[Configuration], rows: dict[str, dict], experts: dict[st
         mine = [c for c in confs if c.env == env]
         names = display_names(mine)
         recommended = any(c.config["method"] == rules.RECOMMENDED for c in mine)
-        lines += [f"### {env}", "", f"Expert return {experts[env]:,.1f}; horizon {horizon[env]:,.0f} "
-                  "labels" + ("; *(recommended)*: the rule `dadagger methods` recommends."
-                              if recommended else "."), ""]
+        lines += [
+            f"### {env}",
+            "",
+            f"Expert return {experts[env]:,.1f}; horizon {horizon[env]:,.0f} "
+            "labels"
+            + (
+                "; *(recommended)*: the rule `dadagger methods` recommends." if recommended else "."
+            ),
+            "",
+        ]
         lines += _efficiency_table(mine, rows, names) + [""]
-        lines += ["Return at equal labels, mean ± s.e. over seeds, against random querying at the "
-                  "same α and against DAgger at the same label count:", ""]
+        lines += [
+            "Return at equal labels, mean ± s.e. over seeds, against random querying at the "
+            "same α and against DAgger at the same label count:",
+            "",
+        ]
         lines += _equal_labels_table(mine, horizon[env], names) + [""]
     return lines

@@ -72,19 +72,28 @@ def _rule_styles(confs: list[Configuration]) -> dict[str, dict]:
             out[c.key] = dict(REFERENCE_STYLE)
             continue
         k = count[c.rule.name] = count.get(c.rule.name, -1) + 1
-        out[c.key] = {"color": colours(rules_seen.index(c.rule.name) % colours.N), "ls": lines[k % len(lines)]}
+        out[c.key] = {
+            "color": colours(rules_seen.index(c.rule.name) % colours.N),
+            "ls": lines[k % len(lines)],
+        }
     return out
 
 
-def plot_curves(curve_list: list[dict], path: Path, metric: str,
-                experts: dict[str, float] | None = None) -> None:
+def plot_curves(
+    curve_list: list[dict], path: Path, metric: str, experts: dict[str, float] | None = None
+) -> None:
     """Per env a row of two panels: ``metric`` (return or success) vs iteration and vs mean
     cumulative expert queries; mean line and std band per configuration, DAgger dashed, the
     expert's return dotted."""
     from matplotlib.ticker import MaxNLocator
 
-    envs = list(dict.fromkeys(c["env"] for c in curve_list  # those where the metric is defined
-                              if np.isfinite(np.array(c[f"{metric}_mean"], dtype=float)).any()))
+    envs = list(
+        dict.fromkeys(
+            c["env"]
+            for c in curve_list  # those where the metric is defined
+            if np.isfinite(np.array(c[f"{metric}_mean"], dtype=float)).any()
+        )
+    )
     fig = _new_figure((12, 4.5 * max(len(envs), 1)))
     grid = np.atleast_2d(fig.subplots(len(envs), 2, sharey="row", squeeze=False))
     for axes, env in zip(grid, envs):
@@ -92,8 +101,12 @@ def plot_curves(curve_list: list[dict], path: Path, metric: str,
         colours = _colours(len(mine))
         for k, c in enumerate(mine):
             mean, std = np.array(c[f"{metric}_mean"]), np.array(c[f"{metric}_std"])
-            style = REFERENCE_STYLE if c["reference"] else {"color": colours(k % colours.N), "ls": "-"}
-            shown = np.isfinite(mean)  # iterations without an evaluation (eval_every > 1) are skipped
+            style = (
+                REFERENCE_STYLE if c["reference"] else {"color": colours(k % colours.N), "ls": "-"}
+            )
+            shown = np.isfinite(
+                mean
+            )  # iterations without an evaluation (eval_every > 1) are skipped
             mean, std = mean[shown], std[shown]
             for ax, x in zip(axes, (c["iteration"], c["queries"])):
                 x = np.asarray(x)[shown]
@@ -108,8 +121,11 @@ def plot_curves(curve_list: list[dict], path: Path, metric: str,
         axes[0].xaxis.set_major_locator(MaxNLocator(integer=True))
         if metric == "success":
             axes[0].set_ylim(-5, 105)
-        axes[0].set(xlabel="iteration", ylabel=("eval return" if metric == "return" else
-                                                "eval success rate (%)") + (f"\n{env}" if len(envs) > 1 else ""))
+        axes[0].set(
+            xlabel="iteration",
+            ylabel=("eval return" if metric == "return" else "eval success rate (%)")
+            + (f"\n{env}" if len(envs) > 1 else ""),
+        )
         axes[1].set(xlabel="cumulative expert queries (mean over seeds)")
         axes[1].legend(fontsize=7, loc="best")
         for ax in axes:
@@ -119,8 +135,9 @@ def plot_curves(curve_list: list[dict], path: Path, metric: str,
     fig.savefig(path, dpi=110)
 
 
-def plot_label_efficiency(confs: list[Configuration], path: Path, experts: dict[str, float],
-                          horizon: dict[str, float]) -> bool:
+def plot_label_efficiency(
+    confs: list[Configuration], path: Path, experts: dict[str, float], horizon: dict[str, float]
+) -> bool:
     """Per env with a positive expert return, one panel: evaluation return against cumulative
     expert labels, the mean over seeds with a band of ± its standard error, over the labels every
     seed covers; the expert's return and its 80/90/95% dotted, the AUC horizon dashed. False (no
@@ -139,15 +156,28 @@ def plot_label_efficiency(confs: list[Configuration], path: Path, experts: dict[
                 continue
             x, mean, err = curve
             ax.plot(x, mean, lw=1.6, label=f"{names[c.key]} (n={len(c.runs)})", **styles[c.key])
-            ax.fill_between(x, mean - err, mean + err, color=styles[c.key]["color"], alpha=0.12, lw=0)
-        ends = [max(r["metrics"][-1]["cumulative_queries"] for r in c.runs) for c in mine if not c.reference]
+            ax.fill_between(
+                x, mean - err, mean + err, color=styles[c.key]["color"], alpha=0.12, lw=0
+            )
+        ends = [
+            max(r["metrics"][-1]["cumulative_queries"] for r in c.runs)
+            for c in mine
+            if not c.reference
+        ]
         if ends:  # DAgger buys many times the labels: show the range the other rules cover
             ax.set_xlim(0, 1.25 * max(ends))
         for level in (100, *LEVELS):
-            ax.axhline(experts[env] * level / 100, color="grey", ls=":", lw=1.5 if level == 100 else 0.8)
-        ax.axvline(horizon[env], color="grey", ls="--", lw=0.8, label=f"AUC horizon {horizon[env]:,.0f}")
-        ax.set(xlabel="cumulative expert labels", ylabel="eval return",
-               title=f"{env}: mean ± s.e. over seeds (grey dotted: the expert, its 95/90/80%)")
+            ax.axhline(
+                experts[env] * level / 100, color="grey", ls=":", lw=1.5 if level == 100 else 0.8
+            )
+        ax.axvline(
+            horizon[env], color="grey", ls="--", lw=0.8, label=f"AUC horizon {horizon[env]:,.0f}"
+        )
+        ax.set(
+            xlabel="cumulative expert labels",
+            ylabel="eval return",
+            title=f"{env}: mean ± s.e. over seeds (grey dotted: the expert, its 95/90/80%)",
+        )
         ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
         ax.grid(alpha=0.3)
     fig.tight_layout()
@@ -166,12 +196,23 @@ def plot_test_success(summary: list[dict], path: Path) -> bool:
     colours = _colours(len(rows))
     for k, r in enumerate(rows):
         dagger = is_reference(r)
-        ax.errorbar(r["queries_mean"], r["test_success_pct"], yerr=r["test_success_se_pct"] or 0,
-                    fmt=_marker(r), color="black" if dagger else colours(k % colours.N),
-                    ms=10 if dagger else 6, capsize=3, label=f"{r['configuration']} (n={r['test_seeds']})")
+        ax.errorbar(
+            r["queries_mean"],
+            r["test_success_pct"],
+            yerr=r["test_success_se_pct"] or 0,
+            fmt=_marker(r),
+            color="black" if dagger else colours(k % colours.N),
+            ms=10 if dagger else 6,
+            capsize=3,
+            label=f"{r['configuration']} (n={r['test_seeds']})",
+        )
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
-    ax.set(xlabel="total expert queries (mean per run)", ylabel="test-track success (%)",
-           ylim=(-5, 105), title="Final policy on unseen test tracks: mean ± s.e. over seeds")
+    ax.set(
+        xlabel="total expert queries (mean per run)",
+        ylabel="test-track success (%)",
+        ylim=(-5, 105),
+        title="Final policy on unseen test tracks: mean ± s.e. over seeds",
+    )
     ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
@@ -179,6 +220,7 @@ def plot_test_success(summary: list[dict], path: Path) -> bool:
 
 
 # --- label histograms -------------------------------------------------------------------
+
 
 def _panel_name(c: Configuration) -> str | None:
     """The title of a configuration's histogram (its rule's name), or None where the paper shows
@@ -233,9 +275,15 @@ def _panel(title: str, actions: list[np.ndarray], seeds: int, configuration: str
     pooled = np.concatenate(actions) if actions else np.empty(0)
     counts, edges = np.histogram(np.clip(pooled, -1, 1), bins=HIST_BINS, range=(-1, 1))
     near = float(np.mean(np.abs(pooled) < NEAR_STRAIGHT)) if len(pooled) else None
-    return {"title": title, "configuration": configuration, "seeds": seeds,
-            "size_per_seed": len(pooled) / seeds if seeds else None, "near_straight": near,
-            "counts": counts.tolist(), "edges": edges.tolist()}
+    return {
+        "title": title,
+        "configuration": configuration,
+        "seeds": seeds,
+        "size_per_seed": len(pooled) / seeds if seeds else None,
+        "near_straight": near,
+        "counts": counts.tolist(),
+        "edges": edges.tolist(),
+    }
 
 
 def histogram_panels(runs: list[dict], labels: dict) -> list[dict]:
@@ -246,13 +294,22 @@ def histogram_panels(runs: list[dict], labels: dict) -> list[dict]:
     confs = _steering_configurations(runs)
     panels = []
     # the start set every rule of a seed shares, from DAgger's run where there is one
-    initial = next((r["name"] for c in sorted(confs, key=lambda c: not c.reference) for r in c.runs
-                    if r["name"] in labels and has_start_set(r["config"])
-                    and (labels[r["name"]]["source"] == SOURCES["initial"]).any()), None)
+    initial = next(
+        (
+            r["name"]
+            for c in sorted(confs, key=lambda c: not c.reference)
+            for r in c.runs
+            if r["name"] in labels
+            and has_start_set(r["config"])
+            and (labels[r["name"]]["source"] == SOURCES["initial"]).any()
+        ),
+        None,
+    )
     if initial is not None:
         rows = labels[initial]["source"] == SOURCES["initial"]
-        panels.append(_panel(f"initial set ({initial})", [labels[initial]["action"][rows]], 1,
-                             "initial set"))
+        panels.append(
+            _panel(f"initial set ({initial})", [labels[initial]["action"][rows]], 1, "initial set")
+        )
     chosen = []
     for c in confs:
         name = _panel_name(c)
@@ -276,34 +333,59 @@ def plot_histograms(panels: list[dict], path: Path) -> None:
     for ax, p in zip(axes, panels):
         edges = np.array(p["edges"])
         ax.axvspan(-NEAR_STRAIGHT, NEAR_STRAIGHT, color="orange", alpha=0.2, lw=0)
-        ax.bar(edges[:-1], p["counts"], width=np.diff(edges), align="edge", color="tab:blue",
-               edgecolor="white", lw=0.5)
+        ax.bar(
+            edges[:-1],
+            p["counts"],
+            width=np.diff(edges),
+            align="edge",
+            color="tab:blue",
+            edgecolor="white",
+            lw=0.5,
+        )
         size = "" if p["size_per_seed"] is None else f"{p['size_per_seed']:,.0f}"
-        per = " samples" if p["configuration"] == "initial set" else \
-            f" samples/seed (n={p['seeds']})"
-        near = "" if p["near_straight"] is None else \
-            f"; near-straight {100 * p['near_straight']:.0f}%"
+        per = (
+            " samples" if p["configuration"] == "initial set" else f" samples/seed (n={p['seeds']})"
+        )
+        near = (
+            "" if p["near_straight"] is None else f"; near-straight {100 * p['near_straight']:.0f}%"
+        )
         ax.set_title(f"{p['title']}\n{size}{per}{near}", fontsize=9)
-        ax.set(xlim=(-1, 1), xticks=np.linspace(-1, 1, 5), xlabel="expert steering label",
-               ylabel="count")
+        ax.set(
+            xlim=(-1, 1),
+            xticks=np.linspace(-1, 1, 5),
+            xlabel="expert steering label",
+            ylabel="count",
+        )
         ax.grid(alpha=0.3, axis="y")
-    for ax in axes[len(panels):]:
+    for ax in axes[len(panels) :]:
         ax.set_visible(False)
-    fig.suptitle(f"Expert steering labels ({HIST_BINS} bins; shaded: |steering| < "
-                 f"{NEAR_STRAIGHT:g})", fontsize=10)
+    fig.suptitle(
+        f"Expert steering labels ({HIST_BINS} bins; shaded: |steering| < {NEAR_STRAIGHT:g})",
+        fontsize=10,
+    )
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
 
 def histogram_markdown(panels: list[dict], missing: list[str], figure: str) -> list[str]:
-    lines = ["## Steering labels in the final datasets", "",
-             f"Expert steering labels, {HIST_BINS} equal bins over [-1, 1] (the number of steering "
-             "classes); each configuration pools the final dataset of its finished seeds, "
-             "each panel has its own y scale. *near-straight*: share of labels with "
-             f"|steering| < {NEAR_STRAIGHT:g}." + (" The initial set is the iteration-0 expert "
-             "data of one run." if panels[0]["configuration"] == "initial set" else ""), "",
-             f"![{figure}]({figure})", "",
-             "| configuration | seeds | mean dataset size | near-straight % |", "|---|---|---|---|"]
+    lines = [
+        "## Steering labels in the final datasets",
+        "",
+        f"Expert steering labels, {HIST_BINS} equal bins over [-1, 1] (the number of steering "
+        "classes); each configuration pools the final dataset of its finished seeds, "
+        "each panel has its own y scale. *near-straight*: share of labels with "
+        f"|steering| < {NEAR_STRAIGHT:g}."
+        + (
+            " The initial set is the iteration-0 expert data of one run."
+            if panels[0]["configuration"] == "initial set"
+            else ""
+        ),
+        "",
+        f"![{figure}]({figure})",
+        "",
+        "| configuration | seeds | mean dataset size | near-straight % |",
+        "|---|---|---|---|",
+    ]
     for p in panels:
         size = "" if p["size_per_seed"] is None else f"{p['size_per_seed']:,.0f}"
         near = "" if p["near_straight"] is None else f"{100 * p['near_straight']:.1f}"
@@ -325,7 +407,13 @@ def write_histograms(runs: list[dict], path: Path) -> list[str]:
     if not panels:  # nothing read (histogram_runs picks Car Racing runs only: steering)
         if not missing:
             return []
-        return ["## Steering labels in the final datasets", "", "No histogram: no dataset "
-                "of a shown configuration could be read:", "", *[f"- {m}" for m in missing], ""]
+        return [
+            "## Steering labels in the final datasets",
+            "",
+            "No histogram: no dataset of a shown configuration could be read:",
+            "",
+            *[f"- {m}" for m in missing],
+            "",
+        ]
     plot_histograms(panels, path)
     return histogram_markdown(panels, missing, path.name)

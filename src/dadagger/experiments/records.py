@@ -32,6 +32,7 @@ _INT_METRICS = {"iteration", "visited_states", "queries", "cumulative_queries", 
 
 # --- reading ----------------------------------------------------------------------------
 
+
 def read_sweep_dir(sweep_dir: str | Path) -> tuple[dict, list[dict]]:
     """``(sweep.yaml as a dict or {}, runs)``; ``status`` of a run is one of finished, partial,
     not started, unreadable; ``test``/``oneshot`` its test.json/oneshot.json or None; ``path``
@@ -51,8 +52,16 @@ def read_sweep_dir(sweep_dir: str | Path) -> tuple[dict, list[dict]]:
 
 
 def _read_run(path: Path, name: str, config: dict | None) -> dict:
-    record = {"name": name, "path": str(path), "config": config, "metrics": [], "test": None,
-              "oneshot": None, "status": "not started", "detail": ""}
+    record = {
+        "name": name,
+        "path": str(path),
+        "config": config,
+        "metrics": [],
+        "test": None,
+        "oneshot": None,
+        "status": "not started",
+        "detail": "",
+    }
     try:
         if (path / "config.json").exists():
             record["config"] = json.loads((path / "config.json").read_text())
@@ -76,8 +85,12 @@ def parse_metrics(text: str) -> list[dict]:
     """metrics.csv text -> rows of ints/floats (None where empty)."""
     rows = []
     for row in csv.DictReader(io.StringIO(text)):
-        rows.append({k: None if v in ("", None) else (int(v) if k in _INT_METRICS else float(v))
-                     for k, v in row.items()})
+        rows.append(
+            {
+                k: None if v in ("", None) else (int(v) if k in _INT_METRICS else float(v))
+                for k, v in row.items()
+            }
+        )
     return rows
 
 
@@ -93,26 +106,33 @@ def run_status(config: dict, metrics: list[dict]) -> dict:
 
 # --- sweep.yaml's report settings ------------------------------------------------------
 
+
 def per_env(value: Any, envs: list[str], what: str) -> dict[str, float]:
     """``report.<what>`` of sweep.yaml (or the CLI's value) per env: one number for a one-env
     sweep, or a mapping ``{env_id: number}`` (``null``: unknown for that env)."""
     if value is None:
         return {}
     if isinstance(value, dict):  # an env given as null: not known (yet)
-        bad = {k: v for k, v in value.items()
-               if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)))}
+        bad = {
+            k: v
+            for k, v in value.items()
+            if v is not None and (isinstance(v, bool) or not isinstance(v, (int, float)))
+        }
         if bad:
             raise UserError(f"report.{what}: not numbers: {bad}")
         return {str(k): float(v) for k, v in value.items() if v is not None}
     if isinstance(value, bool) or not isinstance(value, (int, float)):
         raise UserError(f"report.{what}: a number or a mapping {{env_id: number}}, got {value!r}")
     if len(envs) > 1:
-        raise UserError(f"report.{what}: one number for a sweep of {len(envs)} envs "
-                        f"({', '.join(envs)}); give a mapping {{env_id: number}}")
+        raise UserError(
+            f"report.{what}: one number for a sweep of {len(envs)} envs "
+            f"({', '.join(envs)}); give a mapping {{env_id: number}}"
+        )
     return {env: float(value) for env in envs}
 
 
 # --- rules of configurations ------------------------------------------------------------
+
 
 def rule_of(config: dict) -> Any:
     """The config's rule (``rules.get``); a user's rule that cannot be imported here stands in
@@ -121,8 +141,9 @@ def rule_of(config: dict) -> Any:
         return rules.get(config["method"])
     except UserError:
         keys = tuple(k for k, v in rules.SELECTION_KEYS.items() if config.get(k, v) != v)
-        return SimpleNamespace(name=config["method"], keys=keys, needs_scores=True,
-                               description="(not importable here)")
+        return SimpleNamespace(
+            name=config["method"], keys=keys, needs_scores=True, description="(not importable here)"
+        )
 
 
 def rule_label(config: dict) -> str:
@@ -140,7 +161,10 @@ def is_reference(config: dict) -> bool:
 def has_start_set(config: dict) -> bool:
     """Whether iteration 0 labels a start set (expert episodes or steps, or recorded data)."""
     steps = config.get("initial_steps")
-    return bool(config.get("initial_data")) or (steps if steps is not None else config["initial_episodes"]) > 0
+    return (
+        bool(config.get("initial_data"))
+        or (steps if steps is not None else config["initial_episodes"]) > 0
+    )
 
 
 def normalised(config: dict) -> dict:
@@ -161,6 +185,7 @@ def counterpart_key(config: dict, method: str) -> str:
 
 
 # --- the grouping -----------------------------------------------------------------------
+
 
 def configuration_label(name: str) -> str:
     """A run name without its seed token: ``dadagger-M10-a0.1-s3`` -> ``dadagger-M10-a0.1``."""
@@ -201,9 +226,15 @@ def configurations(runs: list[dict]) -> list[Configuration]:
     for run in runs:
         if run["status"] == "finished":
             groups.setdefault(group_key(run["config"]), []).append(run)
-    out = [Configuration(key, configuration_label(g[0]["name"]), normalised(g[0]["config"]),
-                         tuple(sorted(g, key=lambda r: r["config"]["seed"])))
-           for key, g in groups.items()]
+    out = [
+        Configuration(
+            key,
+            configuration_label(g[0]["name"]),
+            normalised(g[0]["config"]),
+            tuple(sorted(g, key=lambda r: r["config"]["seed"])),
+        )
+        for key, g in groups.items()
+    ]
     return sorted(out, key=order)
 
 
@@ -213,8 +244,16 @@ def order(c: Configuration) -> tuple:
     def num(x: float | None) -> tuple:
         return (x is None, x or 0.0)
 
-    return (c.env, c.reference, not rule.needs_scores, rule.name, cfg["members"],
-            num(cfg.get("alpha")), num(cfg.get("threshold")), c.label)
+    return (
+        c.env,
+        c.reference,
+        not rule.needs_scores,
+        rule.name,
+        cfg["members"],
+        num(cfg.get("alpha")),
+        num(cfg.get("threshold")),
+        c.label,
+    )
 
 
 def display_names(confs: list[Configuration]) -> dict[str, str]:

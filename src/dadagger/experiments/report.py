@@ -50,48 +50,103 @@ from dadagger.experiments.text import md_table as _md_table
 from dadagger.experiments.text import num as _f
 from dadagger.experiments.text import pm as _pm
 
-_LEVEL_COLUMNS = [f"labels_to_{lv}pct_expert{kind}{stat}" for lv in efficiency.LEVELS
-                  for kind in ("", "_stays") for stat in ("", "_se", "_seeds")]
+_LEVEL_COLUMNS = [
+    f"labels_to_{lv}pct_expert{kind}{stat}"
+    for lv in efficiency.LEVELS
+    for kind in ("", "_stays")
+    for stat in ("", "_se", "_seeds")
+]
 SUMMARY_COLUMNS = [
-    "configuration", "env", "method", "members", "alpha", "threshold", "seeds", "recommended",
-    "final_return_mean", "final_return_std", "final_return_se",
-    "success_pct", "success_se_pct", "success_binomial_pct", "lap_success_pct", "lap_success_se_pct",
-    "queries_mean", "loop_queries_mean", "pct_of_dagger_return", "pct_of_dagger_queries",
-    "pct_of_expert_return", "test_seeds", "test_success_pct", "test_success_se_pct",
-    "test_success_binomial_pct", "test_return_mean", "test_return_std",
-    "label_horizon", *_LEVEL_COLUMNS, "auc_norm", "auc_norm_se",
-    "oneshot_dataset_size", "oneshot_success_pct", "oneshot_return_mean", "oneshot_test_success_pct",
+    "configuration",
+    "env",
+    "method",
+    "members",
+    "alpha",
+    "threshold",
+    "seeds",
+    "recommended",
+    "final_return_mean",
+    "final_return_std",
+    "final_return_se",
+    "success_pct",
+    "success_se_pct",
+    "success_binomial_pct",
+    "lap_success_pct",
+    "lap_success_se_pct",
+    "queries_mean",
+    "loop_queries_mean",
+    "pct_of_dagger_return",
+    "pct_of_dagger_queries",
+    "pct_of_expert_return",
+    "test_seeds",
+    "test_success_pct",
+    "test_success_se_pct",
+    "test_success_binomial_pct",
+    "test_return_mean",
+    "test_return_std",
+    "label_horizon",
+    *_LEVEL_COLUMNS,
+    "auc_norm",
+    "auc_norm_se",
+    "oneshot_dataset_size",
+    "oneshot_success_pct",
+    "oneshot_return_mean",
+    "oneshot_test_success_pct",
 ]
 
 
 # --- numbers (pure) ---------------------------------------------------------------------
 
+
 def _row(c: Configuration, expert: float | None, horizon: float | None) -> dict:
     cfg, finals = c.config, [r["metrics"][-1] for r in c.runs]
     returns = [f["eval_return_mean"] for f in finals]
     rates = [f["eval_success_rate"] for f in finals]
-    row = {"configuration": c.label, "env": c.env, "method": cfg["method"],
-           "members": cfg["members"], "alpha": cfg["alpha"], "threshold": cfg.get("threshold"),
-           "seeds": len(c.runs), "recommended": cfg["method"] == rules.RECOMMENDED,
-           "final_return_mean": _mean(returns), "final_return_std": _std(returns),
-           "final_return_se": se(returns),
-           "queries_mean": float(np.mean([f["cumulative_queries"] for f in finals])),
-           "loop_queries_mean": float(np.mean([f["cumulative_queries"] - r["metrics"][0]["queries"]
-                                               for f, r in zip(finals, c.runs)])),
-           "success_pct": None, "success_se_pct": None, "success_binomial_pct": None,
-           "lap_success_pct": None, "lap_success_se_pct": None, "start_set": has_start_set(cfg),
-           "_key": c.key, "_dagger": counterpart_key(cfg, DAGGER),
-           "_random": counterpart_key(cfg, RANDOM),
-           **test_numbers([r["test"] for r in c.runs if r.get("test")]),
-           **oneshot_numbers([r["oneshot"] for r in c.runs if r.get("oneshot")]),
-           **efficiency.efficiency(c, expert, horizon),
-           "pct_of_expert_return": _pct(_mean(returns), expert)}
+    row = {
+        "configuration": c.label,
+        "env": c.env,
+        "method": cfg["method"],
+        "members": cfg["members"],
+        "alpha": cfg["alpha"],
+        "threshold": cfg.get("threshold"),
+        "seeds": len(c.runs),
+        "recommended": cfg["method"] == rules.RECOMMENDED,
+        "final_return_mean": _mean(returns),
+        "final_return_std": _std(returns),
+        "final_return_se": se(returns),
+        "queries_mean": float(np.mean([f["cumulative_queries"] for f in finals])),
+        "loop_queries_mean": float(
+            np.mean(
+                [
+                    f["cumulative_queries"] - r["metrics"][0]["queries"]
+                    for f, r in zip(finals, c.runs)
+                ]
+            )
+        ),
+        "success_pct": None,
+        "success_se_pct": None,
+        "success_binomial_pct": None,
+        "lap_success_pct": None,
+        "lap_success_se_pct": None,
+        "start_set": has_start_set(cfg),
+        "_key": c.key,
+        "_dagger": counterpart_key(cfg, DAGGER),
+        "_random": counterpart_key(cfg, RANDOM),
+        **test_numbers([r["test"] for r in c.runs if r.get("test")]),
+        **oneshot_numbers([r["oneshot"] for r in c.runs if r.get("oneshot")]),
+        **efficiency.efficiency(c, expert, horizon),
+        "pct_of_expert_return": _pct(_mean(returns), expert),
+    }
     if rates and all(r is not None for r in rates):
         laps = [100.0 * (r == 1.0) for r in rates]
         episodes = sum(r["config"]["eval_episodes"] for r in c.runs)
-        row |= {"success_pct": 100 * float(np.mean(rates)), "success_se_pct": _scaled(se(rates)),
-                "success_binomial_pct": binomial_pct(float(np.mean(rates)), episodes),
-                "lap_success_pct": float(np.mean(laps)), "lap_success_se_pct": se(laps)}
+        row |= {
+            "success_pct": 100 * float(np.mean(rates)),
+            "success_se_pct": _scaled(se(rates)),
+            "success_binomial_pct": binomial_pct(float(np.mean(rates)), episodes),
+            "lap_success_pct": float(np.mean(laps)),
+            "lap_success_se_pct": se(laps),
+        }
     return row
 
 
@@ -115,7 +170,9 @@ def summarise(runs: list[dict], expert_return: Any = None, label_horizon: Any = 
     by_key = {r["_key"]: r for r in rows}
     for row in rows:
         ref = by_key.get(row["_dagger"])
-        row["pct_of_dagger_return"] = _pct(row["final_return_mean"], ref and ref["final_return_mean"])
+        row["pct_of_dagger_return"] = _pct(
+            row["final_return_mean"], ref and ref["final_return_mean"]
+        )
         row["pct_of_dagger_queries"] = _pct(row["queries_mean"], ref and ref["queries_mean"])
     return rows
 
@@ -126,14 +183,23 @@ def test_numbers(tests: list[dict], prefix: str = "") -> dict:
     per-seed rates' standard error) and ``test_success_binomial_pct`` (pooled over all their
     test episodes), ``test_return_mean`` ± std of the per-seed means."""
     returns = [t[f"{prefix}return_mean"] for t in tests]
-    out = {"test_seeds": len(tests), "test_return_mean": _mean(returns), "test_return_std": _std(returns),
-           "test_success_pct": None, "test_success_se_pct": None, "test_success_binomial_pct": None}
+    out = {
+        "test_seeds": len(tests),
+        "test_return_mean": _mean(returns),
+        "test_return_std": _std(returns),
+        "test_success_pct": None,
+        "test_success_se_pct": None,
+        "test_success_binomial_pct": None,
+    }
     rates = [t.get(f"{prefix}success_rate") for t in tests]
     if tests and all(r is not None for r in rates):
         p = float(np.mean(rates))
         episodes = sum(len(t[f"{prefix}returns"]) for t in tests)
-        out |= {"test_success_pct": 100 * p, "test_success_se_pct": _scaled(se(rates)),
-                "test_success_binomial_pct": binomial_pct(p, episodes)}
+        out |= {
+            "test_success_pct": 100 * p,
+            "test_success_se_pct": _scaled(se(rates)),
+            "test_success_binomial_pct": binomial_pct(p, episodes),
+        }
     return out
 
 
@@ -142,17 +208,23 @@ def oneshot_numbers(shots: list[dict]) -> dict:
     success % = share of seeds whose fresh policy succeeded on every evaluation episode ± its
     standard error over seeds."""
     returns = [s["eval_return_mean"] for s in shots]
-    out = {"oneshot_seeds": len(shots), "oneshot_return_mean": _mean(returns),
-           "oneshot_return_std": _std(returns), "oneshot_success_pct": None,
-           "oneshot_success_se_pct": None,
-           "oneshot_dataset_size": _mean([s["dataset_size"] for s in shots])}
+    out = {
+        "oneshot_seeds": len(shots),
+        "oneshot_return_mean": _mean(returns),
+        "oneshot_return_std": _std(returns),
+        "oneshot_success_pct": None,
+        "oneshot_success_se_pct": None,
+        "oneshot_dataset_size": _mean([s["dataset_size"] for s in shots]),
+    }
     rates = [s.get("eval_success_rate") for s in shots]
     if shots and all(r is not None for r in rates):
         laps = [100.0 * (r == 1.0) for r in rates]
         out |= {"oneshot_success_pct": float(np.mean(laps)), "oneshot_success_se_pct": se(laps)}
     tested = test_numbers([s for s in shots if "test_returns" in s], prefix="test_")
-    out |= {"oneshot_test_success_pct": tested["test_success_pct"],
-            "oneshot_test_success_se_pct": tested["test_success_se_pct"]}
+    out |= {
+        "oneshot_test_success_pct": tested["test_success_pct"],
+        "oneshot_test_success_se_pct": tested["test_success_se_pct"],
+    }
     return out
 
 
@@ -163,16 +235,26 @@ def curves(runs: list[dict]) -> list[dict]:
     for c in configurations(runs):
         n = min(len(r["metrics"]) for r in c.runs)
         keys = ("eval_return_mean", "eval_success_rate", "cumulative_queries")
-        ret, succ, queries = (np.array([[_nan(row[k]) for row in r["metrics"][:n]] for r in c.runs])
-                              for k in keys)
+        ret, succ, queries = (
+            np.array([[_nan(row[k]) for row in r["metrics"][:n]] for r in c.runs]) for k in keys
+        )
         succ = 100 * succ
-        out.append({"configuration": c.label, "key": c.key, "env": c.env, "method": c.config["method"],
-                    "reference": c.reference,
-                    "seeds": len(c.runs),
-                    "iteration": [r["iteration"] for r in c.runs[0]["metrics"][:n]],
-                    "queries": queries.mean(axis=0).tolist(),
-                    "return_mean": ret.mean(axis=0).tolist(), "return_std": ret.std(axis=0).tolist(),
-                    "success_mean": succ.mean(axis=0).tolist(), "success_std": succ.std(axis=0).tolist()})
+        out.append(
+            {
+                "configuration": c.label,
+                "key": c.key,
+                "env": c.env,
+                "method": c.config["method"],
+                "reference": c.reference,
+                "seeds": len(c.runs),
+                "iteration": [r["iteration"] for r in c.runs[0]["metrics"][:n]],
+                "queries": queries.mean(axis=0).tolist(),
+                "return_mean": ret.mean(axis=0).tolist(),
+                "return_std": ret.std(axis=0).tolist(),
+                "success_mean": succ.mean(axis=0).tolist(),
+                "success_std": succ.std(axis=0).tolist(),
+            }
+        )
     return out
 
 
@@ -190,11 +272,19 @@ def phase_times(runs: list[dict]) -> dict:
     rows = []
     for c in configurations(runs):
         per_run = [_seconds(r) for r in c.runs]
-        rows.append({"configuration": c.label, "runs": len(c.runs),
-                     **{k: float(np.mean([s[k] for s in per_run])) for k in per_run[0]}})
+        rows.append(
+            {
+                "configuration": c.label,
+                "runs": len(c.runs),
+                **{k: float(np.mean([s[k] for s in per_run])) for k in per_run[0]},
+            }
+        )
     counted = [_seconds(r) for r in runs if r["metrics"]]
-    return {"rows": rows, "runs_counted": len(counted),
-            "sweep_hours": sum(s["total"] for s in counted) / 3600}
+    return {
+        "rows": rows,
+        "runs_counted": len(counted),
+        "sweep_hours": sum(s["total"] for s in counted) / 3600,
+    }
 
 
 def _nan(x: float | None) -> float:
@@ -221,15 +311,23 @@ def _pct(x: float | None, ref: float | None) -> float | None:
 
 # --- runs.csv (pure) --------------------------------------------------------------------
 
+
 def _varying_keys(runs: list[dict]) -> list[str]:
     configs = [r["config"] for r in runs if r["config"]]
     keys = list(dict.fromkeys(k for c in configs for k in c))
-    return [k for k in keys if k not in ("env", "method", "seed")
-            and len({json.dumps(c.get(k), sort_keys=True) for c in configs}) > 1]
+    return [
+        k
+        for k in keys
+        if k not in ("env", "method", "seed")
+        and len({json.dumps(c.get(k), sort_keys=True) for c in configs}) > 1
+    ]
 
 
-def runs_rows(runs: list[dict], experts: dict[str, float] | None = None,
-              horizon: dict[str, float] | None = None) -> list[dict]:
+def runs_rows(
+    runs: list[dict],
+    experts: dict[str, float] | None = None,
+    horizon: dict[str, float] | None = None,
+) -> list[dict]:
     """runs.csv: one row per run with a config: the config keys that vary in the sweep, its
     status, start set (iteration 0), final and test figures, queries, dataset size, episode
     lengths, label efficiency and the seconds of each phase."""
@@ -240,23 +338,34 @@ def runs_rows(runs: list[dict], experts: dict[str, float] | None = None,
         first, last = (m[0], m[-1]) if m else ({}, {})
         loop = [row["visited_states"] for row in m[1:] if row.get("visited_states") is not None]
         test, shot = run.get("test") or {}, run.get("oneshot") or {}
-        row = {"name": run["name"], "status": run["status"], "env": cfg["env"], "method": cfg["method"],
-               "seed": cfg["seed"], **{k: cfg.get(k) for k in keys},
-               "iterations_done": last.get("iteration"), "start_labels": first.get("queries"),
-               "start_return": first.get("eval_return_mean"),
-               "start_success_rate": first.get("eval_success_rate"),
-               "queries": last.get("cumulative_queries"),
-               "loop_queries": last["cumulative_queries"] - first["queries"] if m else None,
-               "dataset_size": last.get("dataset_size"), "final_return": last.get("eval_return_mean"),
-               "final_success_rate": last.get("eval_success_rate"),
-               "final_episode_length": last.get("eval_episode_length"),
-               "rollout_states_mean": _mean(loop), "rollout_states_min": min(loop, default=None),
-               "rollout_states_max": max(loop, default=None),
-               "test_episodes": len(test.get("returns", [])) or None, "test_return": test.get("return_mean"),
-               "test_success_rate": test.get("success_rate"),
-               "oneshot_dataset_size": shot.get("dataset_size"), "oneshot_return": shot.get("eval_return_mean"),
-               "oneshot_success_rate": shot.get("eval_success_rate"),
-               "oneshot_test_success_rate": shot.get("test_success_rate")}
+        row = {
+            "name": run["name"],
+            "status": run["status"],
+            "env": cfg["env"],
+            "method": cfg["method"],
+            "seed": cfg["seed"],
+            **{k: cfg.get(k) for k in keys},
+            "iterations_done": last.get("iteration"),
+            "start_labels": first.get("queries"),
+            "start_return": first.get("eval_return_mean"),
+            "start_success_rate": first.get("eval_success_rate"),
+            "queries": last.get("cumulative_queries"),
+            "loop_queries": last["cumulative_queries"] - first["queries"] if m else None,
+            "dataset_size": last.get("dataset_size"),
+            "final_return": last.get("eval_return_mean"),
+            "final_success_rate": last.get("eval_success_rate"),
+            "final_episode_length": last.get("eval_episode_length"),
+            "rollout_states_mean": _mean(loop),
+            "rollout_states_min": min(loop, default=None),
+            "rollout_states_max": max(loop, default=None),
+            "test_episodes": len(test.get("returns", [])) or None,
+            "test_return": test.get("return_mean"),
+            "test_success_rate": test.get("success_rate"),
+            "oneshot_dataset_size": shot.get("dataset_size"),
+            "oneshot_return": shot.get("eval_return_mean"),
+            "oneshot_success_rate": shot.get("eval_success_rate"),
+            "oneshot_test_success_rate": shot.get("test_success_rate"),
+        }
         expert = efficiency.usable_expert(experts.get(cfg["env"]))
         row |= efficiency.run_efficiency(run, expert, horizon.get(cfg["env"])) if m else {}
         row |= {f"{k}_seconds": v for k, v in _seconds(run).items()} if m else {}
@@ -265,6 +374,7 @@ def runs_rows(runs: list[dict], experts: dict[str, float] | None = None,
 
 
 # --- rendering --------------------------------------------------------------------------
+
 
 def _csv(rows: list[dict], columns: list[str]) -> str:
     buf = io.StringIO()
@@ -286,8 +396,15 @@ def runs_csv(rows: list[dict]) -> str:
 def _csv_value(x) -> str:
     if isinstance(x, (list, dict)):
         return json.dumps(x, sort_keys=True)
-    return "" if x is None else str(x).lower() if isinstance(x, bool) else \
-        f"{x:.6g}" if isinstance(x, float) else str(x)
+    return (
+        ""
+        if x is None
+        else str(x).lower()
+        if isinstance(x, bool)
+        else f"{x:.6g}"
+        if isinstance(x, float)
+        else str(x)
+    )
 
 
 def summary_markdown(summary: list[dict], expert_known: bool) -> list[str]:
@@ -299,16 +416,24 @@ def summary_markdown(summary: list[dict], expert_known: bool) -> list[str]:
     header += ["test success %", "test: ± pooled binomial"] * tested
     body = []
     for r in summary:
-        line = [r["configuration"] + " *(recommended)*" * r["recommended"], str(r["seeds"]),
-                _pm(r["final_return_mean"], r["final_return_std"], 1), _f(r["pct_of_dagger_return"])]
+        line = [
+            r["configuration"] + " *(recommended)*" * r["recommended"],
+            str(r["seeds"]),
+            _pm(r["final_return_mean"], r["final_return_std"], 1),
+            _f(r["pct_of_dagger_return"]),
+        ]
         line += [_f(r["pct_of_expert_return"])] * expert_known
         line += [_f(r["queries_mean"], 0), _f(r["pct_of_dagger_queries"])]
         if success:
-            line += [_pm(r["success_pct"], r["success_se_pct"], 0),
-                     _pm(r["lap_success_pct"], r["lap_success_se_pct"], 0)]
+            line += [
+                _pm(r["success_pct"], r["success_se_pct"], 0),
+                _pm(r["lap_success_pct"], r["lap_success_se_pct"], 0),
+            ]
         if tested:
-            line += [_pm(r["test_success_pct"], r["test_success_se_pct"], 0),
-                     _f(r["test_success_binomial_pct"], 0)]
+            line += [
+                _pm(r["test_success_pct"], r["test_success_se_pct"], 0),
+                _f(r["test_success_binomial_pct"], 0),
+            ]
         body.append(line)
     return _md_table(header, body)
 
@@ -341,47 +466,84 @@ TEST_DEFINITION = """\
 
 def oneshot_markdown(summary: list[dict], runs: list[dict]) -> list[str]:
     rows = [r for r in summary if r["oneshot_seeds"]]
-    waiting = [r["name"] for r in runs if r["status"] == "finished"
-               and r["config"].get("oneshot") and not r.get("oneshot")]
+    waiting = [
+        r["name"]
+        for r in runs
+        if r["status"] == "finished" and r["config"].get("oneshot") and not r.get("oneshot")
+    ]
     if not rows and not waiting:
         return []
-    lines = ["## One-shot: a fresh policy trained once on the final dataset", "",
-             f"Paper (empty start): final dataset {PAPER_ONESHOT_SIZE} samples (the authors' "
-             f"initial set: {PAPER_INITIAL_SIZE:,}); the fresh policy completes the lap. "
-             "*success %*: share of seeds whose fresh policy succeeded on ALL its evaluation "
-             "episodes ± its standard error over seeds; return: mean ± std over seeds.", ""]
+    lines = [
+        "## One-shot: a fresh policy trained once on the final dataset",
+        "",
+        f"Paper (empty start): final dataset {PAPER_ONESHOT_SIZE} samples (the authors' "
+        f"initial set: {PAPER_INITIAL_SIZE:,}); the fresh policy completes the lap. "
+        "*success %*: share of seeds whose fresh policy succeeded on ALL its evaluation "
+        "episodes ± its standard error over seeds; return: mean ± std over seeds.",
+        "",
+    ]
     tested = any(r["oneshot_test_success_pct"] is not None for r in rows)
     lines += _md_table(
-        ["configuration", "seeds", "final dataset size", "one-shot success %", "one-shot return",
-         *["one-shot test success %"] * tested],
-        [[r["configuration"], str(r["oneshot_seeds"]), _f(r["oneshot_dataset_size"], 0),
-          _pm(r["oneshot_success_pct"], r["oneshot_success_se_pct"], 0),
-          _pm(r["oneshot_return_mean"], r["oneshot_return_std"], 1),
-          *[_pm(r["oneshot_test_success_pct"], r["oneshot_test_success_se_pct"], 0)] * tested]
-         for r in rows])
+        [
+            "configuration",
+            "seeds",
+            "final dataset size",
+            "one-shot success %",
+            "one-shot return",
+            *["one-shot test success %"] * tested,
+        ],
+        [
+            [
+                r["configuration"],
+                str(r["oneshot_seeds"]),
+                _f(r["oneshot_dataset_size"], 0),
+                _pm(r["oneshot_success_pct"], r["oneshot_success_se_pct"], 0),
+                _pm(r["oneshot_return_mean"], r["oneshot_return_std"], 1),
+                *[_pm(r["oneshot_test_success_pct"], r["oneshot_test_success_se_pct"], 0)] * tested,
+            ]
+            for r in rows
+        ],
+    )
     if waiting:
         lines += ["", "Finished but without oneshot.json yet: " + ", ".join(waiting) + "."]
     return lines + [""]
 
 
 def _dur(seconds: float) -> str:
-    return f"{seconds:.1f} s" if seconds < 120 else f"{seconds / 60:.1f} min" \
-        if seconds < 7200 else f"{seconds / 3600:.2f} h"
+    return (
+        f"{seconds:.1f} s"
+        if seconds < 120
+        else f"{seconds / 60:.1f} min"
+        if seconds < 7200
+        else f"{seconds / 3600:.2f} h"
+    )
 
 
 def timing_markdown(times: dict) -> list[str]:
     phases = [*PHASE_NAMES, *[x for x in ("test", "oneshot") if any(r[x] for r in times["rows"])]]
-    lines = ["## Phase timings", "",
-             "Mean wall time per run of each phase of the loop, summed over its iterations "
-             "(`*_seconds` in metrics.csv and runs.csv; test: the final policy's test episodes; "
-             "oneshot: the one-shot refit and its evaluation), over finished runs; start-up and "
-             "checkpoint writing are not timed.", ""]
-    lines += _md_table(["configuration", "runs", *phases, "total"],
-                       [[r["configuration"], str(r["runs"]),
-                         *[_dur(r[p]) for p in [*phases, "total"]]] for r in times["rows"]])
-    return lines + ["", f"Total compute of the sweep: {times['sweep_hours']:.3g} h (the sum of "
-                    f"these phases over all {times['runs_counted']} runs with metrics, "
-                    "unfinished included).", ""]
+    lines = [
+        "## Phase timings",
+        "",
+        "Mean wall time per run of each phase of the loop, summed over its iterations "
+        "(`*_seconds` in metrics.csv and runs.csv; test: the final policy's test episodes; "
+        "oneshot: the one-shot refit and its evaluation), over finished runs; start-up and "
+        "checkpoint writing are not timed.",
+        "",
+    ]
+    lines += _md_table(
+        ["configuration", "runs", *phases, "total"],
+        [
+            [r["configuration"], str(r["runs"]), *[_dur(r[p]) for p in [*phases, "total"]]]
+            for r in times["rows"]
+        ],
+    )
+    return lines + [
+        "",
+        f"Total compute of the sweep: {times['sweep_hours']:.3g} h (the sum of "
+        f"these phases over all {times['runs_counted']} runs with metrics, "
+        "unfinished included).",
+        "",
+    ]
 
 
 def _header(meta: dict, runs: list[dict], sweep_dir: Path, experts: dict[str, float]) -> list[str]:
@@ -391,39 +553,67 @@ def _header(meta: dict, runs: list[dict], sweep_dir: Path, experts: dict[str, fl
     lines = [f"# Sweep report: {source}", ""]
     if meta.get("description"):
         lines += [meta["description"], ""]
-    given = "; ".join(f"{env} {v:g}" for env, v in experts.items()) if len(experts) > 1 else \
-        "".join(f"{v:g}" for v in experts.values())
-    lines += [f"Produced by `dadagger sweep {source} --out {sweep_dir}` then "
-              f"`dadagger report {sweep_dir}`" + (f" (expert return {given})" if experts else "") + ".", "",
-              f"Runs: {len(finished)} of {len(runs)} finished; tables and plots use finished runs "
-              "only; runs.csv lists every run.", ""]
+    given = (
+        "; ".join(f"{env} {v:g}" for env, v in experts.items())
+        if len(experts) > 1
+        else "".join(f"{v:g}" for v in experts.values())
+    )
+    lines += [
+        f"Produced by `dadagger sweep {source} --out {sweep_dir}` then "
+        f"`dadagger report {sweep_dir}`" + (f" (expert return {given})" if experts else "") + ".",
+        "",
+        f"Runs: {len(finished)} of {len(runs)} finished; tables and plots use finished runs "
+        "only; runs.csv lists every run.",
+        "",
+    ]
     missing = [r for r in runs if r["status"] != "finished"]
     if missing:
         lines += ["Missing or unfinished runs:", ""]
-        lines += [f"- {r['name']}: {r['status']}" + (f" ({r['detail']})" if r["detail"] else "")
-                  for r in missing]
+        lines += [
+            f"- {r['name']}: {r['status']}" + (f" ({r['detail']})" if r["detail"] else "")
+            for r in missing
+        ]
         lines.append("")
     return lines
 
 
-def render_markdown(meta: dict, runs: list[dict], summary: list[dict], sweep_dir: Path,
-                    experts: dict[str, float], plots: list[str], histograms: list[str] = (),
-                    horizon: dict[str, float] | None = None, efficiency_plot: str | None = None) -> str:
+def render_markdown(
+    meta: dict,
+    runs: list[dict],
+    summary: list[dict],
+    sweep_dir: Path,
+    experts: dict[str, float],
+    plots: list[str],
+    histograms: list[str] = (),
+    horizon: dict[str, float] | None = None,
+    efficiency_plot: str | None = None,
+) -> str:
     """report.md; ``histograms`` is the label-histogram section (figures.write_histograms)."""
     finished = [r for r in runs if r["status"] == "finished"]
     lines = _header(meta, runs, sweep_dir, experts)
-    lines += ["## Definitions", "", DEFINITIONS + TEST_DEFINITION * any(r["test_seeds"] for r in summary)]
+    lines += [
+        "## Definitions",
+        "",
+        DEFINITIONS + TEST_DEFINITION * any(r["test_seeds"] for r in summary),
+    ]
     envs = {r["config"]["env"] for r in finished}
     started = [r for r in summary if r["start_set"]]  # Table 1 had an initial set
     table = table1(started) if envs == {CAR_RACING} and started else None
     if envs == {CAR_RACING} and started and not table:
-        lines += ["(The paper's Table 1 is left out: the sweep varies keys other than the query "
-                  "rule, M and alpha; see the summary.)", ""]
+        lines += [
+            "(The paper's Table 1 is left out: the sweep varies keys other than the query "
+            "rule, M and alpha; see the summary.)",
+            "",
+        ]
     if table:
-        lines += ["## Car Racing: lap success % (the paper's Table 1)", "",
-                  "Ours: lap success % ± its standard error over seeds (n seeds); the paper's "
-                  "numbers beside ours; mean total expert queries per run; test: success on the "
-                  "unseen test tracks ± its standard error over seeds.", ""]
+        lines += [
+            "## Car Racing: lap success % (the paper's Table 1)",
+            "",
+            "Ours: lap success % ± its standard error over seeds (n seeds); the paper's "
+            "numbers beside ours; mean total expert queries per run; test: success on the "
+            "unseen test tracks ± its standard error over seeds.",
+            "",
+        ]
         lines += table1_markdown(table) + [""]
     lines += ["## Summary (also in summary.csv)", ""]
     lines += summary_markdown(summary, bool(experts)) if summary else ["No finished runs yet."]
@@ -431,8 +621,13 @@ def render_markdown(meta: dict, runs: list[dict], summary: list[dict], sweep_dir
     for name in plots:
         lines += [f"![{name}]({name})", ""]
     lines += claim_markdown(summary, envs, table, experts)
-    lines += efficiency.markdown(configurations(runs), {r["_key"]: r for r in summary}, experts,
-                                 horizon or {}, efficiency_plot)
+    lines += efficiency.markdown(
+        configurations(runs),
+        {r["_key"]: r for r in summary},
+        experts,
+        horizon or {},
+        efficiency_plot,
+    )
     lines += oneshot_markdown(summary, runs) + list(histograms)
     if finished:
         lines += timing_markdown(phase_times(runs))
@@ -449,9 +644,14 @@ def write_report(sweep_dir: str | Path, *, expert_return: Any = None) -> list[Pa
     settings = meta.get("report") or {}
     confs = configurations(runs)
     envs = list(dict.fromkeys(c.env for c in confs))
-    experts = per_env(settings.get("expert_return") if expert_return is None else expert_return,
-                      envs, "expert_return")
-    horizon = efficiency.horizons(confs, per_env(settings.get("label_horizon"), envs, "label_horizon"))
+    experts = per_env(
+        settings.get("expert_return") if expert_return is None else expert_return,
+        envs,
+        "expert_return",
+    )
+    horizon = efficiency.horizons(
+        confs, per_env(settings.get("label_horizon"), envs, "label_horizon")
+    )
     summary = summarise(runs, experts, horizon)
     written, plots = [root / "summary.csv", root / "runs.csv"], []
     written[0].write_text(summary_csv(summary))
@@ -471,6 +671,8 @@ def write_report(sweep_dir: str | Path, *, expert_return: Any = None) -> list[Pa
     extra = [root / figure] if figure else []
     if any("label_histograms.png" in line for line in histograms):
         extra.append(root / "label_histograms.png")
-    markdown = render_markdown(meta, runs, summary, root, experts, plots, histograms, horizon, figure)
+    markdown = render_markdown(
+        meta, runs, summary, root, experts, plots, histograms, horizon, figure
+    )
     (root / "report.md").write_text(markdown)
     return [root / "report.md", *written, *(root / p for p in plots), *extra]

@@ -16,9 +16,11 @@ from __future__ import annotations
 import math
 
 NOISE_SE = 2.0  # a difference counts where it exceeds this many combined standard errors
-TEST_RULE = ("a difference counts only where it exceeds twice the combined seed-level standard "
-             "error, 2·sqrt(se_a² + se_b²) (se: sample std over seeds / sqrt(seeds)); otherwise "
-             "it is *within the noise*")
+TEST_RULE = (
+    "a difference counts only where it exceeds twice the combined seed-level standard "
+    "error, 2·sqrt(se_a² + se_b²) (se: sample std over seeds / sqrt(seeds)); otherwise "
+    "it is *within the noise*"
+)
 
 
 def se(values: list[float]) -> float | None:

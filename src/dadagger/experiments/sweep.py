@@ -61,6 +61,7 @@ class Sweep:
 
 # --- presets and files ----------------------------------------------------------------------
 
+
 def _presets_dir():
     return resources.files("dadagger") / "presets"
 
@@ -81,10 +82,13 @@ def load_sweep(name_or_path: str | Path) -> Sweep:
     spec = str(name_or_path)
     preset = _presets_dir() / f"{spec}.yaml"
     if "/" not in spec and preset.is_file():
-        return parse_sweep(parse_mapping(preset.read_text(), ".yaml", f"preset {spec}"), source=spec)
+        return parse_sweep(
+            parse_mapping(preset.read_text(), ".yaml", f"preset {spec}"), source=spec
+        )
     if not Path(spec).is_file():
-        raise UserError(f"sweep {spec!r}: neither a preset ({', '.join(list_presets())}) "
-                        "nor an existing file")
+        raise UserError(
+            f"sweep {spec!r}: neither a preset ({', '.join(list_presets())}) nor an existing file"
+        )
     return parse_sweep(read_mapping_file(spec, "sweep"), source=spec)
 
 
@@ -94,8 +98,9 @@ def parse_sweep(data: Any, source: str = "sweep") -> Sweep:
         raise UserError(f"{source}: a sweep file is a mapping with keys {', '.join(SWEEP_KEYS)}")
     unknown = sorted(set(data) - set(SWEEP_KEYS) - {"runs", "command"})  # sweep.yaml adds these
     if unknown:
-        raise UserError(f"{source}: unknown key(s) {', '.join(unknown)} "
-                        f"(expected {', '.join(SWEEP_KEYS)})")
+        raise UserError(
+            f"{source}: unknown key(s) {', '.join(unknown)} (expected {', '.join(SWEEP_KEYS)})"
+        )
     base, grid = data.get("base") or {}, data.get("grid") or [{}]
     grid = [grid] if isinstance(grid, dict) else grid
     seeds, report = data.get("seeds", [0]), data.get("report") or {}
@@ -103,14 +108,27 @@ def parse_sweep(data: Any, source: str = "sweep") -> Sweep:
         raise UserError(f"{source}: base and report must be mappings, grid a list of mappings")
     seeds = seeds if isinstance(seeds, list) else [seeds]
     runs = expand(base, grid, seeds, source=source)
-    return Sweep(source=source, description=str(data.get("description", "")).strip(), base=base,
-                 grid=grid, seeds=seeds, report=report, runs=runs)
+    return Sweep(
+        source=source,
+        description=str(data.get("description", "")).strip(),
+        base=base,
+        grid=grid,
+        seeds=seeds,
+        report=report,
+        runs=runs,
+    )
 
 
 # --- expansion and naming (pure) ------------------------------------------------------------
 
-def expand(base: dict, grid: list[dict], seeds: list[int], *, source: str = "sweep",
-           ) -> list[tuple[str, RunConfig]]:
+
+def expand(
+    base: dict,
+    grid: list[dict],
+    seeds: list[int],
+    *,
+    source: str = "sweep",
+) -> list[tuple[str, RunConfig]]:
     """All ``(run_name, RunConfig)`` of a grid, seed-major (every configuration of seed 0 first,
     so a sweep cut short still compares all configurations), duplicates removed.
 
@@ -166,18 +184,26 @@ def run_names(configs: list[RunConfig], key_order: list[str] | None = None) -> l
     first = [k for k in key_order or [] if k in fields]
     order = first + [k for k in fields if k not in first]
     skips = [irrelevant_keys(c) for c in configs]
-    varying = [k for k in order if k not in ("method", "seed")
-               and len({_canonical(d[k]) for d, skip in zip(dicts, skips) if k not in skip}) > 1]
+    varying = [
+        k
+        for k in order
+        if k not in ("method", "seed")
+        and len({_canonical(d[k]) for d, skip in zip(dicts, skips) if k not in skip}) > 1
+    ]
     if "env" in varying:  # a multi-env sweep: keys that only follow the env are named by it
-        varying = ["env"] + [k for k in varying if k != "env" and _varies_within_env(k, dicts, skips)]
+        varying = ["env"] + [
+            k for k in varying if k != "env" and _varies_within_env(k, dicts, skips)
+        ]
     names = []
     for cfg, d, skip in zip(configs, dicts, skips):
         tokens = [cfg.method, *(_token(k, d[k]) for k in varying if k not in skip), f"s{cfg.seed}"]
         names.append("-".join(_safe(t) for t in tokens))
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:
-        raise UserError(f"run names are not unique: {', '.join(dupes)} (configs that differ only "
-                        "in characters a file name cannot hold?)")
+        raise UserError(
+            f"run names are not unique: {', '.join(dupes)} (configs that differ only "
+            "in characters a file name cannot hold?)"
+        )
     return names
 
 
@@ -215,6 +241,7 @@ def _canonical(value: Any) -> str:
 
 # --- the sweep directory --------------------------------------------------------------------
 
+
 def write_sweep_file(sweep: Sweep, out: Path) -> None:
     """``out/sweep.yaml``: the sweep as given plus every resolved run config. Refuses a
     directory whose runs of the same name have configs they could not resume with
@@ -229,19 +256,30 @@ def write_sweep_file(sweep: Sweep, out: Path) -> None:
         prev = saved_config(out / "runs" / name)
         if prev is None and old.get(name):
             prev = RunConfig.from_dict(old[name], f"{path}: run {name}")  # new keys: defaults
-        refusals = resume_refusals(prev, cfg, completed_iteration(out / "runs" / name)) if prev else []
+        refusals = (
+            resume_refusals(prev, cfg, completed_iteration(out / "runs" / name)) if prev else []
+        )
         if refusals:
-            raise UserError(f"{out}: run {name} exists with another config ({'; '.join(refusals)}); "
-                            "use another --out for a changed sweep")
+            raise UserError(
+                f"{out}: run {name} exists with another config ({'; '.join(refusals)}); "
+                "use another --out for a changed sweep"
+            )
     runs = {**{k: v for k, v in old.items() if k not in runs}, **runs}  # keep earlier runs listed
-    data = {"description": sweep.description,
-            "command": f"dadagger sweep {sweep.source} --out {out}", "base": sweep.base,
-            "grid": sweep.grid, "seeds": sweep.seeds, "report": sweep.report,
-            "runs": runs}
+    data = {
+        "description": sweep.description,
+        "command": f"dadagger sweep {sweep.source} --out {out}",
+        "base": sweep.base,
+        "grid": sweep.grid,
+        "seeds": sweep.seeds,
+        "report": sweep.report,
+        "runs": runs,
+    }
     try:
         out.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
-        raise UserError(f"--out {out}: cannot create the sweep directory ({exc.strerror})") from None
+        raise UserError(
+            f"--out {out}: cannot create the sweep directory ({exc.strerror})"
+        ) from None
     atomic_write_bytes(path, yaml.safe_dump(data, sort_keys=False).encode())
 
 
@@ -273,16 +311,24 @@ def completed_iteration(path: Path) -> int:
 
 # --- running --------------------------------------------------------------------------------
 
+
 @dataclass
 class SweepOutcome:
     finished: list[str] = field(default_factory=list)  # by this call
-    skipped: list[str] = field(default_factory=list)   # finished before
+    skipped: list[str] = field(default_factory=list)  # finished before
     failed: dict[str, str] = field(default_factory=dict)  # name -> error
 
 
-def run_sweep(sweep: Sweep, out: str | Path, *, backend: str = "local", workers: int | None = None,
-              ray_address: str | None = None, progress: bool = True,
-              log: Callable[[str], None] | None = None) -> SweepOutcome:
+def run_sweep(
+    sweep: Sweep,
+    out: str | Path,
+    *,
+    backend: str = "local",
+    workers: int | None = None,
+    ray_address: str | None = None,
+    progress: bool = True,
+    log: Callable[[str], None] | None = None,
+) -> SweepOutcome:
     """Run every unfinished run of ``sweep`` in ``out/runs/<name>`` (resuming partial ones);
     one ``log`` line per run state change; a failed run is reported and the rest go on."""
     from tqdm.auto import tqdm
@@ -294,8 +340,14 @@ def run_sweep(sweep: Sweep, out: str | Path, *, backend: str = "local", workers:
     out = Path(out)
     write_sweep_file(sweep, out)
     outcome, todo = SweepOutcome(), deque()
-    bar = tqdm(total=len(sweep.runs), unit="run", desc="sweep", disable=not progress,
-               file=sys.stderr, dynamic_ncols=True)
+    bar = tqdm(
+        total=len(sweep.runs),
+        unit="run",
+        desc="sweep",
+        disable=not progress,
+        file=sys.stderr,
+        dynamic_ncols=True,
+    )
     say = log or (lambda line: bar.write(line, file=sys.stderr))
     for name, cfg in sweep.runs:
         done = completed_iteration(out / "runs" / name)
@@ -312,8 +364,9 @@ def run_sweep(sweep: Sweep, out: str | Path, *, backend: str = "local", workers:
         try:
             _drive(engine, todo, out, outcome, say, bar)
         except KeyboardInterrupt:
-            raise UserError("interrupted; committed iterations are kept: run the same command "
-                            "again to resume") from None
+            raise UserError(
+                "interrupted; committed iterations are kept: run the same command again to resume"
+            ) from None
         finally:
             engine.close()
     bar.close()
@@ -334,8 +387,10 @@ def _drive(engine, todo: deque, out: Path, outcome: SweepOutcome, say, bar) -> N
             result = engine.result(handle)
             if result["ok"]:
                 outcome.finished.append(name)
-                say(f"{name}: finished in {time.monotonic() - start:.0f} s, {result['queries']} "
-                    f"expert queries, final eval return {_fmt(result['return'])}")
+                say(
+                    f"{name}: finished in {time.monotonic() - start:.0f} s, {result['queries']} "
+                    f"expert queries, final eval return {_fmt(result['return'])}"
+                )
                 (out / "errors" / f"{name}.log").unlink(missing_ok=True)
             else:
                 outcome.failed[name] = result["error"]
@@ -367,11 +422,17 @@ def run_one(cfg_dict: dict, path: str) -> dict:
     except UserError as exc:
         return {"ok": False, "error": str(exc)}
     except Exception as exc:  # any other failure of one run must not stop the sweep
-        return {"ok": False, "error": f"{type(exc).__name__}: {exc}",
-                "traceback": traceback.format_exc()}
+        return {
+            "ok": False,
+            "error": f"{type(exc).__name__}: {exc}",
+            "traceback": traceback.format_exc(),
+        }
     last = result.metrics[-1] if result.metrics else {}
-    return {"ok": True, "queries": last.get("cumulative_queries"),
-            "return": last.get("eval_return_mean")}
+    return {
+        "ok": True,
+        "queries": last.get("cumulative_queries"),
+        "return": last.get("eval_return_mean"),
+    }
 
 
 def _die_with_parent(parent: int) -> None:
@@ -397,8 +458,12 @@ class _LocalBackend:
         import multiprocessing
         from concurrent.futures import ProcessPoolExecutor
 
-        self.pool = ProcessPoolExecutor(self.slots, mp_context=multiprocessing.get_context("spawn"),
-                                        initializer=_die_with_parent, initargs=(os.getpid(),))
+        self.pool = ProcessPoolExecutor(
+            self.slots,
+            mp_context=multiprocessing.get_context("spawn"),
+            initializer=_die_with_parent,
+            initargs=(os.getpid(),),
+        )
 
     def submit(self, cfg_dict: dict, path: str):
         from concurrent.futures.process import BrokenProcessPool
@@ -426,8 +491,11 @@ class _LocalBackend:
             if pool is self.pool:
                 pool.shutdown(wait=False)
                 self._make_pool()
-            return {"ok": False, "error": "a worker process of the pool died (killed, or out of "
-                                          "memory?); run the sweep again to resume this run"}
+            return {
+                "ok": False,
+                "error": "a worker process of the pool died (killed, or out of "
+                "memory?); run the sweep again to resume this run",
+            }
 
     def close(self) -> None:
         self.pool.shutdown(wait=True, cancel_futures=True)

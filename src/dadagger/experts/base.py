@@ -25,7 +25,9 @@ class Expert(Protocol):
 class FunctionExpert:
     """Wrap a plain function of ONE observation (or one privileged record) returning one action."""
 
-    def __init__(self, fn: Callable[[np.ndarray], object], *, uses_privileged: bool = False) -> None:
+    def __init__(
+        self, fn: Callable[[np.ndarray], object], *, uses_privileged: bool = False
+    ) -> None:
         self.fn = fn
         self.uses_privileged = uses_privileged
 

@@ -85,7 +85,9 @@ class ActorExpert:
         from dadagger.errors import UserError
 
         if not Path(path).is_file():
-            raise UserError(f"expert weights {path} not found (train them: see results/half-cheetah-expert)")
+            raise UserError(
+                f"expert weights {path} not found (train them: see results/half-cheetah-expert)"
+            )
         return cls(load_actor(path))
 
     def __call__(self, inputs: np.ndarray) -> np.ndarray:

@@ -37,7 +37,9 @@ def evaluate(actor_path: Path, env_id: str, episodes: int, seed: int) -> tuple[f
     return float(np.mean(returns)), float(np.std(returns))
 
 
-def train(env_id: str, out: Path, steps: int, checkpoint_every: int, seed: int, eval_episodes: int) -> None:
+def train(
+    env_id: str, out: Path, steps: int, checkpoint_every: int, seed: int, eval_episodes: int
+) -> None:
     from stable_baselines3 import SAC
 
     out.mkdir(parents=True, exist_ok=True)
@@ -49,7 +51,9 @@ def train(env_id: str, out: Path, steps: int, checkpoint_every: int, seed: int, 
             model.load_replay_buffer(buffer_path)
         else:  # e.g. only the small model.zip was carried to a new machine
             model.learning_starts = model.num_timesteps + 10_000
-            print("no replay buffer: it refills for 10,000 steps before learning resumes", flush=True)
+            print(
+                "no replay buffer: it refills for 10,000 steps before learning resumes", flush=True
+            )
         print(f"resumed at {model.num_timesteps} steps", flush=True)
     else:
         model = SAC("MlpPolicy", env, seed=seed, device="cpu", learning_starts=10_000, verbose=0)
@@ -76,23 +80,47 @@ def train(env_id: str, out: Path, steps: int, checkpoint_every: int, seed: int, 
         with log_path.open("a", newline="") as f:
             writer = csv.writer(f)
             if new_log:
-                writer.writerow(["steps", "eval_return_mean", "eval_return_std", "steps_per_s", "time"])
-            writer.writerow([model.num_timesteps, f"{mean:.1f}", f"{std:.1f}", f"{rate:.1f}", time.strftime("%Y-%m-%dT%H:%M:%S")])
-        print(f"{model.num_timesteps} steps: eval {mean:.0f} +- {std:.0f} ({rate:.0f} steps/s), best {best:.0f}", flush=True)
+                writer.writerow(
+                    ["steps", "eval_return_mean", "eval_return_std", "steps_per_s", "time"]
+                )
+            writer.writerow(
+                [
+                    model.num_timesteps,
+                    f"{mean:.1f}",
+                    f"{std:.1f}",
+                    f"{rate:.1f}",
+                    time.strftime("%Y-%m-%dT%H:%M:%S"),
+                ]
+            )
+        print(
+            f"{model.num_timesteps} steps: eval {mean:.0f} +- {std:.0f} ({rate:.0f} steps/s), best {best:.0f}",
+            flush=True,
+        )
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--env", default="HalfCheetah-v5")
     parser.add_argument("--out", type=Path, required=True)
     parser.add_argument("--steps", type=int, default=1_000_000)
     parser.add_argument("--checkpoint-every", type=int, default=25_000)
     parser.add_argument("--seed", type=int, default=0)
     parser.add_argument("--eval-episodes", type=int, default=5)
-    parser.add_argument("--threads", type=int, default=1, help="torch threads (1 leaves a core free)")
+    parser.add_argument(
+        "--threads", type=int, default=1, help="torch threads (1 leaves a core free)"
+    )
     args = parser.parse_args()
     torch.set_num_threads(args.threads)
-    train(args.env, args.out.expanduser(), args.steps, args.checkpoint_every, args.seed, args.eval_episodes)
+    train(
+        args.env,
+        args.out.expanduser(),
+        args.steps,
+        args.checkpoint_every,
+        args.seed,
+        args.eval_episodes,
+    )
 
 
 if __name__ == "__main__":

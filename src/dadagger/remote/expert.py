@@ -38,8 +38,16 @@ class RemoteExpert:
     """Asks the queue in ``run_dir`` and blocks, polling, until every query of the batch is
     answered; :meth:`describe` must give it the states (with their context) first."""
 
-    def __init__(self, run_dir: str | Path, cfg: RunConfig, action_space: gym.spaces.Space, *,
-                 uses_privileged: bool, make_env: Callable[..., gym.Env], poll: float = 0.2) -> None:
+    def __init__(
+        self,
+        run_dir: str | Path,
+        cfg: RunConfig,
+        action_space: gym.spaces.Space,
+        *,
+        uses_privileged: bool,
+        make_env: Callable[..., gym.Env],
+        poll: float = 0.2,
+    ) -> None:
         self.dir, self.space, self.make_env, self.poll = Path(run_dir), action_space, make_env, poll
         self.uses_privileged = uses_privileged
         self.queue = LabelQueue(run_dir)
@@ -50,8 +58,15 @@ class RemoteExpert:
         self._render_env: gym.Env | None | bool = None
 
     @classmethod
-    def open(cls, run_dir: str | Path, cfg: RunConfig, action_space: gym.spaces.Space, *,
-             template: object | None, make_env: Callable[..., gym.Env]) -> RemoteExpert:
+    def open(
+        cls,
+        run_dir: str | Path,
+        cfg: RunConfig,
+        action_space: gym.spaces.Space,
+        *,
+        template: object | None,
+        make_env: Callable[..., gym.Env],
+    ) -> RemoteExpert:
         """With a template expert, its ``uses_privileged``; without, expert_input travels
         whenever the environment gives one."""
         if template is not None:
@@ -67,19 +82,32 @@ class RemoteExpert:
         if self._render_env:
             self._render_env.close()
 
-    def describe(self, iteration: int, eps: Episodes, picked: np.ndarray, seeds: np.ndarray) -> None:
+    def describe(
+        self, iteration: int, eps: Episodes, picked: np.ndarray, seeds: np.ndarray
+    ) -> None:
         """The states about to be asked: positions ``picked`` of ``eps`` (rolled out from ``seeds``)."""
         ends = np.cumsum(eps.lengths)
         episode = np.searchsorted(ends, picked, side="right")
         starts = ends - eps.lengths
-        before = [np.arange(max(int(starts[e]), int(p) - CONTEXT), int(p)) for p, e in zip(picked, episode)]
+        before = [
+            np.arange(max(int(starts[e]), int(p) - CONTEXT), int(p))
+            for p, e in zip(picked, episode)
+        ]
         pictures = self._pictures(eps, picked, episode, starts, seeds, before)
         queries = []
         for j, (p, ctx) in enumerate(zip(picked, before)):
             obs = eps.obs[p]
             exp_in = None if eps.expert_input is None else eps.expert_input[p]
-            queries.append(Query(position=j, digest=_digest(obs, exp_in), obs=_json(obs), expert_input=_json(exp_in),
-                                 context=_json(eps.obs[ctx]), frames=json.dumps(pictures[j])))
+            queries.append(
+                Query(
+                    position=j,
+                    digest=_digest(obs, exp_in),
+                    obs=_json(obs),
+                    expert_input=_json(exp_in),
+                    context=_json(eps.obs[ctx]),
+                    frames=json.dumps(pictures[j]),
+                )
+            )
         self._asked = (iteration, queries)
 
     def __call__(self, inputs: np.ndarray) -> np.ndarray:
@@ -89,13 +117,20 @@ class RemoteExpert:
         self.queue.ask(iteration, queries)
         self._wait(iteration, len(queries))
         answers = self.queue.take(iteration)
-        self._seconds = (iteration, np.array([np.nan if s is None else s for _, s in answers], np.float64))
+        self._seconds = (
+            iteration,
+            np.array([np.nan if s is None else s for _, s in answers], np.float64),
+        )
         self._asked = None
         return np.array([a for a, _ in answers])
 
     def label_seconds(self, iteration: int, n: int) -> np.ndarray:
         """Seconds spent on each label of ``iteration``'s batch (NaN: recorded, not asked)."""
-        if self._seconds is not None and self._seconds[0] == iteration and len(self._seconds[1]) == n:
+        if (
+            self._seconds is not None
+            and self._seconds[0] == iteration
+            and len(self._seconds[1]) == n
+        ):
             return self._seconds[1]
         return np.full(n, np.nan)
 
@@ -107,8 +142,11 @@ class RemoteExpert:
             if left == 0 and time.time() - last_answer >= undo:
                 return
             if left and (left != shown or time.time() - shown_at > 60):
-                tqdm.write(f"iteration {iteration}: {left} of {total} labels outstanding "
-                           f"(label them: dadagger serve {self.dir})", file=sys.stderr)
+                tqdm.write(
+                    f"iteration {iteration}: {left} of {total} labels outstanding "
+                    f"(label them: dadagger serve {self.dir})",
+                    file=sys.stderr,
+                )
                 shown, shown_at = left, time.time()
             time.sleep(self.poll)
 
@@ -162,7 +200,9 @@ def _replay(env: gym.Env, seed: int, eps: Episodes, start: int, steps: set[int])
 
 
 def _is_image(obs: np.ndarray) -> bool:
-    return obs.dtype == np.uint8 and (obs.ndim == 2 or (obs.ndim == 3 and obs.shape[-1] in (1, 3, 4)))
+    return obs.dtype == np.uint8 and (
+        obs.ndim == 2 or (obs.ndim == 3 and obs.shape[-1] in (1, 3, 4))
+    )
 
 
 def _digest(obs: np.ndarray, expert_input: np.ndarray | None) -> str:
@@ -178,8 +218,11 @@ def _digest(obs: np.ndarray, expert_input: np.ndarray | None) -> str:
 def _json(arr: np.ndarray | None) -> str:
     if arr is None:
         return "null"
-    return json.dumps(np.asarray(arr).tolist(), allow_nan=False) if np.all(np.isfinite(arr)) \
+    return (
+        json.dumps(np.asarray(arr).tolist(), allow_nan=False)
+        if np.all(np.isfinite(arr))
         else json.dumps(np.where(np.isfinite(arr), arr, None).tolist())
+    )
 
 
 def _png_url(img: np.ndarray) -> str:
@@ -202,4 +245,9 @@ def png(img: np.ndarray) -> bytes:
         return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data))
 
     header = struct.pack(">IIBBBBB", w, h, 8, {1: 0, 3: 2, 4: 6}[c], 0, 0, 0)
-    return b"\x89PNG\r\n\x1a\n" + chunk(b"IHDR", header) + chunk(b"IDAT", zlib.compress(raw, 6)) + chunk(b"IEND", b"")
+    return (
+        b"\x89PNG\r\n\x1a\n"
+        + chunk(b"IHDR", header)
+        + chunk(b"IDAT", zlib.compress(raw, 6))
+        + chunk(b"IEND", b"")
+    )

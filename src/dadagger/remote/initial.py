@@ -15,8 +15,13 @@ from dadagger.errors import UserError
 from dadagger.rollout import Episodes
 
 
-def load_initial(path: str | Path, obs_space: gym.spaces.Space, action_space: gym.spaces.Space, *,
-                 expert_input: bool) -> Episodes:
+def load_initial(
+    path: str | Path,
+    obs_space: gym.spaces.Space,
+    action_space: gym.spaces.Space,
+    *,
+    expert_input: bool,
+) -> Episodes:
     """The file's ``obs``, ``action`` (and, when ``expert_input``, ``expert_input``) as the
     episodes of iteration 0, in the spaces' dtypes; returns/lengths are empty (nothing was run)."""
     path = Path(path)
@@ -45,26 +50,36 @@ def _read(path: Path, names: list[str]) -> dict[str, np.ndarray]:
         try:
             from dadagger.export import read_parquet_dataset
         except ImportError:
-            raise UserError(f"--initial-data {path}: this version reads no Parquet; give a dataset.h5") from None
+            raise UserError(
+                f"--initial-data {path}: this version reads no Parquet; give a dataset.h5"
+            ) from None
         columns = read_parquet_dataset(path)
     else:
         where = path / "dataset.h5" if path.is_dir() and path.name != "dataset" else path
         if not (where.exists() or where.with_suffix("").is_dir()):
-            raise UserError(f"--initial-data {path}: no dataset there (a run's dataset.h5, or a .parquet export)")
+            raise UserError(
+                f"--initial-data {path}: no dataset there (a run's dataset.h5, or a .parquet export)"
+            )
         store = DatasetStore(where)
         columns = {name: store[name] for name in names if name in store.columns}
     missing = [name for name in names if name not in columns]
     if missing:
-        raise UserError(f"--initial-data {path}: no {', '.join(missing)} column"
-                        + (" (the expert labels from a privileged record)" if "expert_input" in missing else ""))
+        raise UserError(
+            f"--initial-data {path}: no {', '.join(missing)} column"
+            + (" (the expert labels from a privileged record)" if "expert_input" in missing else "")
+        )
     return {name: columns[name] for name in names}
 
 
 def _exact(path: Path, name: str, arr: np.ndarray, shape: tuple, dtype) -> np.ndarray:
     """``arr`` in ``dtype``, refused where its rows have another shape or the cast changes a value."""
     if arr.shape[1:] != tuple(shape):
-        raise UserError(f"--initial-data {path}: {name} rows have shape {arr.shape[1:]}, the env's {tuple(shape)}")
+        raise UserError(
+            f"--initial-data {path}: {name} rows have shape {arr.shape[1:]}, the env's {tuple(shape)}"
+        )
     cast = arr.astype(dtype)
     if not np.array_equal(cast, arr, equal_nan=np.issubdtype(cast.dtype, np.floating)):
-        raise UserError(f"--initial-data {path}: {name} ({arr.dtype}) does not fit the env's {np.dtype(dtype)} exactly")
+        raise UserError(
+            f"--initial-data {path}: {name} ({arr.dtype}) does not fit the env's {np.dtype(dtype)} exactly"
+        )
     return cast

@@ -72,10 +72,19 @@ class Query:
 def space_json(space: gym.spaces.Space) -> dict:
     """The action space as the API describes it."""
     if isinstance(space, gym.spaces.Discrete):
-        return {"type": "discrete", "n": int(space.n), **({"start": int(space.start)} if space.start else {})}
+        return {
+            "type": "discrete",
+            "n": int(space.n),
+            **({"start": int(space.start)} if space.start else {}),
+        }
     if isinstance(space, gym.spaces.Box):
-        return {"type": "box", "shape": list(space.shape), "dtype": str(space.dtype),
-                "low": np.asarray(space.low, np.float64).tolist(), "high": np.asarray(space.high, np.float64).tolist()}
+        return {
+            "type": "box",
+            "shape": list(space.shape),
+            "dtype": str(space.dtype),
+            "low": np.asarray(space.low, np.float64).tolist(),
+            "high": np.asarray(space.high, np.float64).tolist(),
+        }
     raise UserError(f"--expert remote: action space {space} is neither Box nor Discrete")
 
 
@@ -84,8 +93,11 @@ def check_action(space: dict, action: object) -> object:
     if space["type"] == "discrete":
         if isinstance(action, list) and len(action) == 1:
             action = action[0]
-        if isinstance(action, bool) or not isinstance(action, (int, float)) \
-                or (isinstance(action, float) and not action.is_integer()):  # NaN and inf too
+        if (
+            isinstance(action, bool)
+            or not isinstance(action, (int, float))
+            or (isinstance(action, float) and not action.is_integer())
+        ):  # NaN and inf too
             raise ValueError(f"expected an integer action, got {_short(action)}")
         low = space.get("start", 0)
         if not low <= action < low + space["n"]:
@@ -110,7 +122,11 @@ def check_action(space: dict, action: object) -> object:
 def _is_array_of_numbers(value: object, shape: tuple[int, ...]) -> bool:
     if not shape:
         return isinstance(value, (int, float)) and not isinstance(value, bool)
-    return isinstance(value, list) and len(value) == shape[0] and all(_is_array_of_numbers(v, shape[1:]) for v in value)
+    return (
+        isinstance(value, list)
+        and len(value) == shape[0]
+        and all(_is_array_of_numbers(v, shape[1:]) for v in value)
+    )
 
 
 def _short(value: object) -> str:
@@ -124,7 +140,9 @@ class LabelQueue:
     def __init__(self, run_dir: str | Path) -> None:
         self.path = Path(run_dir) / QUEUE_FILE
         try:
-            self.db = sqlite3.connect(self.path, timeout=60, isolation_level=None, check_same_thread=False)
+            self.db = sqlite3.connect(
+                self.path, timeout=60, isolation_level=None, check_same_thread=False
+            )
             self.db.execute("PRAGMA journal_mode=WAL")
             self.db.execute("PRAGMA synchronous=FULL")
             self.db.executescript(_SCHEMA)
@@ -148,8 +166,10 @@ class LabelQueue:
             saved = self.meta("run")
             if saved is not None and saved != run:
                 diff = sorted(k for k in set(saved) | set(run) if saved.get(k) != run.get(k))
-                raise UserError(f"{self.path}: holds the queries of a run with another config "
-                                f"(differs in {', '.join(diff)}); use another run directory")
+                raise UserError(
+                    f"{self.path}: holds the queries of a run with another config "
+                    f"(differs in {', '.join(diff)}); use another run directory"
+                )
             self._set("run", run)
             self._set("action_space", action_space)
 
@@ -157,35 +177,60 @@ class LabelQueue:
         """Enqueue a batch; queries asked before (a resumed loop) stay as they are, answers kept."""
         now = time.time()
         with self._tx():
-            known = dict(self.db.execute("SELECT position, digest FROM queries WHERE iteration = ?", (iteration,)))
+            known = dict(
+                self.db.execute(
+                    "SELECT position, digest FROM queries WHERE iteration = ?", (iteration,)
+                )
+            )
             if known and set(known) != {q.position for q in queries}:
-                raise UserError(f"{self.path}: iteration {iteration} was asked {len(known)} states before, "
-                                f"now {len(queries)}: the run is not the one that asked them")
+                raise UserError(
+                    f"{self.path}: iteration {iteration} was asked {len(known)} states before, "
+                    f"now {len(queries)}: the run is not the one that asked them"
+                )
             for q in queries:
                 if q.position in known:
                     if known[q.position] != q.digest:
-                        raise UserError(f"{self.path}: query {q.position} of iteration {iteration} differs from "
-                                        "the state asked before (the code or environment changed?); refusing to ask again")
+                        raise UserError(
+                            f"{self.path}: query {q.position} of iteration {iteration} differs from "
+                            "the state asked before (the code or environment changed?); refusing to ask again"
+                        )
                     continue
-                self.db.execute("INSERT INTO queries (id, iteration, position, digest, obs, expert_input, context, "
-                                "frames, asked_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
-                                (q.id(iteration), iteration, q.position, q.digest, q.obs, q.expert_input,
-                                 q.context, q.frames, now))
+                self.db.execute(
+                    "INSERT INTO queries (id, iteration, position, digest, obs, expert_input, context, "
+                    "frames, asked_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    (
+                        q.id(iteration),
+                        iteration,
+                        q.position,
+                        q.digest,
+                        q.obs,
+                        q.expert_input,
+                        q.context,
+                        q.frames,
+                        now,
+                    ),
+                )
             self._set("iteration", iteration)
 
     def outstanding(self, iteration: int) -> tuple[int, float]:
         """(unanswered queries of ``iteration``, time of its latest answer or 0)."""
-        n, last = self.db.execute("SELECT SUM(action IS NULL), MAX(answered_at) FROM queries WHERE iteration = ?",
-                                  (iteration,)).fetchone()
+        n, last = self.db.execute(
+            "SELECT SUM(action IS NULL), MAX(answered_at) FROM queries WHERE iteration = ?",
+            (iteration,),
+        ).fetchone()
         return int(n or 0), float(last or 0.0)
 
     def take(self, iteration: int) -> list[tuple[object, float | None]]:
         """The answers of a finished batch, by position; from now on they cannot be undone."""
         with self._tx():
-            rows = self.db.execute("SELECT action, seconds FROM queries WHERE iteration = ? ORDER BY position",
-                                   (iteration,)).fetchall()
+            rows = self.db.execute(
+                "SELECT action, seconds FROM queries WHERE iteration = ? ORDER BY position",
+                (iteration,),
+            ).fetchall()
             if any(a is None for a, _ in rows):
-                raise RuntimeError(f"iteration {iteration}: taking a batch that is not fully answered")
+                raise RuntimeError(
+                    f"iteration {iteration}: taking a batch that is not fully answered"
+                )
             self.db.execute("UPDATE queries SET consumed = 1 WHERE iteration = ?", (iteration,))
         return [(json.loads(a), s) for a, s in rows]
 
@@ -197,16 +242,24 @@ class LabelQueue:
         with self._tx():
             rows = self.db.execute(
                 "SELECT id, obs, expert_input, context, frames FROM queries WHERE action IS NULL "
-                "AND leased_until <= ? ORDER BY iteration, position LIMIT ?", (now, limit)).fetchall()
-            self.db.executemany("UPDATE queries SET leased_at = ?, leased_until = ? WHERE id = ?",
-                                [(now, now + LEASE_SECONDS, r[0]) for r in rows])
-            remaining = self.db.execute("SELECT COUNT(*) FROM queries WHERE action IS NULL").fetchone()[0]
+                "AND leased_until <= ? ORDER BY iteration, position LIMIT ?",
+                (now, limit),
+            ).fetchall()
+            self.db.executemany(
+                "UPDATE queries SET leased_at = ?, leased_until = ? WHERE id = ?",
+                [(now, now + LEASE_SECONDS, r[0]) for r in rows],
+            )
+            remaining = self.db.execute(
+                "SELECT COUNT(*) FROM queries WHERE action IS NULL"
+            ).fetchone()[0]
         space = json.dumps(self.meta("action_space"))
         out = []
         for qid, obs, exp_in, ctx, frames in rows:
             extra = f', "context": {ctx}, "frames": {frames}' if context else ""
-            out.append(f'{{"id": {json.dumps(qid)}, "obs": {obs}, "expert_input": {exp_in}, '
-                       f'"action_space": {space}{extra}}}')
+            out.append(
+                f'{{"id": {json.dumps(qid)}, "obs": {obs}, "expert_input": {exp_in}, '
+                f'"action_space": {space}{extra}}}'
+            )
         return out, int(remaining)
 
     def answer(self, labels: list[dict]) -> int:
@@ -224,51 +277,85 @@ class LabelQueue:
                     except ValueError as exc:
                         problem, status = str(exc), 400
                 if problem is not None:
-                    problems.append({"index": k, "id": qid if isinstance(qid, str) else None,
-                                     "status": status, "problem": problem})
+                    problems.append(
+                        {
+                            "index": k,
+                            "id": qid if isinstance(qid, str) else None,
+                            "status": status,
+                            "problem": problem,
+                        }
+                    )
                     continue
                 seen.add(qid)
                 updates.append((json.dumps(action), seconds, now, qid))
             if problems:
                 tx.rollback()
                 first = problems[0]
-                where = f"label {first['index']}" + (f" (id {first['id']!r})" if first["id"] else "")
-                raise Refused(first["status"], f"{where}: {first['problem']}; nothing of this request was stored",
-                              problems)
-            self.db.executemany("UPDATE queries SET action = ?, seconds = ?, answered_at = ? WHERE id = ?", updates)
+                where = f"label {first['index']}" + (
+                    f" (id {first['id']!r})" if first["id"] else ""
+                )
+                raise Refused(
+                    first["status"],
+                    f"{where}: {first['problem']}; nothing of this request was stored",
+                    problems,
+                )
+            self.db.executemany(
+                "UPDATE queries SET action = ?, seconds = ?, answered_at = ? WHERE id = ?", updates
+            )
         return len(updates)
 
     def retract(self, qid: str) -> None:
         """Undo an answer the loop has not taken yet; the query stays leased to the undoer."""
         now = time.time()
         with self._tx():
-            row = self.db.execute("SELECT action, consumed FROM queries WHERE id = ?", (qid,)).fetchone()
+            row = self.db.execute(
+                "SELECT action, consumed FROM queries WHERE id = ?", (qid,)
+            ).fetchone()
             if row is None:
                 raise Refused(404, f"unknown query id {qid!r}")
             if row[0] is None:
                 raise Refused(409, f"query {qid!r} has no label to undo")
             if row[1]:
-                raise Refused(409, f"query {qid!r}: its label is already in the dataset; it cannot be undone")
-            self.db.execute("UPDATE queries SET action = NULL, seconds = NULL, answered_at = NULL, leased_at = ?, "
-                            "leased_until = ? WHERE id = ?", (now, now + LEASE_SECONDS, qid))
+                raise Refused(
+                    409, f"query {qid!r}: its label is already in the dataset; it cannot be undone"
+                )
+            self.db.execute(
+                "UPDATE queries SET action = NULL, seconds = NULL, answered_at = NULL, leased_at = ?, "
+                "leased_until = ? WHERE id = ?",
+                (now, now + LEASE_SECONDS, qid),
+            )
 
     def status(self) -> dict:
         now = time.time()
         labelled, remaining, leased = self.db.execute(
             "SELECT COALESCE(SUM(action IS NOT NULL), 0), COALESCE(SUM(action IS NULL), 0), "
-            "COALESCE(SUM(action IS NULL AND leased_until > ?), 0) FROM queries", (now,)).fetchone()
-        return {"iteration": self.meta("iteration"), "labelled": labelled, "remaining": remaining,
-                "leased": leased, "lease_seconds": LEASE_SECONDS}
+            "COALESCE(SUM(action IS NULL AND leased_until > ?), 0) FROM queries",
+            (now,),
+        ).fetchone()
+        return {
+            "iteration": self.meta("iteration"),
+            "labelled": labelled,
+            "remaining": remaining,
+            "leased": leased,
+            "lease_seconds": LEASE_SECONDS,
+        }
 
     def _set(self, key: str, value: object) -> None:
-        self.db.execute("INSERT OR REPLACE INTO meta (key, value) VALUES (?, ?)", (key, json.dumps(value)))
+        self.db.execute(
+            "INSERT OR REPLACE INTO meta (key, value) VALUES (?, ?)", (key, json.dumps(value))
+        )
 
 
-def _label_problem(db, space: dict | None, label: object, qid: object, seen: set) -> tuple[str | None, int]:
+def _label_problem(
+    db, space: dict | None, label: object, qid: object, seen: set
+) -> tuple[str | None, int]:
     if not isinstance(label, dict) or not isinstance(qid, str) or "action" not in label:
         return 'expected {"id": "...", "action": ...}', 400
     if set(label) - {"id", "action", "seconds"}:
-        return f"unknown field(s) {', '.join(sorted(set(label) - {'id', 'action', 'seconds'}))}", 400
+        return (
+            f"unknown field(s) {', '.join(sorted(set(label) - {'id', 'action', 'seconds'}))}",
+            400,
+        )
     if qid in seen:
         return "the same id twice in one request", 400
     row = db.execute("SELECT action FROM queries WHERE id = ?", (qid,)).fetchone()

@@ -27,8 +27,8 @@ MAX_LIMIT = 100  # queries per GET /api/v1/queries
 MAX_LABELS = 1000  # labels per POST /api/v1/labels
 _PAGE_HEADERS = {
     "Content-Security-Policy": "default-src 'none'; script-src 'unsafe-inline'; style-src 'unsafe-inline'; "
-                               "img-src data:; connect-src 'self'; base-uri 'none'; form-action 'none'; "
-                               "frame-ancestors 'none'",
+    "img-src data:; connect-src 'self'; base-uri 'none'; form-action 'none'; "
+    "frame-ancestors 'none'",
     "Referrer-Policy": "no-referrer",  # the page's address holds the token
 }
 
@@ -55,8 +55,9 @@ class LabelServer(ThreadingHTTPServer):
         self.queue.close()
 
 
-def open_server(run_dir: str | Path, host: str = "127.0.0.1", port: int = 8765, *,
-                new_token: bool = False) -> LabelServer:
+def open_server(
+    run_dir: str | Path, host: str = "127.0.0.1", port: int = 8765, *, new_token: bool = False
+) -> LabelServer:
     """Bind the server and write ``RUN_DIR/serve.json`` (mode 0600) with its URL and token; the
     token of an earlier serve.json is kept (labellers go on after a restart) unless ``new_token``."""
     run_dir = Path(run_dir)
@@ -65,18 +66,29 @@ def open_server(run_dir: str | Path, host: str = "127.0.0.1", port: int = 8765, 
     try:
         server = LabelServer(run_dir, host, port, token or secrets.token_urlsafe(32))
     except OSError as exc:
-        raise UserError(f"dadagger serve: cannot listen on {host}:{port} ({exc.strerror or exc})") from None
-    info = {"url": server.url, "host": server.server_address[0], "port": server.server_address[1],
-            "token": server.token, "pid": os.getpid()}
+        raise UserError(
+            f"dadagger serve: cannot listen on {host}:{port} ({exc.strerror or exc})"
+        ) from None
+    info = {
+        "url": server.url,
+        "host": server.server_address[0],
+        "port": server.server_address[1],
+        "token": server.token,
+        "pid": os.getpid(),
+    }
     _write_private(run_dir / SERVE_FILE, json.dumps(info, indent=2) + "\n")
     return server
 
 
-def serve(run_dir: str | Path, host: str = "127.0.0.1", port: int = 8765, *, new_token: bool = False) -> None:
+def serve(
+    run_dir: str | Path, host: str = "127.0.0.1", port: int = 8765, *, new_token: bool = False
+) -> None:
     """Serve until interrupted."""
     server = open_server(run_dir, host, port, new_token=new_token)
-    print(f"labelling page: {server.url}\ntoken and URL in {Path(run_dir) / SERVE_FILE}; Ctrl-C stops",
-          flush=True)
+    print(
+        f"labelling page: {server.url}\ntoken and URL in {Path(run_dir) / SERVE_FILE}; Ctrl-C stops",
+        flush=True,
+    )
     try:
         server.serve_forever()
     except KeyboardInterrupt:
@@ -139,7 +151,10 @@ class _Handler(BaseHTTPRequestHandler):
             except ValueError:
                 raise _Error(400, "too many query parameters") from None
             if not self._authorised(query):
-                raise _Error(401, "missing or wrong token: send 'Authorization: Bearer TOKEN' (see serve.json)")
+                raise _Error(
+                    401,
+                    "missing or wrong token: send 'Authorization: Bearer TOKEN' (see serve.json)",
+                )
             self._route(method, url.path, query)
         except _Error as exc:
             self._json(exc.status, {"error": exc.message})
@@ -157,13 +172,18 @@ class _Handler(BaseHTTPRequestHandler):
         return hmac.compare_digest(given.encode("utf-8", "replace"), self.server.token.encode())
 
     def _route(self, method: str, path: str, query: dict[str, list[str]]) -> None:
-        routes = {"/": ("GET",), "/index.html": ("GET",), "/api/v1/queries": ("GET",),
-                  "/api/v1/labels": ("POST",), "/api/v1/status": ("GET",)}
+        routes = {
+            "/": ("GET",),
+            "/index.html": ("GET",),
+            "/api/v1/queries": ("GET",),
+            "/api/v1/labels": ("POST",),
+            "/api/v1/status": ("GET",),
+        }
         if path.startswith("/api/v1/labels/"):
             if method != "DELETE":
                 raise _Error(405, f"{method} {path}: only DELETE (undo a label)")
             with self.server.lock:
-                self.server.queue.retract(unquote(path[len("/api/v1/labels/"):]))
+                self.server.queue.retract(unquote(path[len("/api/v1/labels/") :]))
             return self._json(200, {"retracted": 1})
         if path not in routes:
             raise _Error(404, f"no route {path}")
@@ -197,19 +217,29 @@ class _Handler(BaseHTTPRequestHandler):
         try:
             body = json.loads(raw.decode("utf-8"))
         except (UnicodeDecodeError, ValueError, RecursionError) as exc:
-            raise _Error(400, f"body is not JSON (or nested too deeply): {str(exc)[:200]}") from None
+            raise _Error(
+                400, f"body is not JSON (or nested too deeply): {str(exc)[:200]}"
+            ) from None
         if not isinstance(body, dict) or not isinstance(body.get("labels"), list):
-            raise _Error(400, 'expected a JSON object {"labels": [{"id": "...", "action": ...}, ...]}')
+            raise _Error(
+                400, 'expected a JSON object {"labels": [{"id": "...", "action": ...}, ...]}'
+            )
         if set(body) - {"labels"}:
-            raise _Error(400, f"unknown field(s) {', '.join(sorted(map(str, set(body) - {'labels'})))}")
+            raise _Error(
+                400, f"unknown field(s) {', '.join(sorted(map(str, set(body) - {'labels'})))}"
+            )
         if not 0 < len(body["labels"]) <= MAX_LABELS:
-            raise _Error(400, f"between 1 and {MAX_LABELS} labels per request, got {len(body['labels'])}")
+            raise _Error(
+                400, f"between 1 and {MAX_LABELS} labels per request, got {len(body['labels'])}"
+            )
         return body["labels"]
 
     def _json(self, status: int, obj: object) -> None:
         self._send(status, json.dumps(obj).encode(), "application/json")
 
-    def _send(self, status: int, body: bytes, content_type: str, headers: dict[str, str] | None = None) -> None:
+    def _send(
+        self, status: int, body: bytes, content_type: str, headers: dict[str, str] | None = None
+    ) -> None:
         try:
             self.send_response(status)
             self.send_header("Content-Type", content_type)

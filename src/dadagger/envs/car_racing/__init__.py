@@ -70,10 +70,13 @@ def make_car_racing(
     if max_steps < 1:
         raise ValueError(f"max_steps must be positive, got {max_steps}")
     if action_repeat < 1 or obs_size < 1 or STATE_W % obs_size:
-        raise ValueError(f"need action_repeat >= 1 and obs_size dividing {STATE_W}, got "
-                         f"{action_repeat} and {obs_size}")
-    env: gym.Env = HoldSpeed(CarRacingPhysics(lap_complete_percent=lap_complete_percent),
-                             target_speed)
+        raise ValueError(
+            f"need action_repeat >= 1 and obs_size dividing {STATE_W}, got "
+            f"{action_repeat} and {obs_size}"
+        )
+    env: gym.Env = HoldSpeed(
+        CarRacingPhysics(lap_complete_percent=lap_complete_percent), target_speed
+    )
     if max_cross_track is not None:
         env = OffTrackTermination(env, max_cross_track)
     env = StepLimit(env, max_steps)
@@ -87,4 +90,6 @@ def make_car_racing(
 
 # gym.make reads an entry point's render modes to resolve "human" and "*_list" as for a class.
 make_car_racing.metadata = {  # type: ignore[attr-defined]
-    "render_modes": ["rgb_array"], "render_fps": FPS}
+    "render_modes": ["rgb_array"],
+    "render_fps": FPS,
+}

@@ -23,8 +23,17 @@ from dadagger.experts.car_racing_pid import CarRacingPID
 
 # Nearest-colour classes for comparing frames: road greys, the two grass greens, the red of the
 # car body and kerbs, the kerbs' white, black (wheels, beyond the playfield).
-PALETTE = np.array([(104, 104, 104), (102, 204, 102), (102, 230, 102), (204, 0, 0), (255, 0, 0),
-                    (255, 255, 255), (0, 0, 0)])
+PALETTE = np.array(
+    [
+        (104, 104, 104),
+        (102, 204, 102),
+        (102, 230, 102),
+        (204, 0, 0),
+        (255, 0, 0),
+        (255, 255, 255),
+        (0, 0, 0),
+    ]
+)
 PALETTE_CLASS = np.array([0, 1, 1, 2, 2, 3, 4])
 
 
@@ -53,10 +62,14 @@ def step_rates(steps: int, rounds: int) -> dict[str, float]:
     expert = CarRacingPID()
     envs = {
         "ours": (make_car_racing(), lambda info: _steer(expert, info)),
-        "ours_gymnasium_renderer": (make_car_racing(renderer="gymnasium"),
-                                    lambda info: _steer(expert, info)),
-        "ours_preset_decisions": (make_car_racing(action_repeat=3, obs_size=48),
-                                  lambda info: _steer(expert, info)),
+        "ours_gymnasium_renderer": (
+            make_car_racing(renderer="gymnasium"),
+            lambda info: _steer(expert, info),
+        ),
+        "ours_preset_decisions": (
+            make_car_racing(action_repeat=3, obs_size=48),
+            lambda info: _steer(expert, info),
+        ),
         "physics_only": (HoldSpeed(CarRacingPhysics(), 30.0), lambda info: _steer(expert, info)),
         "gymnasium_v3": (gym.make("CarRacing-v3"), lambda info: np.array([0.0, 0.2, 0.0])),
     }
@@ -91,12 +104,14 @@ def renderer_fidelity() -> dict[str, float]:
                 abs_diffs.append(np.mean(np.abs(fast - reference)))
                 signed_diffs.append(np.mean(fast - reference))
     env.close()
-    return {"fidelity_frames": float(len(agreements)),
-            "fidelity_class_agreement_min": float(min(agreements)),
-            "fidelity_class_agreement_mean": float(np.mean(agreements)),
-            "fidelity_mean_abs_diff": float(np.mean(abs_diffs)),
-            "fidelity_mean_fast_minus_gymnasium": float(np.mean(signed_diffs)),
-            "smoothscale_darkening": _smoothscale_darkening()}
+    return {
+        "fidelity_frames": float(len(agreements)),
+        "fidelity_class_agreement_min": float(min(agreements)),
+        "fidelity_class_agreement_mean": float(np.mean(agreements)),
+        "fidelity_mean_abs_diff": float(np.mean(abs_diffs)),
+        "fidelity_mean_fast_minus_gymnasium": float(np.mean(signed_diffs)),
+        "smoothscale_darkening": _smoothscale_darkening(),
+    }
 
 
 def _smoothscale_darkening() -> float:
@@ -167,10 +182,15 @@ def tracks(seeds: range) -> dict[str, float]:
         joins.append(radius[at_join].min())
     env.close()
     steps = np.array(lengths) / 30.0 * FPS
-    return {"tracks": float(len(lengths)), "track_length_min": min(lengths),
-            "track_length_max": max(lengths), "lap_steps_at_30_min": float(steps.min()),
-            "lap_steps_at_30_max": float(steps.max()), "bend_radius_min": float(min(bends)),
-            "start_line_radius_min": float(min(joins))}
+    return {
+        "tracks": float(len(lengths)),
+        "track_length_min": min(lengths),
+        "track_length_max": max(lengths),
+        "lap_steps_at_30_min": float(steps.min()),
+        "lap_steps_at_30_max": float(steps.max()),
+        "bend_radius_min": float(min(bends)),
+        "start_line_radius_min": float(min(joins)),
+    }
 
 
 def frame_cost(frames: int, rounds: int) -> dict[str, float]:
@@ -197,8 +217,9 @@ def frame_cost(frames: int, rounds: int) -> dict[str, float]:
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--quick", action="store_true",
-                        help="fewer steps and tracks (a smoke check)")
+    parser.add_argument(
+        "--quick", action="store_true", help="fewer steps and tracks (a smoke check)"
+    )
     args = parser.parse_args()
     quick = args.quick
     results: dict[str, object] = {"date": time.strftime("%Y-%m-%d"), "machine": platform.machine()}

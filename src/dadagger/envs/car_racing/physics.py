@@ -48,7 +48,8 @@ class CarRacingPhysics(gym.Env):
     def __init__(self, *, lap_complete_percent: float = 0.95) -> None:
         self.sim = _Simulator(lap_complete_percent=lap_complete_percent)
         self.action_space = spaces.Box(
-            np.array([-1.0, 0.0, 0.0], np.float32), np.array([1.0, 1.0, 1.0], np.float32))
+            np.array([-1.0, 0.0, 0.0], np.float32), np.array([1.0, 1.0, 1.0], np.float32)
+        )
         n = len(EXPERT_INPUT_FIELDS)
         self.observation_space = spaces.Box(-np.inf, np.inf, shape=(n,), dtype=np.float32)
 

@@ -26,8 +26,16 @@ class HoldSpeed(gym.ActionWrapper):
     ``CarRacingPhysics``: the holder reads the car's speed before each physics step.
     """
 
-    def __init__(self, env: gym.Env, target_speed: float, *, gain: float = 0.05,
-                 max_gas: float = 0.2, max_brake: float = 0.5, band: float = 2.0) -> None:
+    def __init__(
+        self,
+        env: gym.Env,
+        target_speed: float,
+        *,
+        gain: float = 0.05,
+        max_gas: float = 0.2,
+        max_brake: float = 0.5,
+        band: float = 2.0,
+    ) -> None:
         super().__init__(env)
         if not isinstance(env.unwrapped, CarRacingPhysics):
             raise TypeError(f"HoldSpeed needs CarRacingPhysics underneath, got {env.unwrapped}")
