@@ -9,19 +9,19 @@ from dadagger import RunConfig
 
 
 def tiny(**changes) -> RunConfig:
-    base = dict(
-        env="dadagger/PointMass-v0",
-        expert="point-mass",
-        iterations=2,
-        initial_episodes=1,
-        rollout_episodes=2,
-        eval_episodes=2,
-        num_envs=2,
-        epochs=3,
-        hidden=[16, 16],
-        members=5,
-        alpha=0.2,
-    )
+    base = {
+        "env": "dadagger/PointMass-v0",
+        "expert": "point-mass",
+        "iterations": 2,
+        "initial_episodes": 1,
+        "rollout_episodes": 2,
+        "eval_episodes": 2,
+        "num_envs": 2,
+        "epochs": 3,
+        "hidden": [16, 16],
+        "members": 5,
+        "alpha": 0.2,
+    }
     return RunConfig(**(base | changes))
 
 

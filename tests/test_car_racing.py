@@ -90,9 +90,9 @@ def test_expert_stays_on_track_for_300_steps():
 
 def test_time_limit_truncates():
     env = make_car_racing(max_steps=30)
-    obs, info = env.reset(seed=0)
+    _, info = env.reset(seed=0)
     for step in range(30):
-        obs, _, terminated, truncated, info = env.step(np.zeros(1, dtype=np.float32))
+        _, _, terminated, truncated, info = env.step(np.zeros(1, dtype=np.float32))
         assert truncated == (step == 29) and not terminated
     assert info["termination"] == "time_limit" and info["is_success"] is False
 

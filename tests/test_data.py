@@ -203,12 +203,12 @@ def test_damage_to_a_segment_is_refused_naming_the_file(tmp_path):
     segment = path / "part-000001.h5"
     raw = bytearray(segment.read_bytes())
     segment.write_bytes(raw[: len(raw) // 2])  # truncated
-    with pytest.raises(UserError, match="part-000001.h5: damaged"):
+    with pytest.raises(UserError, match=r"part-000001\.h5: damaged"):
         DatasetStore(path)
     offset = bytes(raw).find(_batch(100, 100)["obs"][50].tobytes())
     raw[offset] ^= 0xFF  # one flipped byte inside the observations
     segment.write_bytes(bytes(raw))
-    with pytest.raises(UserError, match="part-000001.h5: .*checksum"):
+    with pytest.raises(UserError, match=r"part-000001\.h5: .*checksum"):
         DatasetStore(path)
 
 
@@ -219,10 +219,10 @@ def test_a_missing_or_foreign_segment_is_refused(tmp_path):
         store.append(**_batch(10 * k, 10))
         foreign.append(**_batch(10 * k + 1, 10))
     shutil.copy(other / "part-000001.h5", path / "part-000001.h5")
-    with pytest.raises(UserError, match="part-000001.h5: does not follow"):
+    with pytest.raises(UserError, match=r"part-000001\.h5: does not follow"):
         DatasetStore(path)
     (path / "part-000001.h5").unlink()
-    with pytest.raises(UserError, match="part-000001.h5: segment missing"):
+    with pytest.raises(UserError, match=r"part-000001\.h5: segment missing"):
         DatasetStore(path)
 
 
@@ -247,7 +247,7 @@ def test_an_old_single_file_dataset_reads_as_the_first_segment(tmp_path):
     raw = bytearray((tmp_path / "dataset.h5").read_bytes())
     raw[bytes(raw).find(old["obs"][20].tobytes())] ^= 0xFF
     (tmp_path / "dataset.h5").write_bytes(bytes(raw))
-    with pytest.raises(UserError, match="dataset.h5: contents do not match their checksum"):
+    with pytest.raises(UserError, match=r"dataset\.h5: contents do not match their checksum"):
         DatasetStore(tmp_path / "dataset")
 
 

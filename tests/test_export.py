@@ -243,7 +243,7 @@ def test_export_command_and_its_errors(runs, tmp_path, monkeypatch):
     )
     assert done.exit_code == 0 and "mine/point-v2" in done.output, done.output
     run(tiny(iterations=1), tmp_path / "plain", progress=False)
-    with pytest.raises(UserError, match="not recorded.*--record-rollouts"):
+    with pytest.raises(UserError, match=r"not recorded.*--record-rollouts"):
         export_minari(tmp_path / "plain", tmp_path / "m")
     with pytest.raises(UserError, match="already exists"):
         export_minari(runs / "point", tmp_path / "m", "mine/point-v2")

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+import itertools
 import os
 import pickle
 import shlex
@@ -28,8 +29,7 @@ def make_policy(nonlin: str, seed: int = 0) -> dict:
     meansq = mean**2 + rng.uniform(0.5, 2.0, size=(1, OBS_DIM))
     widths = (OBS_DIM, *HIDDEN)
     layers = {
-        f"layer_{i}": affine(rng, a, b)
-        for i, (a, b) in enumerate(zip(widths[:-1], widths[1:], strict=True))
+        f"layer_{i}": affine(rng, a, b) for i, (a, b) in enumerate(itertools.pairwise(widths))
     }
     return {
         "nonlin_type": nonlin,

@@ -506,7 +506,8 @@ class Drift(gym.Env):
     def step(self, a):
         push = 0.3 * np.array([a[0], a[1], a[0] - a[1]], np.float32)
         self.x = np.clip(self.x + push + self.drift, -5, 5).astype(np.float32)
-        return self.x.copy(), -float(np.abs(self.x).sum()), bool(np.abs(self.x).max() > 4), False, self._info()
+        reward, terminated = -float(np.abs(self.x).sum()), bool(np.abs(self.x).max() > 4)
+        return self.x.copy(), reward, terminated, False, self._info()
 
 
 gym.register("outside/Drift-v0", entry_point=Drift, max_episode_steps=15)
@@ -532,13 +533,13 @@ def test_an_env_and_expert_from_outside_the_package_labelled_through_the_api(tmp
     spec = importlib.util.spec_from_file_location("outside_answers", tmp_path / "outside.py")
     module = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(module)
-    args = BASE + ["--env", "outside/Drift-v0", "--initial-episodes", "0", "--method", "dagger"]
-    direct = cli_run(args + ["--expert", f"{tmp_path / 'outside.py'}:Expert"], tmp_path / "direct")
+    args = [*BASE, "--env", "outside/Drift-v0", "--initial-episodes", "0", "--method", "dagger"]
+    direct = cli_run([*args, "--expert", f"{tmp_path / 'outside.py'}:Expert"], tmp_path / "direct")
     assert direct.returncode == 0, direct.stderr
     program = lambda q: module.answer(np.asarray(q["expert_input"], np.float32)).tolist()  # noqa: E731
     with serving(tmp_path / "remote") as (base, token), Labeller(base, token, program) as labeller:
         done = cli_run(
-            args + ["--expert", f"remote:{tmp_path / 'outside.py'}:Expert"], tmp_path / "remote"
+            [*args, "--expert", f"remote:{tmp_path / 'outside.py'}:Expert"], tmp_path / "remote"
         )
     assert done.returncode == 0, done.stderr
     (metrics, data), (ref_metrics, ref_data) = (

@@ -48,7 +48,8 @@ def _run(
     iterations: int = 1,
     **config_keys,
 ) -> dict:
-    """A finished run record; ``finals`` = (return, success rate, cumulative queries) per iteration."""
+    """A finished run record; ``finals`` = (return, success rate, cumulative queries) per
+    iteration."""
     config = RunConfig(
         env=env,
         method=method,
@@ -131,7 +132,7 @@ def test_table1_puts_the_papers_numbers_beside_ours():
 
 def test_test_success_pools_the_test_episodes_of_the_seeds_that_have_them():
     runs = [_run(f"dagger-s{s}", "dagger", 1.0, 1, [(1.0, 1.0, 3)], env=CAR) for s in range(3)]
-    for run, rate in zip(runs[:2], [0.25, 0.75]):
+    for run, rate in zip(runs[:2], [0.25, 0.75], strict=True):
         run["test"] = {"return_mean": 100 * rate, "success_rate": rate, "returns": [0.0] * 4}
     (row,) = summarise(runs)
     assert row["test_seeds"] == 2 and row["test_success_pct"] == pytest.approx(50.0)
@@ -415,7 +416,7 @@ def test_configs_saved_before_a_key_existed_group_with_new_ones(tmp_path):
 def test_phase_times_sum_iterations_and_the_sweep(tmp_path):
     runs = [_run(f"dagger-s{s}", "dagger", 1.0, 1, [(0, None, 1), (1, None, 2)]) for s in (0, 1)]
     runs.append({**_run("dagger-s2", "dagger", 1.0, 1, [(0, None, 1)]), "status": "partial"})
-    for run, k in zip(runs, (1, 2, 3)):
+    for run, k in zip(runs, (1, 2, 3), strict=True):
         for row in run["metrics"]:
             row |= {"rollout_seconds": 10.0 * k, "fit_seconds": 100.0 * k, "eval_seconds": None}
     (row,) = phase_times(runs)["rows"]
@@ -469,8 +470,8 @@ def test_half_cheetah_claim_counts_differences_beyond_the_seed_noise_only(tmp_pa
     assert "No finished DADAgger configuration at α=0.1" in alone
     one_seed = "\n".join(half_cheetah_claim(summarise(runs[:3])))
     assert (
-        "noise unknown (one seed): not comparable with DAgger's: the claim **cannot be checked (one seed)**"
-        in one_seed
+        "noise unknown (one seed): not comparable with DAgger's: "
+        "the claim **cannot be checked (one seed)**" in one_seed
     )
     for run in runs[:5]:
         _write_run(tmp_path, run)
@@ -510,7 +511,7 @@ def test_test_track_claim_counts_seed_level_differences_only():
             _run(f"{method}-s{s}", method, alpha, members, [(1.0, 1.0, 3)], env=CAR)
             for s in range(len(rates))
         ]
-        for run, rate in zip(out, rates):
+        for run, rate in zip(out, rates, strict=True):
             run["test"] = {"return_mean": rate, "success_rate": rate, "returns": [0.0] * 20}
         return out
 

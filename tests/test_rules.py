@@ -51,18 +51,18 @@ def test_original_rules_reproduce_their_runs_bitwise(tmp_path, case):
         pytest.skip("this CPU's kernels round differently from the recording machine's")
     from dadagger.data import DatasetStore
 
-    base = dict(
-        env="dadagger/PointMass-v0",
-        expert="point-mass",
-        iterations=2,
-        initial_episodes=1,
-        rollout_episodes=1,
-        eval_episodes=2,
-        epochs=3,
-        hidden=[16, 16],
-        num_envs=2,
-        seed=3,
-    )
+    base = {
+        "env": "dadagger/PointMass-v0",
+        "expert": "point-mass",
+        "iterations": 2,
+        "initial_episodes": 1,
+        "rollout_episodes": 1,
+        "eval_episodes": 2,
+        "epochs": 3,
+        "hidden": [16, 16],
+        "num_envs": 2,
+        "seed": 3,
+    }
     result = run(RunConfig(**base, **GOLDEN[case]["config"]), tmp_path, progress=False)
     store = DatasetStore(tmp_path / "dataset.h5")
     assert len(store) == GOLDEN[case]["rows"]
@@ -90,7 +90,7 @@ def test_every_rule_runs_and_the_expert_labels_exactly_what_it_selected(tmp_path
     asked = np.concatenate(spy.batches)
     assert len(asked) == len(data) == result.metrics[-1]["cumulative_queries"]
     queried = data["source"] == 1
-    loop_batches = [b for b in spy.batches[-tiny().iterations :]]
+    loop_batches = list(spy.batches[-tiny().iterations :])
     assert np.array_equal(np.concatenate(loop_batches), data["obs"][queried])
     if method not in ("dagger", "threshold", "calibrated"):
         for row in result.metrics[1:]:

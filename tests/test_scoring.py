@@ -1,12 +1,12 @@
 import math
 
+import gymnasium as gym
 import numpy as np
 import torch
 
 from dadagger import scoring
 from dadagger.config import RunConfig
 from dadagger.learner import Learner
-import gymnasium as gym
 
 
 def test_variance_sums_over_action_dims():

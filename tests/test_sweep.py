@@ -312,7 +312,7 @@ def test_a_killed_sweep_finishes_every_run_exactly_once_when_restarted(tmp_path)
     done = [n for n in names if completed_iteration(tmp_path / "runs" / n) == 2]
     assert 1 <= len(done) < len(names)  # the kill came mid-sweep
     _wait_for_locks(tmp_path / "runs")
-    again = subprocess.run(cmd + ["--quiet"], capture_output=True, text=True, timeout=120)
+    again = subprocess.run([*cmd, "--quiet"], capture_output=True, text=True, timeout=120)
     assert again.returncode == 0, again.stderr
     assert again.stderr.count("finished earlier, skipped") == len(done)
     _check_finished_once(tmp_path, names, 2)

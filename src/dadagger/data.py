@@ -143,7 +143,8 @@ class DatasetStore:
         for name, arr in batch.items():
             if schema and arr.shape[1:] != schema[name][1]:
                 raise ValueError(
-                    f"column {name}: rows of shape {arr.shape[1:]}, the store's are {schema[name][1]}"
+                    f"column {name}: rows of shape {arr.shape[1:]}, "
+                    f"the store's are {schema[name][1]}"
                 )
         if n == 0:
             return
@@ -184,7 +185,8 @@ class Column:
         return len(self) * math.prod(self.row_shape) * self.dtype.itemsize
 
     def take(self, rows: np.ndarray) -> np.ndarray:
-        """The rows ``rows`` (any order, repeats allowed) as one array ``(len(rows), *row_shape)``."""
+        """The rows ``rows`` (any order, repeats allowed) as one array
+        ``(len(rows), *row_shape)``."""
         rows = np.asarray(rows, np.int64)
         out = np.empty((len(rows), *self.row_shape), self.dtype)
         if not len(rows):
@@ -218,7 +220,7 @@ class Column:
             starts = np.flatnonzero(np.diff(unique, prepend=-2) != 1)
             ends = [*starts[1:], len(unique)]
             return np.concatenate(
-                [data[unique[a] : unique[a] + b - a] for a, b in zip(starts, ends)]
+                [data[unique[a] : unique[a] + b - a] for a, b in zip(starts, ends, strict=True)]
             )[inverse]
         except (OSError, KeyError) as exc:  # e.g. a chunk that fails its Fletcher-32 checksum
             raise UserError(f"{path}: damaged, failed its checksum on reading ({exc})") from None
@@ -257,7 +259,8 @@ def _content_sha256(f: h5py.File, rows: int) -> str:
 
 
 def _paths(path: str | Path) -> tuple[Path, Path]:
-    """(segment directory, old single file) of the store named ``RUN/dataset`` or ``RUN/dataset.h5``."""
+    """(segment directory, old single file) of the store named ``RUN/dataset`` or
+    ``RUN/dataset.h5``."""
     path = Path(path)
     directory = path.with_suffix("") if path.suffix == ".h5" else path
     return directory, directory.with_name(directory.name + ".h5")

@@ -85,7 +85,7 @@ def _write_parquet(
     meta = {**meta, "columns": layout}
     fields = [(name, _arrow_type(pa, c.dtype, c.row_shape)) for name, c in columns.items()]
     schema = pa.schema(
-        fields + [("source_name", pa.string())], metadata={"dadagger": json.dumps(meta)}
+        [*fields, ("source_name", pa.string())], metadata={"dadagger": json.dumps(meta)}
     )
     row_bytes = sum(np.dtype(c["dtype"]).itemsize * math.prod(c["shape"]) for c in layout.values())
     step = max(1, _ROWS_PER_GROUP_BYTES // max(1, row_bytes))
@@ -172,8 +172,10 @@ def export_minari(run_dir: str | Path, root: str | Path, dataset_id: str | None 
                 buffers,
                 env=env,
                 algorithm_name=f"dadagger:{cfg.method}",
-                description=f"Roll-outs of the dadagger run {run_dir.name} ({cfg.method}, {cfg.env}, "
-                f"seed {cfg.seed}); infos hold the expert's label on the queried steps.",
+                description=(
+                    f"Roll-outs of the dadagger run {run_dir.name} ({cfg.method}, {cfg.env}, "
+                    f"seed {cfg.seed}); infos hold the expert's label on the queried steps."
+                ),
                 jpeg_encoding=False,
             )
         except ValueError as exc:
@@ -194,7 +196,7 @@ def _episodes(run_dir: Path, state: dict[str, Any]) -> Iterator[dict[str, Any]]:
         with np.load(path, allow_pickle=False) as f:
             rec = dict(f)
         ends = np.cumsum(rec["lengths"])
-        for e, (start, end) in enumerate(zip(ends - rec["lengths"], ends)):
+        for e, (start, end) in enumerate(zip(ends - rec["lengths"], ends, strict=True)):
             steps = slice(int(start), int(end))
             truncations = rec["truncated"][steps].copy()
             truncations[-1] |= not rec["terminated"][steps][-1]  # cut short: truncated

@@ -39,8 +39,13 @@ def scalars(row: dict[str, Any]) -> dict[str, float]:
     empty.
 
     Examples:
-        >>> scalars({"cumulative_queries": 40, "eval_return_mean": -1.5, "val_loss": None})
-        {'dadagger/cumulative_queries': 40.0, 'eval/mean_reward': -1.5, 'charts/episodic_return': -1.5}
+        >>> for tag, value in scalars(
+        ...     {"cumulative_queries": 40, "eval_return_mean": -1.5, "val_loss": None}
+        ... ).items():
+        ...     print(tag, value)
+        dadagger/cumulative_queries 40.0
+        eval/mean_reward -1.5
+        charts/episodic_return -1.5
     """
     out = {}
     for key, value in row.items():

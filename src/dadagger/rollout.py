@@ -122,7 +122,9 @@ def run_episodes(
 def _collect(eps: list[dict], with_input: bool, with_steps: bool) -> Episodes:
     steps = None
     if with_steps:
-        rewards, terminated, truncated = zip(*[step for e in eps for step in e["steps"]])
+        rewards, terminated, truncated = zip(
+            *[step for e in eps for step in e["steps"]], strict=True
+        )
         steps = Steps(
             rewards=np.array(rewards, np.float64),
             terminated=np.array(terminated, bool),

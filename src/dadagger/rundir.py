@@ -62,7 +62,8 @@ def atomic_write_json(path: Path, obj: Any) -> None:
 
 
 def check_dir_path(path: Path, option: str) -> None:
-    """Refuse a directory path that is a file, or lies under one, with a message naming ``option``."""
+    """Refuse a directory path that is a file, or lies under one, with a message naming
+    ``option``."""
     for p in (path, *path.parents):
         if p.exists():
             if not p.is_dir():

@@ -6,6 +6,7 @@ truncates in); the loop stores them in time order. Ties are broken at random, ne
 
 from __future__ import annotations
 
+import itertools
 import math
 
 import numpy as np
@@ -48,7 +49,7 @@ def time_sliced_top(scores: np.ndarray, alpha: float, rng: np.random.Generator) 
     edges = np.linspace(0, len(scores), k + 1).round().astype(int)
     picks = [
         start + top_alpha(scores[start:stop], 1.0 / (stop - start), rng)[0]
-        for start, stop in zip(edges[:-1], edges[1:])
+        for start, stop in itertools.pairwise(edges)
         if stop > start
     ]
     return _by_score(np.array(picks, dtype=int), scores)
@@ -67,7 +68,8 @@ def weighted_k_center(
 
     Examples:
         >>> f = np.array([[0.0], [0.1], [5.0], [5.1]])
-        >>> sorted(weighted_k_center(f, np.ones(4), 2, np.random.default_rng(0)).tolist()) in ([0, 2], [0, 3], [1, 2], [1, 3])
+        >>> picks = weighted_k_center(f, np.ones(4), 2, np.random.default_rng(0))
+        >>> sorted(picks.tolist()) in ([0, 2], [0, 3], [1, 2], [1, 3])
         True
     """
     n = len(features)
@@ -93,7 +95,8 @@ def weighted_k_center(
 
 
 def nearest_distance(queries: np.ndarray, points: np.ndarray, chunk: int = 2048) -> np.ndarray:
-    """Euclidean distance of each query ``(N, F)`` to its nearest point ``(L, F)``; inf if L == 0."""
+    """Euclidean distance of each query ``(N, F)`` to its nearest point ``(L, F)``; inf if
+    L == 0."""
     if len(points) == 0:
         return np.full(len(queries), np.inf)
     q, p = queries.astype(np.float64), points.astype(np.float64)
@@ -121,7 +124,7 @@ def rank_fraction(values: np.ndarray) -> np.ndarray:
         >>> rank_fraction(np.array([3.0, 1.0, 3.0, 2.0])).tolist()
         [0.875, 0.25, 0.875, 0.5]
     """
-    uniq, inverse, counts = np.unique(values, return_inverse=True, return_counts=True)
+    _, inverse, counts = np.unique(values, return_inverse=True, return_counts=True)
     first = np.concatenate([[0], np.cumsum(counts)[:-1]])  # 0-based rank of each value's first copy
     mean_rank = first + (counts + 1) / 2.0
     return mean_rank[inverse] / max(len(values), 1)

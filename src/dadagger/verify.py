@@ -27,7 +27,7 @@ def verify(path: str | Path) -> list[str]:
     try:
         state = json.loads((path / "state.json").read_text())
     except (OSError, ValueError) as exc:
-        return problems + [f"state.json: {exc}"]
+        return [*problems, f"state.json: {exc}"]
     problems += _check_dataset(path, state)
     for entry in state["checkpoints"] + ([state["best"]] if "file" in state["best"] else []):
         file = path / entry["file"]
@@ -55,7 +55,8 @@ def _check_dataset(path: Path, state: dict) -> list[str]:
         labelled = int(np.sum(iterations == row["iteration"]))
         if labelled != row["queries"]:
             problems.append(
-                f"iteration {row['iteration']}: {labelled} labels in the dataset, metrics say {row['queries']}"
+                f"iteration {row['iteration']}: {labelled} labels in the dataset, "
+                f"metrics say {row['queries']}"
             )
     return problems
 

@@ -177,7 +177,8 @@ def _at_labels(conf: Configuration, x: float) -> tuple[float | None, float | Non
 
 
 def label_points(confs: list[Configuration], horizon: float) -> list[float]:
-    """``POINTS`` label counts from the env's largest start set (first evaluation) to ``horizon``."""
+    """``POINTS`` label counts from the env's largest start set (first evaluation) to
+    ``horizon``."""
     start = max(
         float(return_curve(r)[0][0]) for c in confs for r in c.runs if return_curve(r)[0].size
     )
@@ -319,11 +320,11 @@ def markdown(
             ),
             "",
         ]
-        lines += _efficiency_table(mine, rows, names) + [""]
+        lines += [*_efficiency_table(mine, rows, names), ""]
         lines += [
             "Return at equal labels, mean ± s.e. over seeds, against random querying at the "
             "same α and against DAgger at the same label count:",
             "",
         ]
-        lines += _equal_labels_table(mine, horizon[env], names) + [""]
+        lines += [*_equal_labels_table(mine, horizon[env], names), ""]
     return lines

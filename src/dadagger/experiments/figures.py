@@ -96,7 +96,7 @@ def plot_curves(
     )
     fig = _new_figure((12, 4.5 * max(len(envs), 1)))
     grid = np.atleast_2d(fig.subplots(len(envs), 2, sharey="row", squeeze=False))
-    for axes, env in zip(grid, envs):
+    for axes, env in zip(grid, envs, strict=True):
         mine = [c for c in curve_list if c["env"] == env]
         colours = _colours(len(mine))
         for k, c in enumerate(mine):
@@ -108,7 +108,7 @@ def plot_curves(
                 mean
             )  # iterations without an evaluation (eval_every > 1) are skipped
             mean, std = mean[shown], std[shown]
-            for ax, x in zip(axes, (c["iteration"], c["queries"])):
+            for ax, x in zip(axes, (c["iteration"], c["queries"]), strict=True):
                 x = np.asarray(x)[shown]
                 ax.plot(x, mean, label=f"{c['configuration']} (n={c['seeds']})", lw=1.6, **style)
                 ax.fill_between(x, mean - std, mean + std, color=style["color"], alpha=0.15, lw=0)
@@ -147,7 +147,7 @@ def plot_label_efficiency(
         return False
     fig = _new_figure((11, 4.8 * len(envs)))
     axes = np.atleast_1d(fig.subplots(len(envs), 1, squeeze=False)).ravel()
-    for ax, env in zip(axes, envs):
+    for ax, env in zip(axes, envs, strict=True):
         mine = [c for c in confs if c.env == env]
         names, styles = display_names(mine), _rule_styles(mine)
         for c in mine:
@@ -330,7 +330,7 @@ def plot_histograms(panels: list[dict], path: Path) -> None:
     nrows = -(-len(panels) // ncols)
     fig = _new_figure((max(4.4 * ncols, 6.0), 3.4 * nrows))  # room for the title of one panel
     axes = np.atleast_1d(fig.subplots(nrows, ncols, squeeze=False)).ravel()
-    for ax, p in zip(axes, panels):
+    for ax, p in zip(axes, panels, strict=False):  # the grid's spare axes are hidden below
         edges = np.array(p["edges"])
         ax.axvspan(-NEAR_STRAIGHT, NEAR_STRAIGHT, color="orange", alpha=0.2, lw=0)
         ax.bar(

@@ -179,9 +179,12 @@ def half_cheetah_claim(summary: list[dict], expert_return: float | None = None) 
             continue
         text, rnd_ok = _versus_dagger(rnd, ref)
         verdict, gap = _gap(r, rnd)
+        reaches = (
+            _HOLDS[rnd_ok].replace("holds", "reaches").replace("does not hold", "does not reach")
+        )
         lines.append(
             f"- Random querying at {a} (**{rnd['configuration']}**): {text}: it "
-            f"**{_HOLDS[rnd_ok].replace('holds', 'reaches').replace('does not hold', 'does not reach')}**"
+            f"**{reaches}**"
             f" DAgger's return by the same test. {r['configuration']} against it: {gap}: "
             f"**{verdict}** random's"
             + (
@@ -198,7 +201,7 @@ def half_cheetah_claim(summary: list[dict], expert_return: float | None = None) 
             f"{best['configuration']}, has {_f(best['pct_of_expert_return'])}% of the "
             f"expert's return {expert_return:,.0f}: {reached} it."
         )
-    return lines + [""]
+    return [*lines, ""]
 
 
 def _lap(cell: dict | None) -> str:
@@ -257,7 +260,7 @@ def car_racing_claim(table: dict | None) -> list[str]:
                 )
             )
         lines.append(line + " Ours: " + "; ".join(parts) + ".")
-    return lines + [""] + _test_track_claim(rows, ms, table["alphas"])
+    return [*lines, "", *_test_track_claim(rows, ms, table["alphas"])]
 
 
 def _test(cell: dict | None) -> str:
@@ -301,7 +304,7 @@ def _test_track_claim(rows: dict, ms: list[str], alphas: list[float]) -> list[st
             parts.append(f"random {_test(rnd)} ({rnd['queries']:,.0f} queries)")
         if parts:
             lines.append(f"- α={alpha:g}: " + "; ".join(parts) + ".")
-    return lines + [""]
+    return [*lines, ""]
 
 
 def empty_start_claim(summary: list[dict]) -> list[str]:

@@ -8,6 +8,7 @@ everything after ``read_sweep_dir`` is a pure function of such records.
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
@@ -74,10 +75,10 @@ def _read_run(path: Path, name: str, config: dict | None) -> dict:
         return {**record, "status": "unreadable", "detail": str(exc)}
     if record["config"] is None:
         return {**record, "status": "unreadable", "detail": "no config.json"}
-    try:  # keys added to RunConfig since the run started take their defaults, as on resume
+    # keys added to RunConfig since the run started take their defaults, as on resume; a config
+    # from a newer version is grouped as it is
+    with contextlib.suppress(UserError, TypeError):
         record["config"] = RunConfig.from_dict(record["config"]).to_dict()
-    except (UserError, TypeError):
-        pass  # from a newer version: group it as it is
     return {**record, **run_status(record["config"], record["metrics"])}
 
 
@@ -147,7 +148,8 @@ def rule_of(config: dict) -> Any:
 
 
 def rule_label(config: dict) -> str:
-    """A short human name of the configuration's rule (``rules.label``), e.g. dadagger M=10 α=0.1."""
+    """A short human name of the configuration's rule (``rules.label``), e.g. dadagger M=10
+    α=0.1."""
     try:
         return rules.label(config)
     except UserError:

@@ -119,7 +119,7 @@ def _row(c: Configuration, expert: float | None, horizon: float | None) -> dict:
             np.mean(
                 [
                     f["cumulative_queries"] - r["metrics"][0]["queries"]
-                    for f, r in zip(finals, c.runs)
+                    for f, r in zip(finals, c.runs, strict=True)
                 ]
             )
         ),
@@ -506,7 +506,7 @@ def oneshot_markdown(summary: list[dict], runs: list[dict]) -> list[str]:
     )
     if waiting:
         lines += ["", "Finished but without oneshot.json yet: " + ", ".join(waiting) + "."]
-    return lines + [""]
+    return [*lines, ""]
 
 
 def _dur(seconds: float) -> str:
@@ -537,7 +537,8 @@ def timing_markdown(times: dict) -> list[str]:
             for r in times["rows"]
         ],
     )
-    return lines + [
+    return [
+        *lines,
         "",
         f"Total compute of the sweep: {times['sweep_hours']:.3g} h (the sum of "
         f"these phases over all {times['runs_counted']} runs with metrics, "
@@ -614,7 +615,7 @@ def render_markdown(
             "unseen test tracks ± its standard error over seeds.",
             "",
         ]
-        lines += table1_markdown(table) + [""]
+        lines += [*table1_markdown(table), ""]
     lines += ["## Summary (also in summary.csv)", ""]
     lines += summary_markdown(summary, bool(experts)) if summary else ["No finished runs yet."]
     lines.append("")

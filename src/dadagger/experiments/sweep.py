@@ -151,7 +151,7 @@ def expand(
             raise UserError(f"{source}: grid block {b} has an empty list of values")
         key_order += [k for k in block if k not in key_order]
         for combo in itertools.product(*values.values()):
-            configs.append((b, {**base, **dict(zip(values, combo))}))
+            configs.append((b, {**base, **dict(zip(values, combo, strict=True))}))
     runs, seen = [], set()
     for seed in seeds:
         for b, data in configs:
@@ -161,7 +161,7 @@ def expand(
             if key not in seen:
                 seen.add(key)
                 runs.append(cfg)
-    return list(zip(run_names(runs, key_order), runs))
+    return list(zip(run_names(runs, key_order), runs, strict=True))
 
 
 def normalise(cfg: RunConfig) -> RunConfig:
@@ -188,14 +188,15 @@ def run_names(configs: list[RunConfig], key_order: list[str] | None = None) -> l
         k
         for k in order
         if k not in ("method", "seed")
-        and len({_canonical(d[k]) for d, skip in zip(dicts, skips) if k not in skip}) > 1
+        and len({_canonical(d[k]) for d, skip in zip(dicts, skips, strict=True) if k not in skip})
+        > 1
     ]
     if "env" in varying:  # a multi-env sweep: keys that only follow the env are named by it
         varying = ["env"] + [
             k for k in varying if k != "env" and _varies_within_env(k, dicts, skips)
         ]
     names = []
-    for cfg, d, skip in zip(configs, dicts, skips):
+    for cfg, d, skip in zip(configs, dicts, skips, strict=True):
         tokens = [cfg.method, *(_token(k, d[k]) for k in varying if k not in skip), f"s{cfg.seed}"]
         names.append("-".join(_safe(t) for t in tokens))
     dupes = sorted({n for n in names if names.count(n) > 1})
@@ -209,7 +210,7 @@ def run_names(configs: list[RunConfig], key_order: list[str] | None = None) -> l
 
 def _varies_within_env(key: str, dicts: list[dict], skips: list[set[str]]) -> bool:
     values: dict[str, set[str]] = {}
-    for d, skip in zip(dicts, skips):
+    for d, skip in zip(dicts, skips, strict=True):
         if key not in skip:
             values.setdefault(d["env"], set()).add(_canonical(d[key]))
     return any(len(v) > 1 for v in values.values())

@@ -15,7 +15,8 @@ import numpy as np
 
 @runtime_checkable
 class Expert(Protocol):
-    """``expert(inputs)`` maps inputs of shape ``(N, *input_shape)`` to actions ``(N, *action_shape)``."""
+    """``expert(inputs)`` maps inputs of shape ``(N, *input_shape)`` to actions
+    ``(N, *action_shape)``."""
 
     uses_privileged: bool
 

@@ -4,7 +4,8 @@ Every ``--checkpoint-every`` steps it saves the model and its replay buffer (tem
 a deterministic evaluation and exports the actor as a state dict (``actor_last.pt``; the best so
 far is ``actor_best.pt``). Started again on the same folder it carries on from the last checkpoint.
 
-    python -m dadagger.experts.train_sac --env HalfCheetah-v5 --out ~/.cache/dadagger/sac --steps 1000000
+    python -m dadagger.experts.train_sac --env HalfCheetah-v5 --out ~/.cache/dadagger/sac \
+        --steps 1000000
 """
 
 from __future__ import annotations
@@ -93,7 +94,8 @@ def train(
                 ]
             )
         print(
-            f"{model.num_timesteps} steps: eval {mean:.0f} +- {std:.0f} ({rate:.0f} steps/s), best {best:.0f}",
+            f"{model.num_timesteps} steps: eval {mean:.0f} +- {std:.0f} ({rate:.0f} steps/s), "
+            f"best {best:.0f}",
             flush=True,
         )
 

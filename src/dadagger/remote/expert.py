@@ -55,7 +55,7 @@ class RemoteExpert:
         self.queue.bind(run, space_json(action_space))
         self._asked: tuple[int, list[Query]] | None = None
         self._seconds: tuple[int, np.ndarray] | None = None
-        self._render_env: gym.Env | None | bool = None
+        self._render_env: gym.Env | bool | None = None
 
     @classmethod
     def open(
@@ -85,17 +85,18 @@ class RemoteExpert:
     def describe(
         self, iteration: int, eps: Episodes, picked: np.ndarray, seeds: np.ndarray
     ) -> None:
-        """The states about to be asked: positions ``picked`` of ``eps`` (rolled out from ``seeds``)."""
+        """The states about to be asked: positions ``picked`` of ``eps`` (rolled out from
+        ``seeds``)."""
         ends = np.cumsum(eps.lengths)
         episode = np.searchsorted(ends, picked, side="right")
         starts = ends - eps.lengths
         before = [
             np.arange(max(int(starts[e]), int(p) - CONTEXT), int(p))
-            for p, e in zip(picked, episode)
+            for p, e in zip(picked, episode, strict=True)
         ]
         pictures = self._pictures(eps, picked, episode, starts, seeds, before)
         queries = []
-        for j, (p, ctx) in enumerate(zip(picked, before)):
+        for j, (p, ctx) in enumerate(zip(picked, before, strict=True)):
             obs = eps.obs[p]
             exp_in = None if eps.expert_input is None else eps.expert_input[p]
             queries.append(
@@ -154,17 +155,23 @@ class RemoteExpert:
         """PNG data URLs of each state's context and itself: the observation when it is an
         image, else the environment's rendering, replayed from the episode's seed and actions."""
         if _is_image(eps.obs[0]):
-            return [[_png_url(eps.obs[t]) for t in [*ctx, p]] for p, ctx in zip(picked, before)]
+            return [
+                [_png_url(eps.obs[t]) for t in [*ctx, p]]
+                for p, ctx in zip(picked, before, strict=True)
+            ]
         env = self._renderer()
         if env is None:
             return [[] for _ in picked]
         wanted: dict[int, set[int]] = {}
-        for p, e, ctx in zip(picked, episode, before):
+        for p, e, ctx in zip(picked, episode, before, strict=True):
             wanted.setdefault(int(e), set()).update(int(t) for t in [*ctx, p])
         rendered: dict[int, str] = {}
         for e, steps in wanted.items():
             rendered |= _replay(env, int(seeds[e]), eps, int(starts[e]), steps)
-        return [[rendered[t] for t in [*ctx, p] if t in rendered] for p, ctx in zip(picked, before)]
+        return [
+            [rendered[t] for t in [*ctx, p] if t in rendered]
+            for p, ctx in zip(picked, before, strict=True)
+        ]
 
     def _renderer(self) -> gym.Env | None:
         if self._render_env is None:
@@ -177,7 +184,7 @@ class RemoteExpert:
                 env = self.make_env(render_mode="rgb_array")
                 env.reset(seed=0)
                 self._render_env = env if isinstance(env.render(), np.ndarray) else False
-            except Exception:  # noqa: BLE001 (an env that cannot render: the page shows values only)
+            except Exception:
                 self._render_env = False
         return self._render_env or None
 
@@ -194,7 +201,7 @@ def _replay(env: gym.Env, seed: int, eps: Episodes, start: int, steps: set[int])
             if t in steps:
                 out[t] = _png_url(np.asarray(env.render()))
             obs, *_ = env.step(eps.actions[t])
-    except Exception:  # noqa: BLE001 (pictures are a help to the labeller, never a reason to stop)
+    except Exception:
         pass
     return out
 

@@ -58,7 +58,8 @@ def _read(path: Path, names: list[str]) -> dict[str, np.ndarray]:
         where = path / "dataset.h5" if path.is_dir() and path.name != "dataset" else path
         if not (where.exists() or where.with_suffix("").is_dir()):
             raise UserError(
-                f"--initial-data {path}: no dataset there (a run's dataset.h5, or a .parquet export)"
+                f"--initial-data {path}: no dataset there "
+                "(a run's dataset.h5, or a .parquet export)"
             )
         store = DatasetStore(where)
         columns = {name: store[name] for name in names if name in store.columns}
@@ -72,14 +73,17 @@ def _read(path: Path, names: list[str]) -> dict[str, np.ndarray]:
 
 
 def _exact(path: Path, name: str, arr: np.ndarray, shape: tuple, dtype) -> np.ndarray:
-    """``arr`` in ``dtype``, refused where its rows have another shape or the cast changes a value."""
+    """``arr`` in ``dtype``, refused where its rows have another shape or the cast changes a
+    value."""
     if arr.shape[1:] != tuple(shape):
         raise UserError(
-            f"--initial-data {path}: {name} rows have shape {arr.shape[1:]}, the env's {tuple(shape)}"
+            f"--initial-data {path}: {name} rows have shape {arr.shape[1:]}, "
+            f"the env's {tuple(shape)}"
         )
     cast = arr.astype(dtype)
     if not np.array_equal(cast, arr, equal_nan=np.issubdtype(cast.dtype, np.floating)):
         raise UserError(
-            f"--initial-data {path}: {name} ({arr.dtype}) does not fit the env's {np.dtype(dtype)} exactly"
+            f"--initial-data {path}: {name} ({arr.dtype}) does not fit the env's "
+            f"{np.dtype(dtype)} exactly"
         )
     return cast

@@ -191,13 +191,14 @@ class LabelQueue:
                 if q.position in known:
                     if known[q.position] != q.digest:
                         raise UserError(
-                            f"{self.path}: query {q.position} of iteration {iteration} differs from "
-                            "the state asked before (the code or environment changed?); refusing to ask again"
+                            f"{self.path}: query {q.position} of iteration {iteration} "
+                            "differs from the state asked before (the code or environment "
+                            "changed?); refusing to ask again"
                         )
                     continue
                 self.db.execute(
-                    "INSERT INTO queries (id, iteration, position, digest, obs, expert_input, context, "
-                    "frames, asked_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    "INSERT INTO queries (id, iteration, position, digest, obs, expert_input, "
+                    "context, frames, asked_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     (
                         q.id(iteration),
                         iteration,
@@ -320,8 +321,8 @@ class LabelQueue:
                     409, f"query {qid!r}: its label is already in the dataset; it cannot be undone"
                 )
             self.db.execute(
-                "UPDATE queries SET action = NULL, seconds = NULL, answered_at = NULL, leased_at = ?, "
-                "leased_until = ? WHERE id = ?",
+                "UPDATE queries SET action = NULL, seconds = NULL, answered_at = NULL, "
+                "leased_at = ?, leased_until = ? WHERE id = ?",
                 (now, now + LEASE_SECONDS, qid),
             )
 

@@ -26,9 +26,11 @@ MAX_BODY = 1 << 20  # bytes of a request body
 MAX_LIMIT = 100  # queries per GET /api/v1/queries
 MAX_LABELS = 1000  # labels per POST /api/v1/labels
 _PAGE_HEADERS = {
-    "Content-Security-Policy": "default-src 'none'; script-src 'unsafe-inline'; style-src 'unsafe-inline'; "
-    "img-src data:; connect-src 'self'; base-uri 'none'; form-action 'none'; "
-    "frame-ancestors 'none'",
+    "Content-Security-Policy": (
+        "default-src 'none'; script-src 'unsafe-inline'; style-src 'unsafe-inline'; "
+        "img-src data:; connect-src 'self'; base-uri 'none'; form-action 'none'; "
+        "frame-ancestors 'none'"
+    ),
     "Referrer-Policy": "no-referrer",  # the page's address holds the token
 }
 
@@ -59,7 +61,8 @@ def open_server(
     run_dir: str | Path, host: str = "127.0.0.1", port: int = 8765, *, new_token: bool = False
 ) -> LabelServer:
     """Bind the server and write ``RUN_DIR/serve.json`` (mode 0600) with its URL and token; the
-    token of an earlier serve.json is kept (labellers go on after a restart) unless ``new_token``."""
+    token of an earlier serve.json is kept (labellers go on after a restart) unless
+    ``new_token``."""
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     token = None if new_token else _saved_token(run_dir)
@@ -86,7 +89,8 @@ def serve(
     """Serve until interrupted."""
     server = open_server(run_dir, host, port, new_token=new_token)
     print(
-        f"labelling page: {server.url}\ntoken and URL in {Path(run_dir) / SERVE_FILE}; Ctrl-C stops",
+        f"labelling page: {server.url}\n"
+        f"token and URL in {Path(run_dir) / SERVE_FILE}; Ctrl-C stops",
         flush=True,
     )
     try:
@@ -162,7 +166,7 @@ class _Handler(BaseHTTPRequestHandler):
             self._json(exc.status, {"error": exc.message, "problems": exc.problems})
         except (ConnectionError, TimeoutError):
             self.close_connection = True
-        except Exception:  # noqa: BLE001 (a bug must not stop the server: report, answer 500)
+        except Exception:
             traceback.print_exc(file=sys.stderr)
             self._json(500, {"error": "internal error (see the server's output)"})
 

@@ -73,7 +73,7 @@ def step_rates(steps: int, rounds: int) -> dict[str, float]:
         "physics_only": (HoldSpeed(CarRacingPhysics(), 30.0), lambda info: _steer(expert, info)),
         "gymnasium_v3": (gym.make("CarRacing-v3"), lambda info: np.array([0.0, 0.2, 0.0])),
     }
-    best = {name: 0.0 for name in envs}
+    best = dict.fromkeys(envs, 0.0)
     for _ in range(rounds):
         for name, (env, act) in envs.items():
             n = steps // 5 if name in ("ours_gymnasium_renderer", "gymnasium_v3") else steps
@@ -145,7 +145,7 @@ def speed_holder_run_up(seeds: range) -> dict[str, float]:
         for seed in seeds:
             _, info = env.reset(seed=seed)
             car, slip = env.unwrapped.car, 0.0
-            for n in range(1, 501):
+            for n in range(1, 501):  # noqa: B007 (the step count is read after the loop)
                 _, _, terminated, _, info = env.step(_steer(expert, info))
                 slip = max(slip, *(_wheel_slip(wheel) for wheel in car.wheels[2:]))
                 if env.unwrapped.speed() >= 29.0 or terminated:

@@ -43,7 +43,8 @@ class CarRacingPhysics(gym.Env):
         ((17,), False)
     """
 
-    metadata = {"render_modes": [], "render_fps": FPS}
+    # gymnasium's Env declares metadata an instance attribute: ClassVar here would contradict it
+    metadata = {"render_modes": [], "render_fps": FPS}  # noqa: RUF012
 
     def __init__(self, *, lap_complete_percent: float = 0.95) -> None:
         self.sim = _Simulator(lap_complete_percent=lap_complete_percent)
