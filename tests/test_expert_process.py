@@ -13,10 +13,10 @@ import numpy as np
 import pytest
 
 from dadagger.errors import UserError
-from dadagger.experts import CountingExpert, load_expert, open_expert
+from dadagger.experts import CheckedExpert, load_expert, open_expert
 from dadagger.experts.process import ExpertProcess
 
-EXPERTS = textwrap.dedent('''
+EXPERTS = textwrap.dedent("""
     import os, signal, subprocess, time
     import numpy as np
 
@@ -37,7 +37,7 @@ EXPERTS = textwrap.dedent('''
         if calls == 1:
             raise RuntimeError("first call fails")
         return -obs
-''')
+""")
 
 
 def alive(pid: int) -> bool:
@@ -70,7 +70,10 @@ def test_labels_equal_the_expert_in_this_process():
 def test_a_hung_expert_and_what_it_started_are_killed(experts, tmp_path):
     expert = open_expert(f"{experts}:hangs", timeout=2)
     start = time.monotonic()
-    with pytest.raises(UserError, match=rf"--expert {experts}:hangs: no answer within 2 s .*process {expert.pid} was killed"):
+    with pytest.raises(
+        UserError,
+        match=rf"--expert {experts}:hangs: no answer within 2 s .*process {expert.pid} was killed",
+    ):
         expert(np.zeros((3, 2), np.float32))
     assert time.monotonic() - start < 30
     pid, grandchild = map(int, (tmp_path / "pids").read_text().split())
@@ -85,33 +88,45 @@ def test_a_hung_expert_and_what_it_started_are_killed(experts, tmp_path):
 
 def test_a_crash_is_reported_with_the_expert_and_the_signal(experts):
     expert = open_expert(f"{experts}:segfaults", timeout=30)
-    with pytest.raises(UserError, match=rf"--expert {experts}:segfaults: the expert's process died "
-                                        r"\(killed by SIGSEGV\) while labelling 2 inputs"):
+    with pytest.raises(
+        UserError,
+        match=rf"--expert {experts}:segfaults: the expert's process died "
+        r"\(killed by SIGSEGV\) while labelling 2 inputs",
+    ):
         expert(np.zeros((2, 2), np.float32))
     assert not alive(expert.pid)
 
 
 def test_an_exception_names_the_expert_and_the_process_serves_on(experts):
-    counting = CountingExpert(open_expert(f"{experts}:flaky", timeout=30), _box(), spec=f"{experts}:flaky")
-    with pytest.raises(UserError, match=f"--expert {experts}:flaky: raised RuntimeError: first call fails"):
-        counting(np.ones((2, 2), np.float32))
-    np.testing.assert_array_equal(counting(np.ones((2, 2), np.float32)), -np.ones((2, 2), np.float32))
-    assert counting.n_queries == 2  # a failed batch is not counted
-    counting.close()
+    checked = CheckedExpert(
+        open_expert(f"{experts}:flaky", timeout=30), _box(), spec=f"{experts}:flaky"
+    )
+    with pytest.raises(
+        UserError, match=f"--expert {experts}:flaky: raised RuntimeError: first call fails"
+    ):
+        checked(np.ones((2, 2), np.float32))
+    np.testing.assert_array_equal(
+        checked(np.ones((2, 2), np.float32)), -np.ones((2, 2), np.float32)
+    )
+    checked.close()
 
 
 def test_a_load_error_names_the_expert():
-    with pytest.raises(UserError, match=r"--expert sb3:nope\.zip: nope\.zip: no such Stable-Baselines3 model file"):
+    with pytest.raises(
+        UserError, match=r"--expert sb3:nope\.zip: nope\.zip: no such Stable-Baselines3 model file"
+    ):
         assert open_expert("sb3:nope.zip", timeout=30).uses_privileged is None
     with pytest.raises(UserError, match="--expert 'no-such-expert': not a built-in"):
         open_expert("no-such-expert", timeout=30)
 
 
 def test_the_child_dies_with_its_parent(experts, tmp_path):
-    script = (f"import numpy as np, os, sys\nfrom dadagger.experts import open_expert\n"
-              f"e = open_expert({str(experts) + ':hangs'!r}, timeout=600)\n"
-              "import threading; threading.Timer(2, lambda: os._exit(0)).start()\n"
-              "e(np.zeros((1, 2), np.float32))\n")
+    script = (
+        f"import numpy as np, os, sys\nfrom dadagger.experts import open_expert\n"
+        f"e = open_expert({str(experts) + ':hangs'!r}, timeout=600)\n"
+        "import threading; threading.Timer(2, lambda: os._exit(0)).start()\n"
+        "e(np.zeros((1, 2), np.float32))\n"
+    )
     subprocess.run([sys.executable, "-c", script], timeout=120, check=True)
     pid, grandchild = map(int, (tmp_path / "pids").read_text().split())
     deadline = time.monotonic() + 5
@@ -123,7 +138,7 @@ def test_the_child_dies_with_its_parent(experts, tmp_path):
 
 def test_an_in_process_expert_has_no_time_limit():
     with pytest.raises(ValueError, match="open_expert"):
-        CountingExpert(load_expert("point-mass"), _box(), spec="point-mass", timeout=5)
+        CheckedExpert(load_expert("point-mass"), _box(), spec="point-mass", timeout=5)
     expert = open_expert("point-mass", timeout=None)  # the remote expert's way: here, no limit
     assert not isinstance(expert, ExpertProcess)
 

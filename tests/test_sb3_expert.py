@@ -29,10 +29,19 @@ TRAINING = {  # a few hundred steps: the weights move away from their initialisa
 }
 
 
-def save_model(algo: str, tmp_path, *, env_id: str | None = None, steps: int = 0, policy_kwargs=None, **kwargs):
+def save_model(
+    algo: str, tmp_path, *, env_id: str | None = None, steps: int = 0, policy_kwargs=None, **kwargs
+):
     cls = getattr(sb3, algo)
-    model = cls("MlpPolicy", env_id or ENVS.get(algo, "Pendulum-v1"), policy_kwargs=policy_kwargs or {"net_arch": [8]},
-                device="cpu", seed=0, **(TRAINING.get(algo, {}) if steps else {}), **kwargs)
+    model = cls(
+        "MlpPolicy",
+        env_id or ENVS.get(algo, "Pendulum-v1"),
+        policy_kwargs=policy_kwargs or {"net_arch": [8]},
+        device="cpu",
+        seed=0,
+        **(TRAINING.get(algo, {}) if steps else {}),
+        **kwargs,
+    )
     if steps:
         model.learn(steps)
     path = tmp_path / f"{algo.lower()}_model.zip"
@@ -45,7 +54,9 @@ def sample_obs(model, n: int = 32) -> np.ndarray:
     return np.stack([model.observation_space.sample() for _ in range(n)])
 
 
-@pytest.mark.parametrize("algo, steps", [("SAC", 300), ("TD3", 300), ("PPO", 128), ("DDPG", 0), ("A2C", 0), ("DQN", 0)])
+@pytest.mark.parametrize(
+    "algo, steps", [("SAC", 300), ("TD3", 300), ("PPO", 128), ("DDPG", 0), ("A2C", 0), ("DQN", 0)]
+)
 def test_labels_equal_deterministic_predict_without_unpickling(tmp_path, algo, steps):
     model, path = save_model(algo, tmp_path, steps=steps)
     expert = load_sb3(path)
@@ -53,17 +64,34 @@ def test_labels_equal_deterministic_predict_without_unpickling(tmp_path, algo, s
     expected, _ = model.predict(obs, deterministic=True)
     actions = expert(obs)
     assert isinstance(expert, SB3Policy) and expert.algo == algo and expert.uses_privileged is False
-    assert actions.shape == (len(obs), *model.action_space.shape) and actions.dtype == expected.dtype
+    assert (
+        actions.shape == (len(obs), *model.action_space.shape) and actions.dtype == expected.dtype
+    )
     np.testing.assert_array_equal(actions, expected)
     np.testing.assert_array_equal(expert(obs), actions)  # deterministic: same labels again
 
 
-@pytest.mark.parametrize("algo, env_id, policy_kwargs", [
-    ("SAC", "Pendulum-v1", {"net_arch": {"pi": [8, 4], "qf": [5]}, "activation_fn": torch.nn.Tanh}),
-    ("PPO", "Pendulum-v1", {"net_arch": {"pi": [8], "vf": [4]}, "activation_fn": torch.nn.ReLU, "ortho_init": False}),
-    ("PPO", "CartPole-v1", {"net_arch": [6, 6]}),  # Discrete actions: the argmax of the logits
-    ("PPO", "MountainCarContinuous-v0", {"net_arch": []}),  # no hidden layer
-])
+@pytest.mark.parametrize(
+    "algo, env_id, policy_kwargs",
+    [
+        (
+            "SAC",
+            "Pendulum-v1",
+            {"net_arch": {"pi": [8, 4], "qf": [5]}, "activation_fn": torch.nn.Tanh},
+        ),
+        (
+            "PPO",
+            "Pendulum-v1",
+            {
+                "net_arch": {"pi": [8], "vf": [4]},
+                "activation_fn": torch.nn.ReLU,
+                "ortho_init": False,
+            },
+        ),
+        ("PPO", "CartPole-v1", {"net_arch": [6, 6]}),  # Discrete actions: the argmax of the logits
+        ("PPO", "MountainCarContinuous-v0", {"net_arch": []}),  # no hidden layer
+    ],
+)
 def test_other_architectures_and_activations(tmp_path, algo, env_id, policy_kwargs):
     model, path = save_model(algo, tmp_path, env_id=env_id, policy_kwargs=policy_kwargs)
     with torch.no_grad():  # larger weights: tanh saturates and PPO's actions are clipped
@@ -137,7 +165,10 @@ def _rewrite(path, change_data=None, members=None) -> None:
 def test_custom_policy_class_refused_unless_trusted(tmp_path, algo):
     model, path = save_model(algo, tmp_path)
     _rewrite(path, lambda d: d["policy_class"].__setitem__("__module__", "my_project.policies"))
-    with pytest.raises(UserError, match=r"my_project\.policies.* not one of SB3's standard MLP policies.*--trust-pickle"):
+    with pytest.raises(
+        UserError,
+        match=r"my_project\.policies.* not one of SB3's standard MLP policies.*--trust-pickle",
+    ):
         load_sb3(path)
     expert = load_sb3(path, trust_pickle=True)  # SB3 itself: tries each algorithm
     obs = sample_obs(model, n=4)
@@ -145,15 +176,28 @@ def test_custom_policy_class_refused_unless_trusted(tmp_path, algo):
     np.testing.assert_allclose(expert(obs), model.predict(obs, deterministic=True)[0], atol=1e-6)
 
 
-@pytest.mark.parametrize("change, message", [
-    (lambda d: d["policy_kwargs"].__setitem__("use_sde", True), "gSDE"),
-    (lambda d: d["policy_kwargs"].__setitem__("dueling", True), "policy_kwargs dueling"),
-    (lambda d: d["policy_kwargs"].__setitem__("activation_fn", "<class 'my.Swish'>"), "activation_fn"),
-    (lambda d: d["action_space"].__setitem__(":type:", "<class 'gymnasium.spaces.multi_binary.MultiBinary'>"),
-     "MultiBinary"),
-    (lambda d: d["action_space"].__setitem__("low", "[-2. -2. ... -2.]"), "values left out"),
-    (lambda d: d["observation_space"].update(_shape=[5], low_repr="-1.0", high_repr="1.0"), "input layer does not take"),
-])
+@pytest.mark.parametrize(
+    "change, message",
+    [
+        (lambda d: d["policy_kwargs"].__setitem__("use_sde", True), "gSDE"),
+        (lambda d: d["policy_kwargs"].__setitem__("dueling", True), "policy_kwargs dueling"),
+        (
+            lambda d: d["policy_kwargs"].__setitem__("activation_fn", "<class 'my.Swish'>"),
+            "activation_fn",
+        ),
+        (
+            lambda d: d["action_space"].__setitem__(
+                ":type:", "<class 'gymnasium.spaces.multi_binary.MultiBinary'>"
+            ),
+            "MultiBinary",
+        ),
+        (lambda d: d["action_space"].__setitem__("low", "[-2. -2. ... -2.]"), "values left out"),
+        (
+            lambda d: d["observation_space"].update(_shape=[5], low_repr="-1.0", high_repr="1.0"),
+            "input layer does not take",
+        ),
+    ],
+)
 def test_what_cannot_be_rebuilt_is_refused_with_a_message(tmp_path, change, message):
     _, path = save_model("SAC", tmp_path)
     _rewrite(path, change)
@@ -182,6 +226,7 @@ def test_crafted_data_is_never_unpickled(tmp_path):
         for key in ("observation_space", "action_space", "lr_schedule", "policy_kwargs"):
             if isinstance(data.get(key), dict):
                 data[key][":serialized:"] = evil
+
     _rewrite(path, plant)
     obs = sample_obs(model, n=4)
     np.testing.assert_array_equal(load_sb3(path)(obs), model.predict(obs, deterministic=True)[0])

@@ -76,8 +76,9 @@ def _run_signature() -> inspect.Signature:
     return inspect.Signature([ctx, *own, *keys])
 
 
-run_cmd.__signature__ = _run_signature()  # type: ignore[attr-defined]
-run_cmd.__annotations__ = {p.name: p.annotation for p in run_cmd.__signature__.parameters.values()}
+_SIGNATURE = _run_signature()
+run_cmd.__signature__ = _SIGNATURE  # type: ignore[attr-defined]
+run_cmd.__annotations__ = {p.name: p.annotation for p in _SIGNATURE.parameters.values()}
 app.command("run", cls=flags.RunCommand)(run_cmd)
 
 

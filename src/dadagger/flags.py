@@ -30,7 +30,10 @@ def flag(name: str) -> str:
 
 def default_of(name: str) -> Any:
     f = FIELDS[name]
-    return f.default if f.default is not dataclasses.MISSING else f.default_factory()
+    if f.default is not dataclasses.MISSING:
+        return f.default
+    assert f.default_factory is not dataclasses.MISSING  # every RunConfig key has a default
+    return f.default_factory()
 
 
 def help_of(name: str) -> str:
@@ -46,28 +49,55 @@ def config_parameters(panel: str, taken: set[str]) -> list[inspect.Parameter]:
             raise RuntimeError(f"config key {name!r} clashes with an option of `dadagger run`")
         hint = HINTS[name]
         if hint is bool:
-            option = typer.Option(f"{flag(name)}/--no-{name.replace('_', '-')}", help=_help(name),
-                                  rich_help_panel=panel, show_default=False)
+            option = typer.Option(
+                f"{flag(name)}/--no-{name.replace('_', '-')}",
+                help=_help(name),
+                rich_help_panel=panel,
+                show_default=False,
+            )
             annotation: Any = Annotated[bool, option]
         else:
-            option = typer.Option(flag(name), help=_help(name), parser=parser_for(name, hint),
-                                  metavar=metavar_for(hint), rich_help_panel=panel, show_default=False)
+            option = typer.Option(
+                flag(name),
+                help=_help(name),
+                parser=parser_for(name, hint),
+                metavar=metavar_for(hint),
+                rich_help_panel=panel,
+                show_default=False,
+            )
             annotation = Annotated[Any, option]
-        params.append(inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, annotation=annotation,
-                                        default=default_of(name)))
+        params.append(
+            inspect.Parameter(
+                name,
+                inspect.Parameter.KEYWORD_ONLY,
+                annotation=annotation,
+                default=default_of(name),
+            )
+        )
     return params
 
 
 def _help(name: str) -> str:
     default = default_of(name)
-    shown = "none" if default is None else default if isinstance(default, (str, bool)) else json.dumps(default)
+    shown = (
+        "none"
+        if default is None
+        else default
+        if isinstance(default, (str, bool))
+        else json.dumps(default)
+    )
     return f"{FIELDS[name].metadata['help']}  [default: {shown}]"
 
 
 def given(ctx: typer.Context, values: dict[str, Any]) -> dict[str, Any]:
     """The config keys set on the command line (not left at their defaults)."""
-    return {name: value for name, value in values.items() if name in FIELDS
-            and getattr(ctx.get_parameter_source(name), "name", "DEFAULT") not in ("DEFAULT", "DEFAULT_MAP")}
+    return {
+        name: value
+        for name, value in values.items()
+        if name in FIELDS
+        and getattr(ctx.get_parameter_source(name), "name", "DEFAULT")
+        not in ("DEFAULT", "DEFAULT_MAP")
+    }
 
 
 class RunCommand(TyperCommand):
@@ -103,7 +133,7 @@ def gather_many(args: list[str]) -> list[str]:
             while j < len(args) and not args[j].startswith("-"):
                 j += 1
             if j - i > 2:  # two or more values: hand them over as one token
-                out.append(_MANY + json.dumps(args[i + 1:j]))
+                out.append(_MANY + json.dumps(args[i + 1 : j]))
                 i = j
                 continue
         i += 1
@@ -117,7 +147,9 @@ def parse_sets(items: list[str]) -> dict[str, Any]:
         key, sep, raw = item.partition("=")
         key = key.strip().replace("-", "_")
         if not sep:
-            raise UserError(f"--set {item!r}: expected KEY=VALUE (or use the key's own flag, e.g. --epochs 3)")
+            raise UserError(
+                f"--set {item!r}: expected KEY=VALUE (or use the key's own flag, e.g. --epochs 3)"
+            )
         if key not in FIELDS:
             raise UserError(f"--set {item!r}: unknown key(s) {key} (keys: `dadagger config-keys`)")
         try:
@@ -135,6 +167,7 @@ def parser_for(name: str, hint: Any) -> Callable[[Any], Any]:
             return _parse_text(value, hint)
         except ValueError as exc:
             raise typer.BadParameter(str(exc)) from None
+
     parse.__name__ = f"parse_{name}"
     return parse
 
@@ -162,10 +195,7 @@ def _container(hint: Any) -> bool:
 
 def _parse_text(text: str, hint: Any, legacy: bool = False) -> Any:
     """``text`` as a value of ``hint``; ValueError says what was expected."""
-    if text.startswith(_MANY):
-        parts = json.loads(text[len(_MANY):])
-    else:
-        parts = None
+    parts = json.loads(text[len(_MANY) :]) if text.startswith(_MANY) else None
     options = hint_alternatives(hint)
     if parts is None and type(None) in options and text.strip().lower() in ("none", "null"):
         return None
@@ -216,7 +246,7 @@ def _parse_list(text: str, parts: list[str] | None, item: Any) -> list:
             except ValueError as exc:
                 raise ValueError(f"not a JSON list ({exc})") from None
             return value  # RunConfig checks the items' types
-        parts = [p for p in stripped.replace(",", " ").split()] if stripped else []
+        parts = stripped.replace(",", " ").split()
     return [_scalar(p, item) if item is not Any else _json_or_text(p) for p in parts]
 
 

@@ -7,6 +7,7 @@ bytes: neither side unpickles anything the other sends.
 
 from __future__ import annotations
 
+import contextlib
 import json
 import os
 import select
@@ -35,15 +36,28 @@ class ExpertProcess:
         >>> expert.close()
     """
 
-    def __init__(self, spec: str, *, timeout: float, threads: int = 1, trust_pickle: bool = False) -> None:
+    def __init__(
+        self, spec: str, *, timeout: float, threads: int = 1, trust_pickle: bool = False
+    ) -> None:
         self.spec, self.timeout = spec, timeout
         req_r, self._req = os.pipe()
         self._resp, resp_w = os.pipe()
         env = os.environ | {name: str(threads) for name in ("OMP_NUM_THREADS", "MKL_NUM_THREADS")}
         try:
             self._proc = subprocess.Popen(
-                [sys.executable, "-m", "dadagger.experts.process", str(req_r), str(resp_w), str(os.getpid())],
-                pass_fds=(req_r, resp_w), stdin=subprocess.DEVNULL, start_new_session=True, env=env)
+                [
+                    sys.executable,
+                    "-m",
+                    "dadagger.experts.process",
+                    str(req_r),
+                    str(resp_w),
+                    str(os.getpid()),
+                ],
+                pass_fds=(req_r, resp_w),
+                stdin=subprocess.DEVNULL,
+                start_new_session=True,
+                env=env,
+            )
         finally:
             os.close(req_r)
             os.close(resp_w)
@@ -51,8 +65,15 @@ class ExpertProcess:
         self._closer = weakref.finalize(self, _stop, self._proc, self._req, self._resp)
         self._ready: dict[str, Any] | None = None
         # loading starts now and overlaps whatever the caller does next (making envs)
-        self._send({"op": "load", "spec": spec, "trust_pickle": trust_pickle, "threads": threads,
-                    "sys_path": sys.path})
+        self._send(
+            {
+                "op": "load",
+                "spec": spec,
+                "trust_pickle": trust_pickle,
+                "threads": threads,
+                "sys_path": sys.path,
+            }
+        )
 
     @property
     def uses_privileged(self) -> bool:
@@ -62,10 +83,16 @@ class ExpertProcess:
         self._loaded()
         batch = np.ascontiguousarray(inputs)
         if batch.dtype.kind not in "biuf":
-            raise UserError(f"--expert {self.spec}: cannot send inputs of dtype {batch.dtype} to the expert")
-        self._send({"op": "call", "dtype": batch.dtype.str, "shape": list(batch.shape)}, batch.tobytes())
+            raise UserError(
+                f"--expert {self.spec}: cannot send inputs of dtype {batch.dtype} to the expert"
+            )
+        self._send(
+            {"op": "call", "dtype": batch.dtype.str, "shape": list(batch.shape)}, batch.tobytes()
+        )
         header, payload = self._receive(f"labelling {len(batch)} inputs")
-        return np.frombuffer(bytearray(payload), dtype=np.dtype(header["dtype"])).reshape(header["shape"])
+        return np.frombuffer(bytearray(payload), dtype=np.dtype(header["dtype"])).reshape(
+            header["shape"]
+        )
 
     def close(self) -> None:
         """Stop the child (it also stops by itself when this process dies)."""
@@ -105,14 +132,18 @@ class ExpertProcess:
             payload = _read_exact(self._resp, header["nbytes"], deadline)
         except TimeoutError:
             self.close()
-            raise UserError(f"--expert {self.spec}: no answer within {self.timeout:g} s (expert_timeout) "
-                            f"while {doing}; its process {self.pid} was killed") from None
+            raise UserError(
+                f"--expert {self.spec}: no answer within {self.timeout:g} s (expert_timeout) "
+                f"while {doing}; its process {self.pid} was killed"
+            ) from None
         except EOFError:
             raise self._died(doing) from None
         if not header["ok"]:
             if header.get("user_error"):  # e.g. load_sb3's "PATH: no such ... file"
                 text = header["error"]
-                raise UserError(text if text.startswith("--expert") else f"--expert {self.spec}: {text}")
+                raise UserError(
+                    text if text.startswith("--expert") else f"--expert {self.spec}: {text}"
+                )
             raise UserError(f"--expert {self.spec}: raised {header['error']}")
         return header, payload
 
@@ -122,8 +153,13 @@ class ExpertProcess:
         except subprocess.TimeoutExpired:
             code = None
         self.close()
-        how = ("did not exit" if code is None else f"killed by {signal.Signals(-code).name}" if code < 0
-               else f"exit code {code}")
+        how = (
+            "did not exit"
+            if code is None
+            else f"killed by {signal.Signals(-code).name}"
+            if code < 0
+            else f"exit code {code}"
+        )
         return UserError(f"--expert {self.spec}: the expert's process died ({how}) while {doing}")
 
 
@@ -135,16 +171,14 @@ def _stop(proc: subprocess.Popen, *fds: int) -> None:
             proc.kill()
         proc.wait()
     for fd in fds:
-        try:
+        with contextlib.suppress(OSError):
             os.close(fd)
-        except OSError:
-            pass
 
 
 def _write_all(fd: int, data: bytes) -> None:
     view = memoryview(data)
     while view:
-        view = view[os.write(fd, view):]
+        view = view[os.write(fd, view) :]
 
 
 def _read_exact(fd: int, n: int, deadline: float | None) -> bytes:
@@ -164,6 +198,7 @@ def _read_exact(fd: int, n: int, deadline: float | None) -> bytes:
 
 # --- the child ------------------------------------------------------------------------------
 
+
 def _serve(req: int, resp: int) -> None:
     expert = None
     while True:
@@ -176,17 +211,32 @@ def _serve(req: int, resp: int) -> None:
         try:
             if header["op"] == "load":
                 expert = _load(header)
-                _reply(resp, {"ok": True, "uses_privileged": bool(getattr(expert, "uses_privileged", False))})
+                _reply(
+                    resp,
+                    {
+                        "ok": True,
+                        "uses_privileged": bool(getattr(expert, "uses_privileged", False)),
+                    },
+                )
             else:
-                inputs = np.frombuffer(bytearray(payload), dtype=np.dtype(header["dtype"])).reshape(header["shape"])
+                if expert is None:
+                    raise RuntimeError("asked before the expert was loaded")
+                inputs = np.frombuffer(bytearray(payload), dtype=np.dtype(header["dtype"])).reshape(
+                    header["shape"]
+                )
                 actions = np.ascontiguousarray(np.asarray(expert(inputs)))
                 if actions.dtype.kind not in "biuf":
                     raise TypeError(f"returned actions of dtype {actions.dtype}, not numbers")
-                _reply(resp, {"ok": True, "dtype": actions.dtype.str, "shape": list(actions.shape)},
-                       actions.tobytes())
+                _reply(
+                    resp,
+                    {"ok": True, "dtype": actions.dtype.str, "shape": list(actions.shape)},
+                    actions.tobytes(),
+                )
         except UserError as exc:
             _reply(resp, {"ok": False, "error": str(exc), "user_error": True})
-        except Exception as exc:  # the expert's own failure: reported with its name, the child lives on
+        except (
+            Exception
+        ) as exc:  # the expert's own failure: reported with its name, the child lives on
             _reply(resp, {"ok": False, "error": f"{type(exc).__name__}: {exc}"})
 
 
@@ -208,7 +258,6 @@ def _reply(resp: int, header: dict[str, Any], payload: bytes = b"") -> None:
 
 def _die_with(parent: int) -> None:
     if sys.platform.startswith("linux"):
-        import contextlib
         import ctypes
 
         with contextlib.suppress(OSError, AttributeError):
@@ -219,7 +268,5 @@ def _die_with(parent: int) -> None:
 
 if __name__ == "__main__":
     _die_with(int(sys.argv[3]))
-    try:
+    with contextlib.suppress(BrokenPipeError):  # the parent went away mid-answer
         _serve(int(sys.argv[1]), int(sys.argv[2]))
-    except BrokenPipeError:  # the parent went away mid-answer
-        pass

@@ -32,12 +32,40 @@ _POLICIES = {
     ("stable_baselines3.common.policies", "ActorCriticPolicy"): (("PPO", "A2C"), "Tanh"),
     ("stable_baselines3.dqn.policies", "DQNPolicy"): (("DQN",), "ReLU"),
 }
-_ACTIVATIONS = ("ReLU", "Tanh", "ELU", "LeakyReLU", "GELU", "SiLU", "Sigmoid", "Softplus", "Mish",
-                "SELU", "CELU", "ReLU6", "Hardtanh", "Hardswish", "Tanhshrink", "Identity")
+_ACTIVATIONS = (
+    "ReLU",
+    "Tanh",
+    "ELU",
+    "LeakyReLU",
+    "GELU",
+    "SiLU",
+    "Sigmoid",
+    "Softplus",
+    "Mish",
+    "SELU",
+    "CELU",
+    "ReLU6",
+    "Hardtanh",
+    "Hardswish",
+    "Tanhshrink",
+    "Identity",
+)
 # policy_kwargs that do not change the deterministic action of an MLP policy
-_INERT_KWARGS = {"net_arch", "activation_fn", "log_std_init", "ortho_init", "optimizer_class",
-                 "optimizer_kwargs", "n_critics", "share_features_extractor", "normalize_images",
-                 "use_expln", "clip_mean", "full_std", "features_extractor_kwargs"}
+_INERT_KWARGS = {
+    "net_arch",
+    "activation_fn",
+    "log_std_init",
+    "ortho_init",
+    "optimizer_class",
+    "optimizer_kwargs",
+    "n_critics",
+    "share_features_extractor",
+    "normalize_images",
+    "use_expln",
+    "clip_mean",
+    "full_std",
+    "features_extractor_kwargs",
+}
 
 # Saved schedules are cloudpickled functions that often fail to load under another Python;
 # predict() never uses them, so (like rl-baselines3-zoo) we replace them with constants.
@@ -49,6 +77,7 @@ _CUSTOM_OBJECTS = {
 
 
 # --- the zip ----------------------------------------------------------------------------------
+
 
 def _read_data(path: Path) -> dict[str, Any]:
     """The ``data`` JSON of an SB3 zip, parsed as plain JSON (nothing in it is unpickled)."""
@@ -72,8 +101,10 @@ def _read_weights(path: Path) -> dict[str, Any]:
     except KeyError:
         raise UserError(f"{path}: the zip has no policy.pth") from None
     except Exception as exc:  # weights_only refuses anything but tensors and plain containers
-        raise UserError(f"{path}: policy.pth is not plain tensors ({type(exc).__name__}: "
-                        f"{str(exc).splitlines()[0] if str(exc) else ''}); {TRUST}") from None
+        raise UserError(
+            f"{path}: policy.pth is not plain tensors ({type(exc).__name__}: "
+            f"{str(exc).splitlines()[0] if str(exc) else ''}); {TRUST}"
+        ) from None
     if not isinstance(state, dict) or not all(isinstance(v, torch.Tensor) for v in state.values()):
         raise UserError(f"{path}: policy.pth is not a state dict of tensors; {TRUST}")
     return state
@@ -108,6 +139,7 @@ def _policy_class(data: dict[str, Any]) -> tuple[str, str]:
 
 # --- spaces from their readable fields ---------------------------------------------------------
 
+
 @dataclass(frozen=True)
 class Space:
     """What an expert needs of a gymnasium space: Box (shape, dtype, low, high) or Discrete (n)."""
@@ -130,12 +162,21 @@ def _space(entry: Any, name: str, path: Path) -> Space:
             low, high = (_bound(entry, side, shape, dtype) for side in ("low", "high"))
             return Space("box", shape, dtype, low, high)
         if kind == "<class 'gymnasium.spaces.discrete.Discrete'>":
-            return Space("discrete", (), np.dtype(str(entry["dtype"])), n=int(entry["n"]),
-                         start=int(entry.get("start", 0)))
+            return Space(
+                "discrete",
+                (),
+                np.dtype(str(entry["dtype"])),
+                n=int(entry["n"]),
+                start=int(entry.get("start", 0)),
+            )
     except (KeyError, TypeError, ValueError) as exc:
-        raise UserError(f"{path}: its {name} cannot be read from the zip's fields ({exc}); {TRUST}") from None
-    raise UserError(f"{path}: its {name} is {kind or 'unreadable'}; only Box and Discrete spaces are "
-                    f"rebuilt without unpickling; {TRUST}")
+        raise UserError(
+            f"{path}: its {name} cannot be read from the zip's fields ({exc}); {TRUST}"
+        ) from None
+    raise UserError(
+        f"{path}: its {name} is {kind or 'unreadable'}; only Box and Discrete spaces are "
+        f"rebuilt without unpickling; {TRUST}"
+    )
 
 
 def _bound(entry: dict, side: str, shape: tuple[int, ...], dtype: np.dtype) -> np.ndarray:
@@ -146,7 +187,9 @@ def _bound(entry: dict, side: str, shape: tuple[int, ...], dtype: np.dtype) -> n
             continue
         if "..." in text:
             raise ValueError(f"{side} is printed with values left out")
-        values = np.array([float(v) for v in text.replace("[", " ").replace("]", " ").split()], dtype=dtype)
+        values = np.array(
+            [float(v) for v in text.replace("[", " ").replace("]", " ").split()], dtype=dtype
+        )
         if values.size == 1:
             return np.full(shape, values[0], dtype=dtype)
         if values.size == int(np.prod(shape)):
@@ -157,6 +200,7 @@ def _bound(entry: dict, side: str, shape: tuple[int, ...], dtype: np.dtype) -> n
 
 # --- the policies ------------------------------------------------------------------------------
 
+
 def _activation(data: dict[str, Any], default: str, path: Path) -> str:
     kwargs = _policy_kwargs(data, path)
     text = kwargs.get("activation_fn")
@@ -164,7 +208,9 @@ def _activation(data: dict[str, Any], default: str, path: Path) -> str:
         return default
     match = re.fullmatch(r"<class 'torch\.nn\.modules\.activation\.(\w+)'>", str(text))
     if not match or match.group(1) not in _ACTIVATIONS:
-        raise UserError(f"{path}: activation_fn {text} is not one of torch's plain activations; {TRUST}")
+        raise UserError(
+            f"{path}: activation_fn {text} is not one of torch's plain activations; {TRUST}"
+        )
     return match.group(1)
 
 
@@ -174,25 +220,45 @@ def _policy_kwargs(data: dict[str, Any], path: Path) -> dict[str, Any]:
         raise UserError(f"{path}: policy_kwargs is not readable; {TRUST}")
     kwargs = {k: v for k, v in kwargs.items() if not k.startswith(":")}
     if kwargs.get("use_sde") or kwargs.get("squash_output"):
-        raise UserError(f"{path}: a gSDE policy (use_sde) is not rebuilt without unpickling; {TRUST}")
+        raise UserError(
+            f"{path}: a gSDE policy (use_sde) is not rebuilt without unpickling; {TRUST}"
+        )
     extractor = kwargs.get("features_extractor_class")
     if extractor is not None and "FlattenExtractor" not in str(extractor):
-        raise UserError(f"{path}: features_extractor_class {extractor} is not rebuilt without "
-                        f"unpickling; {TRUST}")
-    unknown = sorted(set(kwargs) - _INERT_KWARGS - {"use_sde", "squash_output", "features_extractor_class"})
+        raise UserError(
+            f"{path}: features_extractor_class {extractor} is not rebuilt without "
+            f"unpickling; {TRUST}"
+        )
+    unknown = sorted(
+        set(kwargs) - _INERT_KWARGS - {"use_sde", "squash_output", "features_extractor_class"}
+    )
     if unknown:
-        raise UserError(f"{path}: policy_kwargs {', '.join(unknown)} are not rebuilt without unpickling; {TRUST}")
+        raise UserError(
+            f"{path}: policy_kwargs {', '.join(unknown)} are not rebuilt without unpickling; "
+            f"{TRUST}"
+        )
     return kwargs
 
 
-def _mlp(state: dict[str, Any], prefix: str, activation: str, path: Path, *, latent: bool = False,
-         squash: bool = False) -> Any:
+def _mlp(
+    state: dict[str, Any],
+    prefix: str,
+    activation: str,
+    path: Path,
+    *,
+    latent: bool = False,
+    squash: bool = False,
+) -> Any:
     """``nn.Sequential`` of SB3's ``create_mlp`` from the Linear layers ``{prefix}{i}.weight``
     (i = 0, 2, 4, ...: an activation after each but the last, and after the last too for a
     ``latent`` body), optional Tanh after the last."""
     from torch import nn
 
-    indices = sorted(int(m.group(1)) for k in state if (m := re.fullmatch(re.escape(prefix) + r"(\d+)\.weight", k)))
+    indices = sorted(
+        int(m.group(1))
+        for k in state
+        if (m := re.fullmatch(re.escape(prefix) + r"(\d+)\.weight", k))
+    )
     if not indices or indices != list(range(0, 2 * len(indices), 2)):
         raise UserError(f"{path}: {prefix.rstrip('.')} is not a plain MLP; {TRUST}")
     layers: list[nn.Module] = []
@@ -228,32 +294,52 @@ def _rebuild(family: str, state: dict[str, Any], activation: str, path: Path) ->
         return any(k.startswith(prefix) for k in state)
 
     if any("features_extractor." in k for k in state):
-        raise UserError(f"{path}: its features extractor has weights (a CNN?): only MLP policies are "
-                        f"rebuilt without unpickling; {TRUST}")
+        raise UserError(
+            f"{path}: its features extractor has weights (a CNN?): only MLP policies are "
+            f"rebuilt without unpickling; {TRUST}"
+        )
     try:
         if family == "SAC" and has("actor.mu."):
-            body = _mlp(state, "actor.latent_pi.", activation, path, latent=True) if has("actor.latent_pi.") else nn.Identity()
+            body = (
+                _mlp(state, "actor.latent_pi.", activation, path, latent=True)
+                if has("actor.latent_pi.")
+                else nn.Identity()
+            )
             return nn.Sequential(body, _dense(state, "actor.mu"), nn.Tanh()), True
         if family == "TD3" and has("actor.mu."):
             return _mlp(state, "actor.mu.", activation, path, squash=True), True
         if family == "PPO" and has("action_net."):
-            body = _mlp(state, "mlp_extractor.policy_net.", activation, path, latent=True) \
-                if has("mlp_extractor.policy_net.") else nn.Identity()
+            body = (
+                _mlp(state, "mlp_extractor.policy_net.", activation, path, latent=True)
+                if has("mlp_extractor.policy_net.")
+                else nn.Identity()
+            )
             return nn.Sequential(body, _dense(state, "action_net")), False
         if family == "DQN" and has("q_net.q_net."):
             return _mlp(state, "q_net.q_net.", activation, path), False
     except KeyError as exc:
         raise UserError(f"{path}: policy.pth lacks {exc}; {TRUST}") from None
-    raise UserError(f"{path}: policy.pth does not hold the weights of SB3's {family} MLP policy; {TRUST}")
+    raise UserError(
+        f"{path}: policy.pth does not hold the weights of SB3's {family} MLP policy; {TRUST}"
+    )
 
 
 class SB3Policy:
-    """An SB3 MLP policy rebuilt as torch modules: ``expert(obs)`` is ``predict(obs, deterministic=True)``."""
+    """An SB3 MLP policy rebuilt as torch modules: ``expert(obs)`` is SB3's
+    ``predict(obs, deterministic=True)``."""
 
     uses_privileged = False
 
-    def __init__(self, net: Any, obs_space: Space, action_space: Space, *, algo: str, squashed: bool,
-                 normalize_images: bool) -> None:
+    def __init__(
+        self,
+        net: Any,
+        obs_space: Space,
+        action_space: Space,
+        *,
+        algo: str,
+        squashed: bool,
+        normalize_images: bool,
+    ) -> None:
         self.net, self.algo, self.squashed = net, algo, squashed
         self.observation_space, self.action_space = obs_space, action_space
         self.obs_shape, self.action_shape = obs_space.shape, action_space.shape
@@ -267,7 +353,9 @@ class SB3Policy:
             raise ValueError(f"expected observations (N, *{self.obs_shape}), got {obs.shape}")
         space = self.action_space
         if len(obs) == 0:
-            return np.empty((0, *self.action_shape), dtype=np.float32 if space.kind == "box" else space.dtype)
+            return np.empty(
+                (0, *self.action_shape), dtype=np.float32 if space.kind == "box" else space.dtype
+            )
         x = torch.as_tensor(obs).float().reshape(len(obs), -1)
         if self._images:
             x = x / 255.0
@@ -276,14 +364,20 @@ class SB3Policy:
         if space.kind == "discrete":
             return out.argmax(dim=1).numpy().astype(space.dtype)
         actions = out.numpy().reshape(len(obs), *space.shape)
+        assert space.low is not None and space.high is not None  # a Box's bounds
         if self.squashed:  # SB3's unscale_action, in numpy as SB3 does it
             return (space.low + 0.5 * (actions + 1.0) * (space.high - space.low)).astype(np.float32)
         return np.clip(actions, space.low, space.high).astype(np.float32)
 
 
 def _is_image(space: Space) -> bool:
-    return (space.kind == "box" and len(space.shape) == 3 and space.dtype == np.uint8
-            and bool(np.all(space.low == 0)) and bool(np.all(space.high == 255)))
+    return (
+        space.kind == "box"
+        and len(space.shape) == 3
+        and space.dtype == np.uint8
+        and bool(np.all(space.low == 0))
+        and bool(np.all(space.high == 255))
+    )
 
 
 def _load_safe(file: Path, data: dict[str, Any], algo: str | None) -> SB3Policy:
@@ -291,23 +385,39 @@ def _load_safe(file: Path, data: dict[str, Any], algo: str | None) -> SB3Policy:
     known = _POLICIES.get((module, name))
     if known is None:
         shown = f"{module}.{name}" if name else (module or "unknown")
-        raise UserError(f"{file}: its policy class {shown} is not one of SB3's standard MLP policies "
-                        f"(SACPolicy, TD3Policy, ActorCriticPolicy, DQNPolicy); {TRUST}")
+        raise UserError(
+            f"{file}: its policy class {shown} is not one of SB3's standard MLP policies "
+            f"(SACPolicy, TD3Policy, ActorCriticPolicy, DQNPolicy); {TRUST}"
+        )
     algos, default_activation = known
     found = detect_algo(data) or algos[0]
     if algo is not None and algo not in algos:
-        raise UserError(f"{file}: SB3 {algo} cannot load it (the zip holds a {found} policy, {name})")
+        raise UserError(
+            f"{file}: SB3 {algo} cannot load it (the zip holds a {found} policy, {name})"
+        )
     obs_space = _space(data.get("observation_space"), "observation space", file)
     action_space = _space(data.get("action_space"), "action space", file)
     if action_space.kind == "discrete" and action_space.start != 0:
-        raise UserError(f"{file}: a Discrete action space starting at {action_space.start} (SB3 predicts "
-                        f"from 0); {TRUST}")
+        raise UserError(
+            f"{file}: a Discrete action space starting at {action_space.start} (SB3 predicts "
+            f"from 0); {TRUST}"
+        )
     if obs_space.kind != "box":
-        raise UserError(f"{file}: a {obs_space.kind} observation space is not rebuilt without unpickling; {TRUST}")
+        raise UserError(
+            f"{file}: a {obs_space.kind} observation space is not rebuilt without unpickling; "
+            f"{TRUST}"
+        )
     activation = _activation(data, default_activation, file)
     normalize = _policy_kwargs(data, file).get("normalize_images", True) is not False
     net, squashed = _rebuild(algos[0], _read_weights(file), activation, file)
-    expert = SB3Policy(net, obs_space, action_space, algo=algo or found, squashed=squashed, normalize_images=normalize)
+    expert = SB3Policy(
+        net,
+        obs_space,
+        action_space,
+        algo=algo or found,
+        squashed=squashed,
+        normalize_images=normalize,
+    )
     _check_shapes(expert, file)
     return expert
 
@@ -322,13 +432,17 @@ def _check_shapes(expert: SB3Policy, path: Path) -> None:
         with torch.no_grad():
             out = expert.net(torch.zeros(1, n_in))
     except RuntimeError:
-        raise UserError(f"{path}: the policy's input layer does not take the observation space's "
-                        f"{n_in} values") from None
+        raise UserError(
+            f"{path}: the policy's input layer does not take the observation space's {n_in} values"
+        ) from None
     if out.shape != (1, n_out):
-        raise UserError(f"{path}: the policy gives {out.shape[1]} outputs; the action space needs {n_out}")
+        raise UserError(
+            f"{path}: the policy gives {out.shape[1]} outputs; the action space needs {n_out}"
+        )
 
 
 # --- SB3's own loader, behind trust_pickle -----------------------------------------------------
+
 
 def _algo_class(name: str) -> Any:
     import stable_baselines3  # imported here: torch + SB3 take seconds and most runs need neither
@@ -397,6 +511,7 @@ def _load_trusted(file: Path, data: dict[str, Any], algo: str | None) -> SB3Expe
 
 # --- the entry point ---------------------------------------------------------------------------
 
+
 def _parse_spec(spec: str | Path) -> tuple[str | None, Path]:
     """``ALGO:PATH`` -> (ALGO, PATH); a plain path -> (None, path)."""
     if isinstance(spec, str) and ":" in spec and not Path(spec).exists():
@@ -415,7 +530,9 @@ def _resolve_file(path: Path) -> Path:
     raise UserError(f"{path}: no such Stable-Baselines3 model file")
 
 
-def load_sb3(path: str | Path, *, algo: str | None = None, trust_pickle: bool = False) -> SB3Policy | SB3Expert:
+def load_sb3(
+    path: str | Path, *, algo: str | None = None, trust_pickle: bool = False
+) -> SB3Policy | SB3Expert:
     """Load an SB3 model zip (``PATH`` or ``ALGO:PATH``; ALGO one of ``ALGOS``) on CPU.
 
     Without ``trust_pickle`` nothing is unpickled and only SB3's standard MLP policies load;
