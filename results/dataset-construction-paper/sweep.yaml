@@ -27,6 +27,11 @@ base:
   lr: 0.001
   batch_size: 256
   epochs: 25
+  fit: finetune
+  finetune_epochs: 3
+  patience: 3
+  precision: bf16
+  eval_every: 5
   act: sample
   uncertainty: dropout
   method: dadagger
@@ -58,7 +63,9 @@ runs:
     initial_episodes: 0
     rollout_episodes: 1
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -74,8 +81,11 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
@@ -86,6 +96,7 @@ runs:
     expert_timeout: 600.0
     seed: 0
     threads: 1
+    device: auto
   dadagger-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -102,7 +113,9 @@ runs:
     initial_episodes: 0
     rollout_episodes: 1
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -118,8 +131,11 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
@@ -130,6 +146,7 @@ runs:
     expert_timeout: 600.0
     seed: 1
     threads: 1
+    device: auto
   dadagger-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -146,7 +163,9 @@ runs:
     initial_episodes: 0
     rollout_episodes: 1
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -162,8 +181,11 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
@@ -174,3 +196,4 @@ runs:
     expert_timeout: 600.0
     seed: 2
     threads: 1
+    device: auto

@@ -30,6 +30,11 @@ base:
   lr: 0.001
   batch_size: 64
   epochs: 25
+  fit: finetune
+  finetune_epochs: 3
+  patience: 3
+  precision: bf16
+  eval_every: 5
   act: sample
   uncertainty: dropout
   method: dadagger
@@ -62,6 +67,7 @@ runs:
     initial_episodes: 0
     rollout_episodes: 1
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -79,8 +85,11 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
@@ -91,6 +100,7 @@ runs:
     expert_timeout: 600.0
     seed: 0
     threads: 1
+    device: auto
   dadagger-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -108,6 +118,7 @@ runs:
     initial_episodes: 0
     rollout_episodes: 1
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -125,8 +136,11 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
@@ -137,6 +151,7 @@ runs:
     expert_timeout: 600.0
     seed: 1
     threads: 1
+    device: auto
   dadagger-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -154,6 +169,7 @@ runs:
     initial_episodes: 0
     rollout_episodes: 1
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -171,8 +187,11 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
@@ -183,3 +202,4 @@ runs:
     expert_timeout: 600.0
     seed: 2
     threads: 1
+    device: auto
