@@ -2,6 +2,10 @@
 
 import json
 import math
+import os
+import signal
+import subprocess
+import sys
 
 import gymnasium as gym
 import numpy as np
@@ -187,3 +191,86 @@ def test_a_run_from_before_a_new_config_key_still_resumes(tmp_path):
     (tmp_path / "config.json").write_text(json.dumps(saved))
     result = run(tiny(iterations=2), tmp_path, resume=True, progress=False)
     assert [r["iteration"] for r in result.metrics] == [0, 1, 2]
+
+
+# --- the reported query count is the dataset's: what the expert labelled, once ----------------
+
+LOGGED_EXPERT = """
+import os
+import numpy as np
+
+class Logged:
+    \"\"\"The point-mass expert, logging each batch's size (it runs in the expert's process).\"\"\"
+    uses_privileged = False
+
+    def __call__(self, inputs):
+        with open(os.environ["EXPERT_LOG"], "a") as f:
+            f.write(f"{len(inputs)}\\n")
+        return np.clip(-2.5 * inputs, -1, 1)
+"""
+RUN = """import json, sys
+from dadagger import RunConfig, run
+run(RunConfig.from_dict(json.loads(sys.argv[1])), sys.argv[2], progress=False)
+"""
+
+
+def _without_seconds(metrics: list[dict]) -> list[dict]:
+    return [{k: v for k, v in row.items() if not k.endswith("_seconds")} for row in metrics]
+
+
+def test_reported_queries_are_the_labelled_states_and_diagnostic_answers_are_apart(tmp_path, spy):
+    cfg = tiny(diagnose_missed=True, iterations=3)
+    metrics = run(cfg, tmp_path, progress=False).metrics
+    data = _dataset(tmp_path)
+    # after iteration 0's step-by-step driving, each iteration asks for its labels, then
+    # (diagnose_missed) about every visited state
+    later = spy.batches[-2 * cfg.iterations:]
+    labels, diagnostics = later[0::2], later[1::2]
+    diagnostic = sum(row.get("diagnostic_queries", 0) for row in metrics)
+    assert diagnostic == sum(row["visited_states"] for row in metrics[1:]) > 0
+    asked = sum(len(b) for b in spy.batches)
+    assert asked == metrics[-1]["cumulative_queries"] + diagnostic == len(data) + diagnostic
+    cumulative = np.cumsum([row["queries"] for row in metrics]).tolist()
+    assert [row["cumulative_queries"] for row in metrics] == cumulative
+    for row, label, diag in zip(metrics[1:], labels, diagnostics, strict=True):
+        assert np.array_equal(label, data["obs"][data["iteration"] == row["iteration"]])
+        assert row["queries"] == len(label)
+        assert row["diagnostic_queries"] == len(diag) == row["visited_states"]
+
+
+# (crash point, what the killed process asked that the resumed one asks again)
+QUERY_CRASHES = [
+    ("write:2", "labels"),  # iteration 1's labels bought, their segment not yet renamed
+    ("commit:2", "diagnostics"),  # iteration 1's labels on disk, its commit (and diagnostics) not
+]
+
+
+@pytest.mark.parametrize("crash, lost", QUERY_CRASHES)
+def test_reported_queries_survive_a_sigkill_and_resume(tmp_path, spy, crash, lost):
+    """Killed (SIGKILL) at ``crash`` and resumed, the run reports what an uninterrupted one does:
+    the states whose labels reached the dataset, each once, whichever process bought them. Each
+    process asked the expert about exactly the states it bought labels for, plus the diagnostic
+    states of the iterations it ran (a killed iteration's are asked again; its commit counts
+    them)."""
+    (tmp_path / "logged.py").write_text(LOGGED_EXPERT)
+    cfg = tiny(diagnose_missed=True, iterations=3, expert=f"{tmp_path / 'logged.py'}:Logged")
+    reference = run(cfg, tmp_path / "ref", progress=False).metrics  # the spy answers in-process
+    env = os.environ | {"DADAGGER_CRASH_AT": crash, "EXPERT_LOG": str(tmp_path / "killed.log")}
+    args = [sys.executable, "-c", RUN, json.dumps(cfg.to_dict()), str(tmp_path / "run")]
+    killed = subprocess.run(args, env=env, capture_output=True, text=True, timeout=300)
+    assert killed.returncode == -signal.SIGKILL, killed.stderr
+    on_disk = len(_dataset(tmp_path / "run"))  # labels the killed process bought and kept
+    completed = json.loads((tmp_path / "run" / "state.json").read_text())["completed"]
+    asked_by_killed = sum(int(n) for n in (tmp_path / "killed.log").read_text().split())
+    spy.batches.clear()
+    metrics = run(cfg, tmp_path / "run", resume=True, progress=False).metrics
+
+    assert _without_seconds(metrics) == _without_seconds(reference)
+    assert metrics[-1]["cumulative_queries"] == len(_dataset(tmp_path / "run"))
+    queries = [row["queries"] for row in metrics]
+    diagnostic = [row.get("diagnostic_queries", 0) for row in metrics]
+    assert completed == 0 and on_disk == queries[0] + (queries[1] if lost == "diagnostics" else 0)
+    asked_again = queries[1] if lost == "labels" else diagnostic[1]
+    assert asked_by_killed == on_disk + asked_again
+    asked_by_resumed = sum(len(b) for b in spy.batches)
+    assert asked_by_resumed == metrics[-1]["cumulative_queries"] - on_disk + sum(diagnostic[1:])

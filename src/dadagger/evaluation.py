@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 from dadagger.envs import make_env
-from dadagger.experts import CountingExpert, open_expert
+from dadagger.experts import CheckedExpert, open_expert
 from dadagger.rollout import run_episodes
 
 
@@ -17,7 +17,7 @@ def evaluate_expert(env_id: str, spec: str, *, episodes: int, seed: int, num_env
     raw = open_expert(spec, timeout=timeout, trust_pickle=trust_pickle)
     try:
         envs = [make_env(env_id, **(env_kwargs or {})) for _ in range(max(1, min(num_envs, episodes)))]
-        expert = CountingExpert(raw, envs[0].action_space, spec=spec)
+        expert = CheckedExpert(raw, envs[0].action_space, spec=spec)
         eps = run_episodes(envs, lambda obs, inp: expert(inp if expert.uses_privileged else obs),
                            range(seed, seed + episodes), record_expert_input=expert.uses_privileged)
     finally:

@@ -22,7 +22,7 @@ from dadagger.config import RunConfig, resume_refusals
 from dadagger.data import SOURCES, DatasetStore
 from dadagger.envs import make_env
 from dadagger.errors import UserError
-from dadagger.experts import CountingExpert, load_expert, open_expert
+from dadagger.experts import CheckedExpert, load_expert, open_expert
 from dadagger.faults import crash_point
 from dadagger.learner import Learner
 from dadagger.metric_sinks import open_sinks
@@ -96,7 +96,7 @@ class Loop:
             cfg.env, **{**_env_kwargs(cfg), **kw})) if remote else None  # a person labels, via dadagger serve
         if self.remote:
             self._opened.callback(self.remote.close)
-        self.expert = CountingExpert(self.remote or expert, space, spec=cfg.expert)
+        self.expert = CheckedExpert(self.remote or expert, space, spec=cfg.expert)
         self.rule = rules.get(cfg.method)
         # torch's default seed differs per process: seed the first net, which an empty start acts with
         torch.manual_seed(int(_rng(cfg.seed, 0, "init").integers(2**63 - 1)))

@@ -1,4 +1,4 @@
-"""Experts by name or spec, behind one counting, validating wrapper: the only query counter.
+"""Experts by name or spec, and :class:`CheckedExpert`, through which the loop asks them.
 
 Specs: a built-in name (``dadagger expert list``), ``package.module:attr``,
 ``path/to/file.py:attr``, ``sb3:PATH.zip`` or ``gaussian-pkl:PATH``. An attribute that follows
@@ -108,8 +108,12 @@ def _is_function(obj: object) -> bool:
     return type(obj).__name__ in ("function", "builtin_function_or_method")
 
 
-class CountingExpert:
-    """Asks the expert, checks every answer, and counts queries (the count that is reported).
+class CheckedExpert:
+    """Asks the expert and checks every answer (its shape, finiteness, and the action space).
+
+    It counts nothing: the reported ``queries`` are the dataset's rows of each iteration, which
+    survive a crash and a resume (a count kept here would restart at 0 and include the
+    ``diagnose_missed`` answers, which are counted apart).
 
     The expert is called as given: one from :func:`open_expert` with a timeout runs in a child
     process that enforces it; ``timeout`` here is only ever None (an in-process expert, such as
@@ -118,19 +122,15 @@ class CountingExpert:
     def __init__(self, expert: Expert, action_space: gym.spaces.Space, *, spec: str,
                  timeout: float | None = None) -> None:
         if timeout is not None:
-            raise ValueError("CountingExpert cannot stop an expert in this process: give it "
+            raise ValueError("CheckedExpert cannot stop an expert in this process: give it "
                              "open_expert(spec, timeout=...), which runs the expert in a child process")
         self.expert, self.space, self.spec = expert, action_space, spec
         self.uses_privileged = bool(getattr(expert, "uses_privileged", False))
-        self.n_queries = 0
 
     def __call__(self, inputs: np.ndarray) -> np.ndarray:
-        n = len(inputs)
-        if n == 0:
+        if len(inputs) == 0:
             return np.empty((0, *self.space.shape), dtype=self.space.dtype)
-        actions = self._ask(inputs)
-        self.n_queries += n
-        return actions
+        return self._ask(inputs)
 
     def close(self) -> None:
         """Stop the expert's process, if it has one."""
