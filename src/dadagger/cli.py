@@ -96,7 +96,7 @@ def _resolve_config(out: Path, config: Path | None, given: dict[str, Any], resum
             base = RunConfig.from_dict(json.loads(saved.read_text()), source=str(saved))
         except ValueError as exc:
             raise UserError(f"{saved}: damaged ({exc})") from None
-        cfg = RunConfig.from_dict({**base.to_dict(), **data, **given}, source=source)
+        cfg = _composed({**base.to_dict(), **data, **given}, data, source)
         refusals = resume_refusals(base, cfg)
         if refusals:
             raise UserError(f"--resume: {'; '.join(refusals)} ({saved})")
@@ -104,7 +104,22 @@ def _resolve_config(out: Path, config: Path | None, given: dict[str, Any], resum
     if resume and not _holds_labels(out):
         raise UserError(f"--resume: {out} holds no run to resume (no {saved.name}); "
                         "leave out --resume to start one")
-    return RunConfig.from_dict({**data, **given}, source=source)
+    return _composed({**data, **given}, data, source)
+
+
+def _composed(keys: dict[str, Any], data: dict[str, Any], source: str) -> RunConfig:
+    """The config of ``keys``; a bad value that --config's keys (``data``) give on their own
+    is reported with the file's name (one a flag gives, without it)."""
+    try:
+        return RunConfig.from_dict(keys, source=source)
+    except UserError as exc:
+        if data and not str(exc).startswith(source):
+            try:
+                RunConfig.from_dict(data, source=source)
+            except UserError as alone:
+                if str(alone) == str(exc):
+                    raise UserError(f"{source}: {exc}") from None
+        raise
 
 
 def _holds_labels(out: Path) -> bool:
