@@ -186,7 +186,8 @@ def test_bad_config_file_names_the_file(tmp_path, text, message):
     (tmp_path / "cfg.yaml").write_text(text)
     done = subprocess.run([sys.executable, "-m", "dadagger.cli", "run", "--config", str(tmp_path / "cfg.yaml"),
                            "--out", str(tmp_path / "run"), "--quiet"], capture_output=True, text=True)
-    assert done.returncode == 2 and f"--config {tmp_path / 'cfg.yaml'}: " in done.stderr, done.stderr
+    named = f"--config {tmp_path / 'cfg.yaml'}: "
+    assert done.returncode == 2 and named in done.stderr, done.stderr
     assert message in done.stderr, done.stderr
     assert not (tmp_path / "run").exists()
 
@@ -195,7 +196,7 @@ def test_a_bad_flag_beside_a_good_config_file_is_not_blamed_on_the_file(tmp_path
     from dadagger.cli import main
 
     (tmp_path / "cfg.yaml").write_text("alpha: 0.2\n")
-    args = ["run", "--config", str(tmp_path / "cfg.yaml"), "--alpha", "7", "--out", str(tmp_path / "run")]
+    args = ["run", "--config", str(tmp_path / "cfg.yaml"), "--alpha", "7", "--out", str(tmp_path / "r")]
     with pytest.raises(SystemExit) as stop:
         main(args)
     err = capsys.readouterr().err
