@@ -33,7 +33,9 @@ def test_car_racing_two_iterations(tmp_path):
     assert [r["queries"] for r in result.metrics[1:]] == [
         int(np.ceil(0.2 * r["visited_states"])) for r in result.metrics[1:]
     ]
-    assert result.metrics[-1]["eval_success_rate"] in (0.0, 1.0)
+    # 150 physics steps are far from a lap (~1,700: car-racing-paper.yaml): the episode ends at
+    # the step limit or off the track, a failure the env reports (None: no success was read)
+    assert result.metrics[-1]["eval_success_rate"] == 0.0
     assert np.abs(data["action"]).max() <= 1.0
 
 
