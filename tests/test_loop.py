@@ -161,13 +161,27 @@ def test_test_episodes_evaluate_the_final_policy_on_unseen_seeds(tmp_path, monke
         tiny(test_episodes=5, eval_seed=4)
 
 
-def test_discrete_and_image_envs_run(tmp_path):
-    run(tiny(env="dadagger/Chain-v0", expert="chain"), tmp_path / "chain", progress=False)
-    res = run(tiny(env="dadagger/PixelPoint-v0", expert="pixel-point", hidden=[8], cnn_channels=[4, 4]),
-              tmp_path / "pixel", progress=False)
+def test_discrete_and_image_envs_are_labelled_by_their_experts(tmp_path):
+    from dadagger.envs.toy import chain_expert, pixel_point_expert
+
+    chain = run(tiny(env="dadagger/Chain-v0", expert="chain"), tmp_path / "chain", progress=False)
+    data = _dataset(tmp_path / "chain")
+    assert data["action"].dtype == np.int64 and data["action"].shape == (len(data),)  # class indices
+    assert data["action"].tolist() == [chain_expert(obs) for obs in data["obs"]]
+    assert [r["queries"] for r in chain.metrics[1:]] == [math.ceil(0.2 * r["visited_states"])
+                                                         for r in chain.metrics[1:]]
+    assert all(r["eval_success_rate"] is None for r in chain.metrics)  # Chain reports no success
+    pixel = run(tiny(env="dadagger/PixelPoint-v0", expert="pixel-point", hidden=[8], cnn_channels=[4, 4]),
+                tmp_path / "pixel", progress=False)
     data = _dataset(tmp_path / "pixel")
-    assert data["obs"].shape[1:] == (16, 16, 3) and "expert_input" in data.columns
-    assert res.metrics[-1]["eval_success_rate"] is None or 0 <= res.metrics[-1]["eval_success_rate"] <= 1
+    assert data["obs"].shape[1:] == (16, 16, 3) and data["obs"].dtype == np.uint8
+    # the privileged expert labelled each image from the dot's true position beside it
+    assert data["expert_input"].shape == (len(data), 1)
+    assert np.array_equal(data["action"], pixel_point_expert(data["expert_input"]))
+    # PixelPoint reports an outcome only when the dot leaves the image (a failure); an episode
+    # cut at the 20-step limit reports none
+    for row in pixel.metrics:
+        assert row["eval_success_rate"] == (None if row["eval_episode_length"] == 20 else 0.0)
 
 
 def test_existing_run_needs_resume_and_resume_of_finished_run_does_nothing(tmp_path, spy):
