@@ -1,7 +1,11 @@
 """dadagger: query-efficient interactive imitation learning (DADAgger, DAgger, random querying).
 
+>>> import tempfile
 >>> from dadagger import RunConfig, run
->>> result = run(RunConfig(env="dadagger/PointMass-v0", expert="point-mass"), "runs/demo")
+>>> cfg = RunConfig(env="dadagger/PointMass-v0", expert="point-mass", iterations=2)
+>>> result = run(cfg, tempfile.mkdtemp(), progress=False)  # writes config, dataset, metrics
+>>> [row["iteration"] for row in result.metrics]
+[0, 1, 2]
 """
 
 from typing import Any
