@@ -185,6 +185,25 @@ def test_lazy_columns_read_any_rows_in_the_order_asked(tmp_path):
     assert store.rows_of_iteration(99) is None
 
 
+
+def test_rows_of_iteration_are_all_its_rows_across_segments_in_order(tmp_path):
+    """What a resumed iteration re-uses as its paid labels (the old store's ``find``)."""
+    store = DatasetStore(tmp_path / "dataset")
+    first, second = _batch(0, 6), _batch(6, 4)
+    first["iteration"] = np.array([0, 0, 1, 1, 1, 2], np.int32)
+    second["iteration"] = np.array([2, 2, 3, 3], np.int32)  # iteration 2 spans both segments
+    store.append(**first)
+    store.append(**second)
+    full = {name: np.concatenate([first[name], second[name]]) for name in first}
+    for i, rows in ((1, [2, 3, 4]), (2, [5, 6, 7]), (3, [8, 9])):
+        got = DatasetStore(tmp_path / "dataset").rows_of_iteration(i)
+        assert got is not None and got.keys() == full.keys()
+        for name, column in got.items():
+            assert np.array_equal(column, full[name][rows]) and column.dtype == full[name].dtype
+    assert store.rows_of_iteration(4) is None
+    assert DatasetStore(tmp_path / "empty").rows_of_iteration(0) is None
+
+
 def test_columns_promote_across_segments_as_one_array_would(tmp_path):
     store = DatasetStore(tmp_path / "dataset")
     store.append(**_batch(0, 3))
