@@ -16,6 +16,7 @@ Columns: ``obs``, ``action`` (expert labels), ``iteration`` (0 = initial data), 
 
 from __future__ import annotations
 
+import functools
 import hashlib
 import itertools
 import math
@@ -317,7 +318,7 @@ def _open_segments(directory: Path, legacy: Path) -> list[Segment]:
             if segments
             else (0, EMPTY_SHA256)
         )
-        seg = _read_verified(path, lambda f, s=start, p=previous: _segment(f, s, p))
+        seg = _read_verified(path, functools.partial(_segment, start=start, previous=previous))
         if segments and _row_shapes(seg) != _row_shapes(segments[0]):
             raise UserError(f"{path}: its columns differ from those of {segments[0].path.name}")
         segments.append(seg)

@@ -92,19 +92,18 @@ def run_episodes(
         start(i)
     recorded = 0
     while any(s is not None for s in slots) and recorded != max_steps:
-        active = [i for i, s in enumerate(slots) if s is not None]
-        obs = np.stack([slots[i]["obs"] for i in active])
+        active = [(i, s) for i, s in enumerate(slots) if s is not None]
+        obs = np.stack([s["obs"] for _, s in active])
         exp_in = (
-            np.stack([slots[i]["info"]["expert_input"] for i in active])
+            np.stack([s["info"]["expert_input"] for _, s in active])
             if record_expert_input
             else None
         )
         actions = driver(obs, exp_in)
-        for j, i in enumerate(active):
-            s = slots[i]
+        for j, (i, s) in enumerate(active):
             s["rec_obs"].append(s["obs"])
             s["acts"].append(actions[j])
-            if record_expert_input:
+            if exp_in is not None:
                 s["rec_in"].append(exp_in[j])
             s["obs"], reward, terminated, truncated, s["info"] = envs[i].step(actions[j])
             s["ret"] += float(reward)

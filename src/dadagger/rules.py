@@ -21,7 +21,7 @@ from __future__ import annotations
 import functools
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol, runtime_checkable
+from typing import Any, Protocol, cast, runtime_checkable
 
 import numpy as np
 
@@ -63,10 +63,15 @@ class Context:
 
 @runtime_checkable
 class Rule(Protocol):
-    name: str
-    description: str
-    keys: tuple[str, ...]
-    needs_scores: bool
+    # read-only, so that frozen dataclasses (the built-in rules) are rules
+    @property
+    def name(self) -> str: ...
+    @property
+    def description(self) -> str: ...
+    @property
+    def keys(self) -> tuple[str, ...]: ...
+    @property
+    def needs_scores(self) -> bool: ...
 
     def select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> np.ndarray:
         """Indices of the states to label, most wanted first (``scores`` is NaN if not needed)."""
@@ -114,6 +119,8 @@ class Threshold:
     needs_scores: bool = True
 
     def select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> np.ndarray:
+        if context.threshold is None:  # the config refuses this; a library caller may not
+            raise ValueError("the threshold rule needs a threshold")
         picked = selection.above_threshold(scores, context.threshold)
         return picked[np.argsort(-scores[picked], kind="stable")]
 
@@ -227,13 +234,14 @@ def get(method: str) -> Rule:
             f"--method {method!r}: not a rule (missing {', '.join(missing)}; "
             "see dadagger.rules.Rule)"
         )
-    unknown = sorted(set(obj.keys) - set(SELECTION_KEYS))
+    rule = cast(Rule, obj)  # its members were checked above
+    unknown = sorted(set(rule.keys) - set(SELECTION_KEYS))
     if unknown:
         raise UserError(
             f"--method {method!r}: keys {unknown} are not selection keys "
             f"({', '.join(SELECTION_KEYS)})"
         )
-    return obj
+    return rule
 
 
 def uses(rule: Rule, key: str, uncertainty: str) -> bool:

@@ -190,7 +190,9 @@ class RunDir:
         path = self.rollouts_path(iteration)
         path.parent.mkdir(exist_ok=True)
         buf = io.BytesIO()
-        np.savez(buf, **record)  # numeric columns only: read back with allow_pickle=False
+        # numeric columns only: read back with allow_pickle=False. The keys are column names,
+        # never savez's own allow_pickle, which is why the checker's objection does not apply.
+        np.savez(buf, **record)  # type: ignore[arg-type]
         atomic_write_bytes(path, buf.getvalue())
 
     def rollouts_entry(self, iteration: int) -> dict[str, Any] | None:

@@ -171,9 +171,10 @@ def efficiency(conf: Configuration, expert: float | None, horizon: float | None)
 
 def _at_labels(conf: Configuration, x: float) -> tuple[float | None, float | None]:
     values = [value_at(*return_curve(r), x) for r in conf.runs]
-    if any(v is None for v in values):
+    have = [v for v in values if v is not None]
+    if len(have) < len(values):
         return None, None
-    return float(np.mean(values)), se(values)
+    return float(np.mean(have)), se(have)
 
 
 def label_points(confs: list[Configuration], horizon: float) -> list[float]:

@@ -53,17 +53,16 @@ def table1(summary: list[dict]) -> dict | None:
     {ours, ours_se, seeds, queries, loop_queries, test, test_se, test_binomial, paper}}}]}``;
     rows M=<members> for DADAgger, Random, and a DAgger row (alpha 1). None when a cell would
     hold two configurations."""
-    ours = [r for r in summary if _table1_label(r) is not None]
+    ours = [(label, r) for r in summary if (label := _table1_label(r)) is not None]
     alphas = sorted(
         (
-            {r["alpha"] for r in ours if r["method"] != DAGGER}
+            {r["alpha"] for _, r in ours if r["method"] != DAGGER}
             | {a for cells in PAPER_TABLE1.values() for a in cells}
         )
         - {1.0}
     )
     rows: dict[str, dict] = {}
-    for r in ours:
-        label = _table1_label(r)
+    for label, r in ours:
         cells = rows.setdefault(label, {"label": label, "cells": {}})["cells"]
         alpha = 1.0 if r["method"] == DAGGER else r["alpha"]
         if alpha in cells:

@@ -53,7 +53,7 @@ def read_sweep_dir(sweep_dir: str | Path) -> tuple[dict, list[dict]]:
 
 
 def _read_run(path: Path, name: str, config: dict | None) -> dict:
-    record = {
+    record: dict[str, Any] = {
         "name": name,
         "path": str(path),
         "config": config,

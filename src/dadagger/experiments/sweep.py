@@ -340,7 +340,7 @@ def run_sweep(
         raise UserError(f"--workers must be >= 1, got {workers}")
     out = Path(out)
     write_sweep_file(sweep, out)
-    outcome, todo = SweepOutcome(), deque()
+    outcome, todo = SweepOutcome(), deque[tuple[str, RunConfig, int]]()
     bar = tqdm(
         total=len(sweep.runs),
         unit="run",

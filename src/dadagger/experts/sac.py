@@ -16,6 +16,9 @@ from torch import nn
 class SquashedActor(nn.Module):
     """SAC's deterministic action: ``low + (tanh(mu(relu-MLP(obs))) + 1) / 2 * (high - low)``."""
 
+    low: torch.Tensor  # buffers (registered in __init__)
+    high: torch.Tensor
+
     def __init__(self, obs_dim: int, action_dim: int, hidden: tuple[int, ...] = (256, 256)) -> None:
         super().__init__()
         layers: list[nn.Module] = []

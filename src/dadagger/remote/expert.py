@@ -15,6 +15,7 @@ import time
 import zlib
 from collections.abc import Callable
 from pathlib import Path
+from typing import Literal
 
 import gymnasium as gym
 import numpy as np
@@ -55,7 +56,7 @@ class RemoteExpert:
         self.queue.bind(run, space_json(action_space))
         self._asked: tuple[int, list[Query]] | None = None
         self._seconds: tuple[int, np.ndarray] | None = None
-        self._render_env: gym.Env | bool | None = None
+        self._render_env: gym.Env | Literal[False] | None = None  # False: it cannot render
 
     @classmethod
     def open(
@@ -228,7 +229,7 @@ def _json(arr: np.ndarray | None) -> str:
     return (
         json.dumps(np.asarray(arr).tolist(), allow_nan=False)
         if np.all(np.isfinite(arr))
-        else json.dumps(np.where(np.isfinite(arr), arr, None).tolist())
+        else json.dumps(np.where(np.isfinite(arr), arr, np.array(None, dtype=object)).tolist())
     )
 
 

@@ -72,9 +72,13 @@ def _read(path: Path, names: list[str]) -> dict[str, np.ndarray]:
     return {name: columns[name] for name in names}
 
 
-def _exact(path: Path, name: str, arr: np.ndarray, shape: tuple, dtype) -> np.ndarray:
+def _exact(
+    path: Path, name: str, arr: np.ndarray, shape: tuple[int, ...] | None, dtype
+) -> np.ndarray:
     """``arr`` in ``dtype``, refused where its rows have another shape or the cast changes a
     value."""
+    if shape is None:
+        raise UserError(f"--initial-data {path}: the env's {name} space has no fixed shape")
     if arr.shape[1:] != tuple(shape):
         raise UserError(
             f"--initial-data {path}: {name} rows have shape {arr.shape[1:]}, "

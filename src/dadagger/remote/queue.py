@@ -12,6 +12,7 @@ import sqlite3
 import time
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -155,7 +156,7 @@ class LabelQueue:
     def _tx(self):
         return _Transaction(self.db)
 
-    def meta(self, key: str) -> object:
+    def meta(self, key: str) -> Any:  # a JSON value
         row = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
         return None if row is None else json.loads(row[0])
 
@@ -265,30 +266,34 @@ class LabelQueue:
 
     def answer(self, labels: list[dict]) -> int:
         """Store every label of a request, or none of them (Refused names each problem)."""
-        now, problems, updates, seen = time.time(), [], [], set()
+        now = time.time()
+        problems: list[dict[str, Any]] = []
+        updates: list[tuple[str, float | None, float, str]] = []
+        seen: set[str] = set()
         space = self.meta("action_space")
         with self._tx() as tx:
             for k, label in enumerate(labels):
                 qid = label.get("id") if isinstance(label, dict) else None
                 problem, status = _label_problem(self.db, space, label, qid, seen)
                 if problem is None:
+                    assert isinstance(qid, str)  # _label_problem found no problem with it
                     try:
                         action = check_action(space, label["action"])
                         seconds = _seconds(label, self.db, qid, now)
                     except ValueError as exc:
                         problem, status = str(exc), 400
-                if problem is not None:
-                    problems.append(
-                        {
-                            "index": k,
-                            "id": qid if isinstance(qid, str) else None,
-                            "status": status,
-                            "problem": problem,
-                        }
-                    )
-                    continue
-                seen.add(qid)
-                updates.append((json.dumps(action), seconds, now, qid))
+                    else:
+                        seen.add(qid)
+                        updates.append((json.dumps(action), seconds, now, qid))
+                        continue
+                problems.append(
+                    {
+                        "index": k,
+                        "id": qid if isinstance(qid, str) else None,
+                        "status": status,
+                        "problem": problem,
+                    }
+                )
             if problems:
                 tx.rollback()
                 first = problems[0]

@@ -50,6 +50,8 @@ class LabelServer(ThreadingHTTPServer):
     @property
     def url(self) -> str:
         host, port = self.server_address[:2]
+        if isinstance(host, bytes | bytearray):  # typeshed allows it; an AF_INET server has str
+            host = host.decode()
         return f"http://{host}:{port}/?token={self.token}"
 
     def server_close(self) -> None:

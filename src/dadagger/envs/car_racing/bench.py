@@ -15,7 +15,7 @@ import numpy as np
 from gymnasium.envs.box2d.car_racing import FPS, STATE_H, STATE_W, WINDOW_H, WINDOW_W
 
 from dadagger.envs.car_racing import make_car_racing
-from dadagger.envs.car_racing.physics import CarRacingPhysics
+from dadagger.envs.car_racing.physics import CarRacingPhysics, physics_under
 from dadagger.envs.car_racing.raster import FastRenderer
 from dadagger.envs.car_racing.reference import gymnasium_frame
 from dadagger.envs.car_racing.wrappers import HoldSpeed
@@ -92,6 +92,7 @@ def renderer_fidelity() -> dict[str, float]:
     fidelity test): pixels in the same colour class, the colour differences, and how much of
     them is pygame's smoothscale darkening uniform colour."""
     env, rng, expert = make_car_racing(), np.random.default_rng(0), CarRacingPID()
+    sim = physics_under(env, "renderer_fidelity").sim
     agreements, abs_diffs, signed_diffs = [], [], []
     for seed in (1000, 1001):
         _, info = env.reset(seed=seed)
@@ -99,7 +100,7 @@ def renderer_fidelity() -> dict[str, float]:
             steer = np.clip(_steer(expert, info) + rng.normal(0.0, 0.5), -1, 1).astype(np.float32)
             fast, _, _, _, info = env.step(steer)
             if step % 40 == 0:
-                reference = gymnasium_frame(env.unwrapped.sim).astype(np.int64)
+                reference = gymnasium_frame(sim).astype(np.int64)
                 agreements.append(np.mean(classify(fast) == classify(reference)))
                 abs_diffs.append(np.mean(np.abs(fast - reference)))
                 signed_diffs.append(np.mean(fast - reference))
@@ -144,11 +145,12 @@ def speed_holder_run_up(seeds: range) -> dict[str, float]:
         steps, slips = [], []
         for seed in seeds:
             _, info = env.reset(seed=seed)
-            car, slip = env.unwrapped.car, 0.0
+            physics = physics_under(env, "speed_holder_run_up")
+            car, slip = physics.car, 0.0
             for n in range(1, 501):  # noqa: B007 (the step count is read after the loop)
                 _, _, terminated, _, info = env.step(_steer(expert, info))
                 slip = max(slip, *(_wheel_slip(wheel) for wheel in car.wheels[2:]))
-                if env.unwrapped.speed() >= 29.0 or terminated:
+                if physics.speed() >= 29.0 or terminated:
                     break
             steps.append(n)
             slips.append(slip)
@@ -198,7 +200,7 @@ def frame_cost(frames: int, rounds: int) -> dict[str, float]:
     of ``rounds`` interleaved rounds of ``frames`` (a fifth as many for Gymnasium's)."""
     env = make_car_racing()
     env.reset(seed=1000)
-    sim, raster = env.unwrapped.sim, FastRenderer()
+    sim, raster = physics_under(env, "frame_cost").sim, FastRenderer()
     raster.set_road(sim.road_poly)
     renderers = {"fast": lambda: raster.draw_sim(sim), "gymnasium": lambda: gymnasium_frame(sim)}
     best = dict.fromkeys(renderers, float("inf"))

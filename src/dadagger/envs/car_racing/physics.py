@@ -4,6 +4,7 @@ the privileged record ``info["expert_input"]`` out (also the observation); the b
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import gymnasium as gym
 import numpy as np
@@ -56,15 +57,19 @@ class CarRacingPhysics(gym.Env):
 
     @property
     def car(self) -> cd.Car:
-        return self.sim.car
+        """The car of the episode (there is none before the first ``reset``)."""
+        car = self.sim.car
+        if car is None:
+            raise RuntimeError("CarRacingPhysics: no car before the first reset()")
+        return car
 
     @property
-    def track(self) -> list[tuple[float, float, float, float]]:
+    def track(self) -> Sequence[tuple[float, float, float, float]]:
         return self.sim.track
 
     def speed(self) -> float:
         """The hull's speed (units/s), at full precision (the record holds it as float32)."""
-        vx, vy = self.sim.car.hull.linearVelocity
+        vx, vy = self.car.hull.linearVelocity
         return math.hypot(vx, vy)
 
     def reset(
@@ -89,8 +94,17 @@ class CarRacingPhysics(gym.Env):
         self.sim.close()
 
     def _record(self) -> np.ndarray:
-        hull = self.sim.car.hull
+        car = self.car
+        hull = car.hull
         pose = (hull.position[0], hull.position[1], hull.angle)
         velocity = (hull.linearVelocity[0], hull.linearVelocity[1], hull.angularVelocity)
-        wheel_angle = -self.sim.car.wheels[0].joint.angle
+        wheel_angle = -car.wheels[0].joint.angle
         return self.centre.record(pose, velocity, wheel_angle)
+
+
+def physics_under(env: gym.Env, who: str) -> CarRacingPhysics:
+    """The ``CarRacingPhysics`` under ``env``'s wrappers; a TypeError naming ``who`` if none."""
+    physics = env.unwrapped
+    if not isinstance(physics, CarRacingPhysics):
+        raise TypeError(f"{who} needs CarRacingPhysics underneath, got {physics}")
+    return physics

@@ -67,8 +67,11 @@ class FastRenderer:
 
     def draw_sim(self, sim: CarRacing) -> np.ndarray:
         """The state image of ``sim``'s car now (``set_road`` must have seen this track)."""
-        hull = sim.car.hull
-        wheels = np.array([(*w.position, w.angle) for w in sim.car.wheels])
+        car = sim.car
+        if car is None:
+            raise ValueError("draw_sim: the simulator has no car before its first reset()")
+        hull = car.hull
+        wheels = np.array([(*w.position, w.angle) for w in car.wheels])
         return self.draw(sim, (*hull.position, hull.angle), wheels)
 
     def draw(self, sim: CarRacing, pose: tuple, wheels: np.ndarray) -> np.ndarray:

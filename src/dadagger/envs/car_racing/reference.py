@@ -16,13 +16,18 @@ def gymnasium_frame(sim: CarRacing) -> np.ndarray:
     """Gymnasium's drawing code for the state image, with our camera (no zoom-in, no bar)."""
     import pygame
 
-    hull = sim.car.hull
+    car = sim.car
+    if car is None:
+        raise ValueError("gymnasium_frame: the simulator has no car before its first reset()")
+    hull = car.hull
     angle = -hull.angle
     scroll = pygame.math.Vector2(-hull.position[0] * ZOOM_PX, -hull.position[1] * ZOOM_PX)
     scroll = scroll.rotate_rad(angle)
     translation = (WINDOW_W / 2 + scroll[0], WINDOW_H / 4 + scroll[1])
-    sim.surf = pygame.Surface((WINDOW_W, WINDOW_H))
+    canvas = pygame.Surface((WINDOW_W, WINDOW_H))
+    # _render_road draws on sim.surf, which Gymnasium declares as None until its render() runs
+    sim.surf = canvas  # type: ignore[assignment]
     sim._render_road(ZOOM_PX, translation, angle)
-    sim.car.draw(sim.surf, ZOOM_PX, translation, angle, False)
-    surf = pygame.transform.flip(sim.surf, False, True)
+    car.draw(canvas, ZOOM_PX, translation, angle, False)
+    surf = pygame.transform.flip(canvas, False, True)
     return sim._create_image_array(surf, (STATE_W, STATE_H))

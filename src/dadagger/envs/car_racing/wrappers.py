@@ -10,7 +10,7 @@ import numpy as np
 from gymnasium import spaces
 from gymnasium.envs.box2d.car_racing import STATE_H, STATE_W
 
-from dadagger.envs.car_racing.physics import CarRacingPhysics, end_episode
+from dadagger.envs.car_racing.physics import end_episode, physics_under
 from dadagger.envs.car_racing.raster import FastRenderer
 from dadagger.envs.car_racing.reference import gymnasium_frame
 
@@ -37,15 +37,14 @@ class HoldSpeed(gym.ActionWrapper):
         band: float = 2.0,
     ) -> None:
         super().__init__(env)
-        if not isinstance(env.unwrapped, CarRacingPhysics):
-            raise TypeError(f"HoldSpeed needs CarRacingPhysics underneath, got {env.unwrapped}")
+        self.physics = physics_under(env, "HoldSpeed")
         self.target_speed, self.gain, self.band = target_speed, gain, band
         self.max_gas, self.max_brake = max_gas, max_brake
         self.action_space = spaces.Box(-1.0, 1.0, shape=(1,), dtype=np.float32)
 
     def action(self, action: np.ndarray) -> np.ndarray:
         steer = float(np.clip(np.asarray(action, dtype=np.float64).reshape(-1)[0], -1.0, 1.0))
-        error = self.target_speed - self.env.unwrapped.speed()
+        error = self.target_speed - self.physics.speed()
         gas = float(np.clip(self.gain * error, 0.0, self.max_gas))
         brake = float(np.clip(-self.gain * (error + self.band), 0.0, self.max_brake))
         return np.array([steer, gas, brake])
@@ -125,8 +124,7 @@ class StateImage(gym.ObservationWrapper):
         super().__init__(env)
         if renderer not in RENDERERS:
             raise ValueError(f"renderer must be 'fast' or 'gymnasium', got {renderer!r}")
-        if not isinstance(env.unwrapped, CarRacingPhysics):
-            raise TypeError(f"StateImage needs CarRacingPhysics underneath, got {env.unwrapped}")
+        self.physics = physics_under(env, "StateImage")
         self.renderer = renderer
         self.raster = FastRenderer() if renderer == "fast" else None
         self.observation_space = spaces.Box(0, 255, shape=(STATE_H, STATE_W, 3), dtype=np.uint8)
@@ -134,11 +132,11 @@ class StateImage(gym.ObservationWrapper):
     def reset(self, **kwargs: Any) -> tuple[np.ndarray, dict[str, Any]]:
         obs, info = self.env.reset(**kwargs)
         if self.raster is not None:
-            self.raster.set_road(self.env.unwrapped.sim.road_poly)
+            self.raster.set_road(self.physics.sim.road_poly)
         return self.observation(obs), info
 
     def observation(self, observation: Any) -> np.ndarray:
-        sim = self.env.unwrapped.sim
+        sim = self.physics.sim
         return self.raster.draw_sim(sim) if self.raster is not None else gymnasium_frame(sim)
 
 
@@ -148,15 +146,18 @@ class Downsample(gym.ObservationWrapper):
 
     def __init__(self, env: gym.Env, factor: int) -> None:
         super().__init__(env)
-        h, w, c = env.observation_space.shape
+        image_shape = env.observation_space.shape
+        if image_shape is None or len(image_shape) != 3:
+            raise ValueError(f"Downsample needs (H, W, C) images, got shape {image_shape}")
+        h, w, c = image_shape
         if factor < 1 or h % factor or w % factor:
             raise ValueError(f"factor must divide the image size {h}x{w}, got {factor}")
         self.factor = factor
-        shape = (h // factor, w // factor, c)
-        self.observation_space = spaces.Box(0, 255, shape=shape, dtype=np.uint8)
+        self.out_shape = (h // factor, w // factor, c)
+        self.observation_space = spaces.Box(0, 255, shape=self.out_shape, dtype=np.uint8)
 
     def observation(self, observation: np.ndarray) -> np.ndarray:
-        f, (h, w, c) = self.factor, self.observation_space.shape
+        f, (h, w, c) = self.factor, self.out_shape
         blocks = observation.reshape(h, f, w, f, c).mean(axis=(1, 3))
         return np.rint(blocks).astype(np.uint8)
 
@@ -170,8 +171,9 @@ class RenderObservation(gym.Wrapper):
         self.metadata = {**env.metadata, "render_modes": ["rgb_array"]}
         self._render_mode, self._obs = render_mode, None
 
+    # read-only, as Gymnasium's own Wrapper.render_mode (a property over Env's plain attribute)
     @property
-    def render_mode(self) -> str | None:
+    def render_mode(self) -> str | None:  # type: ignore[override]
         return self._render_mode
 
     def reset(self, **kwargs: Any) -> tuple[Any, dict[str, Any]]:
