@@ -820,3 +820,20 @@ def test_test_success_figure_is_drawn_only_where_runs_were_tested(tmp_path):
     runs[0]["test"] = {"return_mean": 1.0, "success_rate": 0.5, "returns": [0.0] * 2}
     assert plot_test_success(summarise(runs), tmp_path / "t.png")
     assert (tmp_path / "t.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_the_missed_states_diagnostic_is_drawn_where_runs_measured_it(tmp_path):
+    from dadagger import run
+    from dadagger.experiments.report import write_report
+
+    base = RunConfig(iterations=2, initial_episodes=1, rollout_episodes=1, eval_episodes=1,
+                     num_envs=1, epochs=2, hidden=[8], members=3, alpha=0.2)
+    for method in ("dadagger", "random"):
+        run(base.replace(method=method, diagnose_missed=True), tmp_path / "runs" / method,
+            progress=False)
+    written = write_report(tmp_path)
+    assert tmp_path / "missed.png" in written
+    assert "![missed.png](missed.png)" in (tmp_path / "report.md").read_text()
+    plain = tmp_path / "plain"
+    run(base.replace(method="dagger"), plain / "runs" / "dagger", progress=False)
+    assert plain / "missed.png" not in write_report(plain)

@@ -65,8 +65,9 @@ def _rule_styles(confs: list[Configuration]) -> dict[str, dict]:
 
     rules_seen = list(dict.fromkeys(c.rule.name for c in confs if not c.reference))
     colours = matplotlib.colormaps["tab10" if len(rules_seen) <= 10 else "tab20"]
-    lines, count = ["-", "-.", ":", (0, (5, 1)), (0, (1, 3))], {}
-    out = {}
+    lines = ["-", "-.", ":", (0, (5, 1)), (0, (1, 3))]
+    count: dict[str, int] = {}
+    out: dict[str, dict] = {}
     for c in confs:
         if c.reference:
             out[c.key] = dict(REFERENCE_STYLE)
@@ -104,17 +105,17 @@ def plot_curves(
             style = (
                 REFERENCE_STYLE if c["reference"] else {"color": colours(k % colours.N), "ls": "-"}
             )
-            shown = np.isfinite(
-                mean
-            )  # iterations without an evaluation (eval_every > 1) are skipped
+            # iterations without an evaluation (eval_every > 1) are skipped
+            shown = np.isfinite(mean)
             mean, std = mean[shown], std[shown]
             for ax, x in zip(axes, (c["iteration"], c["queries"]), strict=True):
                 x = np.asarray(x)[shown]
                 ax.plot(x, mean, label=f"{c['configuration']} (n={c['seeds']})", lw=1.6, **style)
                 ax.fill_between(x, mean - std, mean + std, color=style["color"], alpha=0.15, lw=0)
-        if metric == "return" and (experts or {}).get(env) is not None:
+        expert = (experts or {}).get(env)
+        if metric == "return" and expert is not None:
             for ax in axes:
-                ax.axhline(experts[env], color="grey", ls=":", lw=1.5, label="expert")
+                ax.axhline(expert, color="grey", ls=":", lw=1.5, label="expert")
         queries = [q for c in mine for q in c["queries"]]
         if queries and min(queries) > 0 and max(queries) >= 10 * min(queries):
             axes[1].set_xscale("log")  # DAgger buys several times the labels of alpha=0.1
@@ -180,6 +181,37 @@ def plot_label_efficiency(
         )
         ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
         ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    return True
+
+
+def plot_missed(confs: list[Configuration], path: Path) -> bool:
+    """The authors' failure mode (runs with ``diagnose_missed``): per configuration, the share of
+    the states the learner got wrong that the rule did not select, against the iteration (mean ±
+    s.e. over seeds). False (no file) where no run measured it."""
+    measured = [c for c in confs if any(
+        row.get("missed_wrong_share") is not None for r in c.runs for row in r["metrics"])]
+    if not measured:
+        return False
+    fig = _new_figure((9, 4.8))
+    ax = fig.subplots()
+    names, styles = display_names(measured), _rule_styles(measured)
+    for c in measured:
+        n = min(len(r["metrics"]) for r in c.runs)
+        share = np.array([[np.nan if row.get("missed_wrong_share") is None
+                           else 100 * row["missed_wrong_share"] for row in r["metrics"][:n]]
+                          for r in c.runs])
+        mean = np.nanmean(share, axis=0)
+        err = np.nanstd(share, axis=0, ddof=1) / np.sqrt(len(c.runs)) if len(c.runs) > 1 \
+            else np.zeros(n)
+        x = np.arange(n)
+        ax.plot(x, mean, lw=1.6, label=f"{names[c.key]} (n={len(c.runs)})", **styles[c.key])
+        ax.fill_between(x, mean - err, mean + err, color=styles[c.key]["color"], alpha=0.12, lw=0)
+    ax.set(xlabel="iteration", ylabel="% of wrongly acted states not selected", ylim=(0, 100),
+           title="Confidently wrong: states the learner got wrong that the rule did not query")
+    ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
+    ax.grid(alpha=0.3)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
     return True

@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -19,9 +20,11 @@ import numpy as np
 
 from dadagger import rules
 from dadagger.experiments import efficiency
+from dadagger.rundir import atomic_write_bytes
 from dadagger.experiments.figures import (
     plot_curves,
     plot_label_efficiency,
+    plot_missed,
     plot_test_success,
     write_histograms,
 )
@@ -170,10 +173,11 @@ def summarise(runs: list[dict], expert_return: Any = None, label_horizon: Any = 
     by_key = {r["_key"]: r for r in rows}
     for row in rows:
         ref = by_key.get(row["_dagger"])
-        row["pct_of_dagger_return"] = _pct(
-            row["final_return_mean"], ref and ref["final_return_mean"]
-        )
-        row["pct_of_dagger_queries"] = _pct(row["queries_mean"], ref and ref["queries_mean"])
+        if ref is None:
+            row["pct_of_dagger_return"] = row["pct_of_dagger_queries"] = None
+            continue
+        row["pct_of_dagger_return"] = _pct(row["final_return_mean"], ref["final_return_mean"])
+        row["pct_of_dagger_queries"] = _pct(row["queries_mean"], ref["queries_mean"])
     return rows
 
 
@@ -192,12 +196,13 @@ def test_numbers(tests: list[dict], prefix: str = "") -> dict:
         "test_success_binomial_pct": None,
     }
     rates = [t.get(f"{prefix}success_rate") for t in tests]
-    if tests and all(r is not None for r in rates):
-        p = float(np.mean(rates))
+    have = [r for r in rates if r is not None]
+    if tests and len(have) == len(rates):
+        p = float(np.mean(have))
         episodes = sum(len(t[f"{prefix}returns"]) for t in tests)
         out |= {
             "test_success_pct": 100 * p,
-            "test_success_se_pct": _scaled(se(rates)),
+            "test_success_se_pct": _scaled(se(have)),
             "test_success_binomial_pct": binomial_pct(p, episodes),
         }
     return out
@@ -585,7 +590,7 @@ def render_markdown(
     sweep_dir: Path,
     experts: dict[str, float],
     plots: list[str],
-    histograms: list[str] = (),
+    histograms: Sequence[str] = (),
     horizon: dict[str, float] | None = None,
     efficiency_plot: str | None = None,
 ) -> str:
@@ -655,8 +660,8 @@ def write_report(sweep_dir: str | Path, *, expert_return: Any = None) -> list[Pa
     )
     summary = summarise(runs, experts, horizon)
     written, plots = [root / "summary.csv", root / "runs.csv"], []
-    written[0].write_text(summary_csv(summary))
-    written[1].write_text(runs_csv(runs_rows(runs, experts, horizon)))
+    atomic_write_bytes(written[0], summary_csv(summary).encode())
+    atomic_write_bytes(written[1], runs_csv(runs_rows(runs, experts, horizon)).encode())
     curve_list = curves(runs)
     if curve_list:
         success = any(not np.isnan(c["success_mean"]).all() for c in curve_list)
@@ -665,9 +670,10 @@ def write_report(sweep_dir: str | Path, *, expert_return: Any = None) -> list[Pa
             plots.append(f"{metric}.png")
     if plot_test_success(summary, root / "test_success.png"):
         plots.append("test_success.png")
-    figure = "label_efficiency.png"
-    if not plot_label_efficiency(confs, root / figure, experts, horizon):
-        figure = None
+    if plot_missed(confs, root / "missed.png"):
+        plots.append("missed.png")
+    drawn = plot_label_efficiency(confs, root / "label_efficiency.png", experts, horizon)
+    figure = "label_efficiency.png" if drawn else None
     histograms = write_histograms(runs, root / "label_histograms.png")
     extra = [root / figure] if figure else []
     if any("label_histograms.png" in line for line in histograms):
@@ -675,5 +681,5 @@ def write_report(sweep_dir: str | Path, *, expert_return: Any = None) -> list[Pa
     markdown = render_markdown(
         meta, runs, summary, root, experts, plots, histograms, horizon, figure
     )
-    (root / "report.md").write_text(markdown)
+    atomic_write_bytes(root / "report.md", markdown.encode())
     return [root / "report.md", *written, *(root / p for p in plots), *extra]
