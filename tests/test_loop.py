@@ -166,13 +166,14 @@ def test_discrete_and_image_envs_are_labelled_by_their_experts(tmp_path):
 
     chain = run(tiny(env="dadagger/Chain-v0", expert="chain"), tmp_path / "chain", progress=False)
     data = _dataset(tmp_path / "chain")
-    assert data["action"].dtype == np.int64 and data["action"].shape == (len(data),)  # class indices
+    assert data["action"].dtype == np.int64 and data["action"].shape == (len(data),)  # classes
     assert data["action"].tolist() == [chain_expert(obs) for obs in data["obs"]]
     assert [r["queries"] for r in chain.metrics[1:]] == [math.ceil(0.2 * r["visited_states"])
                                                          for r in chain.metrics[1:]]
     assert all(r["eval_success_rate"] is None for r in chain.metrics)  # Chain reports no success
-    pixel = run(tiny(env="dadagger/PixelPoint-v0", expert="pixel-point", hidden=[8], cnn_channels=[4, 4]),
-                tmp_path / "pixel", progress=False)
+    pixels = tiny(env="dadagger/PixelPoint-v0", expert="pixel-point", hidden=[8],
+                  cnn_channels=[4, 4])
+    pixel = run(pixels, tmp_path / "pixel", progress=False)
     data = _dataset(tmp_path / "pixel")
     assert data["obs"].shape[1:] == (16, 16, 3) and data["obs"].dtype == np.uint8
     # the privileged expert labelled each image from the dot's true position beside it
@@ -196,6 +197,24 @@ def test_existing_run_needs_resume_and_resume_of_finished_run_does_nothing(tmp_p
     assert before == ((tmp_path / "metrics.csv").read_bytes(), segments())
     with pytest.raises(UserError, match="differs"):
         run(tiny(alpha=0.5), tmp_path, resume=True, progress=False)
+
+
+
+def test_extending_a_finished_run_equals_running_it_straight(tmp_path):
+    """2 iterations, then resumed to 3: bitwise the 3-iteration run (dataset columns, metrics
+    but timings, checkpoints)."""
+    cfg = tiny(iterations=3, act="sample")
+    straight = run(cfg, tmp_path / "straight", progress=False).metrics
+    run(cfg.replace(iterations=2), tmp_path / "extended", progress=False)
+    extended = run(cfg, tmp_path / "extended", resume=True, progress=False).metrics
+    assert _without_seconds(extended) == _without_seconds(straight) and len(straight) == 4
+    a, b = _dataset(tmp_path / "straight"), _dataset(tmp_path / "extended")
+    assert a.columns.keys() == b.columns.keys()
+    for name in a.columns:
+        assert a[name].dtype == b[name].dtype and a[name].tobytes() == b[name].tobytes(), name
+    states = [json.loads((tmp_path / d / "state.json").read_text()) for d in ("straight", "extended")]
+    weights = [[c["sha256"] for c in state["checkpoints"]] for state in states]
+    assert weights[0] == weights[1] and len(set(weights[0])) == 4
 
 
 def test_a_run_from_before_a_new_config_key_still_resumes(tmp_path):
