@@ -18,7 +18,8 @@ class Expert(Protocol):
     """``expert(inputs)`` maps inputs of shape ``(N, *input_shape)`` to actions
     ``(N, *action_shape)``."""
 
-    uses_privileged: bool
+    @property
+    def uses_privileged(self) -> bool: ...  # read-only: a plain attribute satisfies it too
 
     def __call__(self, inputs: np.ndarray) -> np.ndarray: ...
 
