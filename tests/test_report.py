@@ -630,7 +630,8 @@ def _two_env_runs() -> list[dict]:
     return runs
 
 
-def test_label_efficiency_per_env_with_seed_level_errors():
+def test_label_efficiency_per_env_with_seed_level_errors(monkeypatch):
+    monkeypatch.setattr("dadagger.rules.RECOMMENDED", "sliced")  # the rows marked recommended
     rows = summarise(_two_env_runs(), {"Hopper-v5": 1000.0, "HalfCheetah-v5": 100.0})
     by = {(r["env"], r["method"]): r for r in rows}
     ours, rnd, dagger = (
@@ -670,7 +671,8 @@ def test_expert_return_and_horizon_are_one_number_or_one_per_env():
         per_env({"A": "high"}, ["A"], "label_horizon")
 
 
-def test_report_of_a_multi_env_sweep_has_the_label_efficiency_section(tmp_path):
+def test_report_of_a_multi_env_sweep_has_the_label_efficiency_section(tmp_path, monkeypatch):
+    monkeypatch.setattr("dadagger.rules.RECOMMENDED", "sliced")  # the rows marked recommended
     for run in _two_env_runs():
         _write_run(tmp_path, run)
     (tmp_path / "sweep.yaml").write_text(

@@ -211,8 +211,9 @@ RULES: dict[str, Rule] = {
         NovelDisagreement(),
     )
 }
-# Chosen from the label-efficiency benchmark (results/label-efficiency/README.md says why).
-RECOMMENDED = "sliced"
+# Chosen provisionally from a HalfCheetah pilot (results/label-efficiency/pilot/README.md: the
+# evidence and its limits); the full label-efficiency benchmark decides.
+RECOMMENDED = "kcenter"
 
 
 @functools.cache
