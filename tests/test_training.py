@@ -113,3 +113,109 @@ def test_a_resumed_finetune_run_continues_from_its_checkpoint(tmp_path):
     strip = [[{k: v for k, v in row.items() if not k.endswith("_seconds")} for row in r.metrics]
              for r in (straight, resumed)]
     assert strip[0] == strip[1]
+
+
+# --- what each fit option does -----------------------------------------------------------------
+
+
+def _spy_loss(monkeypatch) -> list[dict]:
+    """Record each training or validation loss call: its batch size, class and sample weights."""
+    from dadagger.learner import ActionCoding
+
+    calls, real = [], ActionCoding.loss
+
+    def spy(self, outputs, targets, class_weights, sample_weights=None):
+        calls.append({"n": len(targets), "class_weights": class_weights,
+                      "sample_weights": sample_weights, "grad": torch.is_grad_enabled()})
+        return real(self, outputs, targets, class_weights, sample_weights)
+    monkeypatch.setattr(ActionCoding, "loss", spy)
+    return calls
+
+
+def test_the_fit_learns_a_smooth_function():
+    cfg = tiny(epochs=40, hidden=[32, 32])
+    learner = Learner(cfg, OBS, ACT)
+    _fit(learner, cfg)
+    obs, actions = _data(200, seed=1)  # unseen states
+    error = np.abs(learner.act(obs) - actions).mean()
+    assert error < 0.2 * np.abs(actions).mean()  # predicting 0 errs by |actions|: ~0.66 here
+
+
+@pytest.mark.parametrize("val_fraction, n, held_out", [(0.1, 200, 20), (0.0, 200, 0), (0.1, 9, 0)])
+def test_val_fraction_holds_out_that_share_and_zero_trains_on_everything(
+        monkeypatch, val_fraction, n, held_out):
+    """A fit on fewer than 10 samples holds none out either; without a validation split the
+    validation loss is NaN."""
+    cfg = tiny(epochs=3, val_fraction=val_fraction)
+    calls = _spy_loss(monkeypatch)
+    obs, actions = _data(n)
+    learner = Learner(cfg, OBS, ACT)
+    train_loss, val_loss = training.fit(learner, obs, actions, cfg, np.random.default_rng(0))
+    trained = sum(c["n"] for c in calls if c["grad"])
+    validated = sum(c["n"] for c in calls if not c["grad"])
+    assert trained == 3 * (n - held_out) and validated == 3 * held_out
+    assert np.isfinite(train_loss)
+    assert np.isnan(val_loss) if held_out == 0 else np.isfinite(val_loss)
+
+
+def test_class_weighting_weighs_each_class_by_one_over_its_count_plus_one(monkeypatch):
+    """Weights 1/(count + 1) of the training split's classes, scaled to sum to the number of
+    classes; on labels that the inputs cannot predict, 10% of them class 1, the unweighted fit
+    always says class 0 and the weighted one often says 1."""
+    space = gym.spaces.Discrete(3)
+    rng = np.random.default_rng(0)
+    obs, test_obs = rng.normal(size=(400, 3)), rng.normal(size=(400, 3))
+    labels = (rng.uniform(size=400) < 0.1).astype(np.int64)  # class 2 never occurs
+    said = {}
+    for weighting in (False, True):
+        cfg = tiny(epochs=20, class_weighting=weighting)
+        calls = _spy_loss(monkeypatch)
+        learner = Learner(cfg, OBS, space)
+        training.fit(learner, obs, labels, cfg, np.random.default_rng(0))
+        weights = {None if c["class_weights"] is None else tuple(c["class_weights"].tolist())
+                   for c in calls}
+        assert len(weights) == 1
+        said[weighting] = (learner.act(test_obs) == 1).mean()
+        monkeypatch.undo()
+        if weighting:
+            w = np.array(weights.pop())
+            counts = w[2] / w - 1  # class 2 never occurs: 1/(0 + 1) is the unit of the others
+            assert np.isclose(w.sum(), 3) and np.allclose(counts, np.rint(counts), atol=1e-3)
+            assert np.rint(counts).sum() == 360 and 0 < np.rint(counts[1]) <= labels.sum()
+        else:
+            assert weights == {None}
+    assert said[False] < 0.05 and said[True] > 0.1
+
+
+def test_bootstrap_fits_each_member_on_its_own_resample_of_the_training_split(monkeypatch):
+    cfg = tiny(uncertainty="bootstrap", members=4, epochs=2)
+    calls = _spy_loss(monkeypatch)
+    learner = Learner(cfg, OBS, ACT)
+    _fit(learner, cfg)
+    per_epoch = len([c for c in calls if c["grad"]]) // 2
+    first_epoch = [c["sample_weights"] for c in calls if c["grad"]][:per_epoch]
+    counts = torch.cat(first_epoch, dim=1)  # (members, 180): draws of each training sample
+    assert counts.shape == (4, 180) and counts.dtype == torch.float32
+    assert torch.equal(counts.sum(dim=1), torch.full((4,), 180.0))  # the split's size
+    assert (counts == 0).any(dim=1).all() and (counts > 1).any(dim=1).all()  # some out, some twice
+    assert len({tuple(row.tolist()) for row in counts}) == 4  # each member its own
+    assert all(c["sample_weights"] is None for c in calls if not c["grad"])  # validation: none
+    split = training._bootstrap(10, np.arange(2, 10), 3, np.random.default_rng(0))
+    assert torch.equal(split[:, :2], torch.zeros(3, 2))  # validation rows: never drawn
+    assert torch.equal(split.sum(dim=1), torch.full((3,), 8.0))
+
+
+def test_a_member_fits_only_the_samples_its_resample_holds():
+    """With sample weights, a member's loss is its own weighted mean: zero weight, no pull."""
+    from dadagger.learner import ActionCoding
+
+    coding = ActionCoding.for_space(ACT, "regression", 20)
+    outputs = torch.zeros(2, 3, 2, requires_grad=True)
+    targets = torch.tensor([[1.0, 1.0], [2.0, 2.0], [3.0, 3.0]])
+    weights = torch.tensor([[1.0, 0.0, 2.0], [0.0, 3.0, 0.0]])
+    loss = coding.loss(outputs, targets, None, weights)
+    expected = (1 * 1 + 0 * 4 + 2 * 9) / 3 + (3 * 4) / 3  # per member: mean of weight x mse
+    assert torch.isclose(loss, torch.tensor(expected))
+    loss.backward()
+    assert torch.equal(outputs.grad[0, 1], torch.zeros(2))
+    assert torch.equal(outputs.grad[1, 0], torch.zeros(2)) and outputs.grad[1, 1].abs().sum() > 0
