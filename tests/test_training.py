@@ -217,5 +217,6 @@ def test_a_member_fits_only_the_samples_its_resample_holds():
     expected = (1 * 1 + 0 * 4 + 2 * 9) / 3 + (3 * 4) / 3  # per member: mean of weight x mse
     assert torch.isclose(loss, torch.tensor(expected))
     loss.backward()
-    assert torch.equal(outputs.grad[0, 1], torch.zeros(2))
-    assert torch.equal(outputs.grad[1, 0], torch.zeros(2)) and outputs.grad[1, 1].abs().sum() > 0
+    grad = outputs.grad
+    assert grad is not None and torch.equal(grad[0, 1], torch.zeros(2))
+    assert torch.equal(grad[1, 0], torch.zeros(2)) and grad[1, 1].abs().sum() > 0
