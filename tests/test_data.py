@@ -13,7 +13,7 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dadagger import data
+from dadagger import atomic, data
 from dadagger.data import EMPTY_SHA256, DatasetStore, content_sha256
 from dadagger.errors import UserError
 
@@ -82,7 +82,7 @@ def test_crashes_and_reopens_never_lose_or_invent_samples(tmp_path, monkeypatch,
                 tmp.write_bytes(tmp.read_bytes()[: int(_cut * tmp.stat().st_size)])
                 raise Crash
 
-            monkeypatch.setattr(data, "crash_point", torn)
+            monkeypatch.setattr(atomic, "crash_point", torn)
             with pytest.raises(Crash):
                 store.append(**_batch(acknowledged, n))
             monkeypatch.undo()

@@ -20,7 +20,6 @@ import functools
 import hashlib
 import itertools
 import math
-import os
 import re
 from collections.abc import Callable
 from dataclasses import dataclass
@@ -30,8 +29,8 @@ from typing import Self, TypeVar
 import h5py
 import numpy as np
 
+from dadagger.atomic import fsync, replacing
 from dadagger.errors import UserError
-from dadagger.faults import crash_point
 
 SOURCES = {"initial": 0, "queried": 1}
 FORMAT = "dadagger-segment-1"
@@ -272,8 +271,7 @@ def _chain(previous: str, segment_sha256: str) -> str:
 
 
 def _write_segment(path: Path, batch: dict[str, np.ndarray], sha: str, chain: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")  # one left by a crash is overwritten here
-    with h5py.File(tmp, "w") as f:
+    with replacing(path, crash="write") as tmp, h5py.File(tmp, "w") as f:
         for name, arr in batch.items():
             if arr.size == 0:
                 f.create_dataset(name, data=arr)
@@ -294,10 +292,6 @@ def _write_segment(path: Path, batch: dict[str, np.ndarray], sha: str, chain: st
             chain=chain,
             sources="initial=0,queried=1",
         )
-    fsync(tmp)
-    crash_point("write")
-    os.replace(tmp, path)
-    fsync(path.parent)
 
 
 def _open_segments(directory: Path, legacy: Path) -> list[Segment]:
@@ -374,12 +368,3 @@ def _row_shapes(seg: Segment) -> dict[str, tuple[int, ...]]:
 
 def _schema(f: h5py.File) -> dict[str, tuple[np.dtype, tuple[int, ...]]]:
     return {name: (f[name].dtype, f[name].shape[1:]) for name in f}
-
-
-def fsync(path: Path) -> None:
-    """Flush a file's (or a directory's entries') bytes to the disk."""
-    fd = os.open(path, os.O_RDONLY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)

@@ -24,6 +24,7 @@ from typing import Any
 import numpy as np
 
 from dadagger.config import RunConfig
+from dadagger.atomic import replacing
 from dadagger.data import SOURCES, DatasetStore
 from dadagger.errors import UserError
 
@@ -90,16 +91,14 @@ def _write_parquet(
     row_bytes = sum(np.dtype(c["dtype"]).itemsize * math.prod(c["shape"]) for c in layout.values())
     step = max(1, _ROWS_PER_GROUP_BYTES // max(1, row_bytes))
     out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(out.name + ".tmp")
     source_names = {code: name for name, code in SOURCES.items()}
-    with pq.ParquetWriter(tmp, schema) as writer:
+    with replacing(out) as tmp, pq.ParquetWriter(tmp, schema) as writer:
         for start in range(0, n, step):
             rows = np.arange(start, min(n, start + step))
             batch = {name: column.take(rows) for name, column in columns.items()}
             names = [source_names.get(int(code), str(code)) for code in batch["source"]]
             arrays = [_to_arrow(pa, v) for v in batch.values()] + [pa.array(names, pa.string())]
             writer.write_table(pa.Table.from_arrays(arrays, schema=schema))
-    os.replace(tmp, out)
 
 
 def read_parquet_dataset(path: str | Path) -> dict[str, np.ndarray]:

@@ -29,7 +29,8 @@ from dadagger.metric_sinks import open_sinks
 from dadagger.remote.expert import RemoteExpert, is_remote
 from dadagger.remote.initial import load_initial
 from dadagger.rollout import Episodes, rollout_record, run_episodes
-from dadagger.rundir import RunDir, atomic_write_json
+from dadagger.atomic import atomic_write_json
+from dadagger.rundir import RunDir
 from dadagger.training import fit
 
 PHASES = {"rollout": 1, "select": 2, "fit": 3, "score": 4, "eval": 5, "query": 6, "test": 7, "init": 8}

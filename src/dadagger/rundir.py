@@ -13,7 +13,6 @@ import fcntl
 import hashlib
 import io
 import json
-import os
 import shutil
 from pathlib import Path
 from typing import Any
@@ -21,7 +20,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from dadagger.data import fsync
+from dadagger.atomic import atomic_write_bytes, atomic_write_json
 from dadagger.errors import UserError
 
 METRIC_COLUMNS = [
@@ -47,18 +46,6 @@ METRIC_COLUMNS = [
     "missed_wrong_share",
     "diagnostic_queries",
 ]
-
-
-def atomic_write_bytes(path: Path, data: bytes) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_bytes(data)
-    fsync(tmp)
-    os.replace(tmp, path)
-    fsync(path.parent)
-
-
-def atomic_write_json(path: Path, obj: Any) -> None:
-    atomic_write_bytes(path, (json.dumps(obj, indent=2, sort_keys=True) + "\n").encode())
 
 
 def check_dir_path(path: Path, option: str) -> None:

@@ -20,7 +20,7 @@ import numpy as np
 
 from dadagger import rules
 from dadagger.experiments import efficiency
-from dadagger.rundir import atomic_write_bytes
+from dadagger.atomic import atomic_write_bytes
 from dadagger.experiments.figures import (
     plot_curves,
     plot_label_efficiency,

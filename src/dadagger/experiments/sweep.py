@@ -247,7 +247,8 @@ def write_sweep_file(sweep: Sweep, out: Path) -> None:
     """``out/sweep.yaml``: the sweep as given plus every resolved run config. Refuses a
     directory whose runs of the same name have configs they could not resume with
     (``config.resume_refusals``: more iterations, test episodes, ... are fine)."""
-    from dadagger.rundir import atomic_write_bytes, check_dir_path
+    from dadagger.atomic import atomic_write_bytes
+    from dadagger.rundir import check_dir_path
 
     check_dir_path(out, "--out")
     path = out / "sweep.yaml"

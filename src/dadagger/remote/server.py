@@ -18,6 +18,7 @@ from importlib import resources
 from pathlib import Path
 from urllib.parse import parse_qs, unquote, urlsplit
 
+from dadagger.atomic import atomic_write_bytes
 from dadagger.errors import UserError
 from dadagger.remote.queue import LabelQueue, Refused
 
@@ -112,14 +113,7 @@ def _saved_token(run_dir: Path) -> str | None:
 
 
 def _write_private(path: Path, text: str) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.unlink(missing_ok=True)
-    fd = os.open(tmp, os.O_WRONLY | os.O_CREAT | os.O_EXCL, 0o600)
-    with os.fdopen(fd, "w") as f:
-        f.write(text)
-        f.flush()
-        os.fsync(f.fileno())
-    os.replace(tmp, path)
+    atomic_write_bytes(path, text.encode(), mode=0o600)
 
 
 class _Error(Exception):
