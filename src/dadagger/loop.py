@@ -100,7 +100,7 @@ class Loop:
         self.expert = CheckedExpert(self.remote or expert, space, spec=cfg.expert)
         self.rule = rules.get(cfg.method)
         # torch's default seed differs per process: seed the first net, which an empty start acts with
-        torch.manual_seed(int(_rng(cfg.seed, 0, "init").integers(2**63 - 1)))
+        _seed_torch(cfg.seed, 0, "init")
         self.learner = Learner(cfg, self.envs[0].observation_space, space)
         self.store = DatasetStore(run_dir.dataset_path)
         self.next_iteration = self.state["completed"] + 1
@@ -114,16 +114,16 @@ class Loop:
 
     def iteration(self, i: int, bar) -> None:
         cfg, seconds = self.cfg, {}
-        timed = _timer(seconds, bar, i, cfg.seed)
+        phase = _phases(seconds, bar, i, cfg.seed)
         paid = self._labels_of(i)  # labels bought before a crash in this iteration
-        with timed("rollout"):
+        with phase("rollout"):
             eps = self._initial_episodes(paid) if i == 0 else \
                 self._episodes(self._rollout_seeds(i), self._learner_drives, record=cfg.record_rollouts)
-        with timed("score"):
+        with phase("score"):
             scores = self.learner.scores(eps.obs) if self.rule.needs_scores and i > 0 \
                 else np.full(len(eps.obs), np.nan)
             picked = self._select(scores, eps, i) if i > 0 else np.arange(len(eps.obs))
-        with timed("query"):
+        with phase("query"):
             if paid is None and len(picked):
                 inputs = eps.expert_input if self.expert.uses_privileged else eps.obs
                 if self.remote and i > 0:  # what a person sees: the state, the frames before it
@@ -136,11 +136,11 @@ class Loop:
             bought = self._labels_of(i)
             n_queries = 0 if bought is None else len(bought["obs"])
             n_visited = n_queries if i == 0 else len(eps.obs)  # iteration 0: the expert drove
-        with timed("fit"):
+        with phase("fit"):
             crash_point("fit")
             train_loss, val_loss = fit(self.learner, self.store.columns["obs"], self.store["action"], cfg,
                                        _rng(cfg.seed, i, "fit")) if len(self.store) else (np.nan, np.nan)
-        with timed("eval"):
+        with phase("eval"):
             evaluated = i % cfg.eval_every == 0 or i == cfg.iterations
             ev = self._episodes(self._eval_seeds() if evaluated else (), self._learner_drives)
         self._commit(i, {
@@ -178,7 +178,7 @@ class Loop:
     def test(self) -> None:
         """The final policy on ``test_episodes`` further unseen episodes (seeds below eval_seed)."""
         cfg, start = self.cfg, time.perf_counter()
-        torch.manual_seed(int(_rng(cfg.seed, cfg.iterations, "test").integers(2**63 - 1)))
+        _seed_torch(cfg.seed, cfg.iterations, "test")
         ev = self._episodes(self._test_seeds(), self._learner_drives)
         self._finish("test", {"iteration": cfg.iterations, **_numbers(ev, ""),
                               "seconds": time.perf_counter() - start})
@@ -187,11 +187,11 @@ class Loop:
         """The paper's dataset-construction check: a fresh learner, fitted once on the final
         dataset, evaluated on the evaluation seeds (and on the test seeds, if any)."""
         cfg, start = self.cfg, time.perf_counter()
-        torch.manual_seed(int(_rng(cfg.seed, cfg.iterations + 1, "rollout").integers(2**63 - 1)))  # its init
+        _seed_torch(cfg.seed, cfg.iterations + 1, "rollout")  # its init
         fresh = Learner(cfg, self.envs[0].observation_space, self.envs[0].action_space)
         train_loss, val_loss = fit(fresh, self.store.columns["obs"], self.store["action"], cfg,
                                    _rng(cfg.seed, cfg.iterations + 1, "fit"))
-        torch.manual_seed(int(_rng(cfg.seed, cfg.iterations + 1, "eval").integers(2**63 - 1)))
+        _seed_torch(cfg.seed, cfg.iterations + 1, "eval")
 
         def drives(obs: np.ndarray, _: np.ndarray | None) -> np.ndarray:
             return fresh.act(obs)
@@ -199,7 +199,7 @@ class Loop:
         record = {"iteration": cfg.iterations, "dataset_size": len(self.store), "train_loss": train_loss,
                   "val_loss": val_loss, **_numbers(self._episodes(self._eval_seeds(), drives), "eval_")}
         if cfg.test_episodes:
-            torch.manual_seed(int(_rng(cfg.seed, cfg.iterations + 1, "test").integers(2**63 - 1)))
+            _seed_torch(cfg.seed, cfg.iterations + 1, "test")
             record |= _numbers(self._episodes(self._test_seeds(), drives), "test_")
         self._finish("oneshot", {**record, "seconds": time.perf_counter() - start})
 
@@ -381,14 +381,19 @@ def _nanmean(x: np.ndarray) -> float | None:
     return float(np.nanmean(x)) if len(x) and not np.isnan(x).all() else None
 
 
-def _timer(seconds: dict, bar, i: int, seed: int):
+def _seed_torch(seed: int, iteration: int, phase: str) -> None:
+    """Seed torch (dropout masks, inits) from (seed, iteration, phase): a resumed run draws
+    exactly what an uninterrupted one would."""
+    torch.manual_seed(int(_rng(seed, iteration, phase).integers(2**63 - 1)))
+
+
+def _phases(seconds: dict, bar, i: int, seed: int):
     @contextmanager
-    def timed(phase: str):
-        """Time a phase, and seed torch (dropout masks) from (seed, iteration, phase) so that a
-        resumed run draws exactly what an uninterrupted one would."""
-        bar.set_postfix_str(f"iteration {i}: {phase}")
-        torch.manual_seed(int(_rng(seed, i, phase).integers(2**63 - 1)))
+    def phase(name: str):
+        """One phase of iteration ``i``: torch seeded for it (``_seed_torch``), then timed."""
+        bar.set_postfix_str(f"iteration {i}: {name}")
+        _seed_torch(seed, i, name)
         start = time.perf_counter()
         yield
-        seconds[phase] = time.perf_counter() - start
-    return timed
+        seconds[name] = time.perf_counter() - start
+    return phase
