@@ -184,10 +184,11 @@ def expert_eval(
 def demo_cmd(
     out: Annotated[Path, typer.Option(help="Sweep directory of the demo (rerun to resume).")] = Path("runs/demo"),
     workers: Annotated[int, typer.Option(help="Runs at once.")] = 2,
-    seeds: Annotated[int, typer.Option(help="Seeds per rule.")] = 1,
+    seeds: Annotated[int, typer.Option(help="Seeds per rule (0, 1, ...).")] = 3,
 ) -> None:
-    """In about a minute: the recommended rule, random querying and DAgger on HalfCheetah-v5 from
-    a 200-step start set; prints labels against return per rule and writes report.md and plots."""
+    """In about a minute: the recommended rule, random querying and DAgger on dadagger/Corridor-v0
+    from a 120-label start set; prints labels against return per rule (means over seeds) and
+    writes report.md and the plots (label_efficiency.png: return against labels)."""
     from dadagger.experiments.demo import run_demo
 
     if workers < 1 or seeds < 1:

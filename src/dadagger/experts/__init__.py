@@ -41,6 +41,7 @@ def _sac_actor(weights: str) -> Callable[[], Expert]:
 BUILTINS: dict[str, tuple[Callable[[], Expert], str]] = {
     "point-mass": (_toy("point_mass_expert"), "proportional controller for dadagger/PointMass-v0"),
     "chain": (_toy("chain_expert"), "walks to the target in dadagger/Chain-v0"),
+    "corridor": (_toy("corridor_expert"), "pure pursuit round the corners of dadagger/Corridor-v0"),
     "pixel-point": (_toy("pixel_point_expert", True), "privileged centring controller for dadagger/PixelPoint-v0"),
     "car-racing-pid": (_car_racing_pid, "privileged pure-pursuit steering on the true pose for dadagger/CarRacing-v0"),
     "half-cheetah-sac": (_sac_actor("half_cheetah_sac.pt"), "SAC actor trained by this project for HalfCheetah-v5"),

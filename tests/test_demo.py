@@ -1,0 +1,79 @@
+"""`dadagger demo`: end to end on shrunken settings (every line, file and a resume), and on its
+own settings the recommended rule beating random querying at equal labels (slow)."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from dadagger import rules
+from dadagger.cli import main
+from dadagger.experiments import demo
+from dadagger.experiments.efficiency import return_curve, value_at
+from dadagger.experiments.records import configurations, read_sweep_dir
+
+TINY = {
+    "iterations": 1,
+    "initial_steps": 30,
+    "rollout_episodes": 1,
+    "eval_episodes": 2,
+    "num_envs": 2,
+    "hidden": [8],
+    "members": 3,
+    "epochs": 2,
+    "finetune_epochs": 1,
+}
+
+
+def invoke(capsys, *args: str) -> tuple[int, str]:
+    with pytest.raises(SystemExit) as stop:
+        main(list(args))
+    return stop.value.code, capsys.readouterr().out
+
+
+def test_demo_runs_end_to_end_and_resumes(tmp_path, capsys, monkeypatch):
+    monkeypatch.setattr(demo, "SETTINGS", demo.SETTINGS | TINY)
+    out = tmp_path / "demo"
+    code, printed = invoke(capsys, "demo", "--out", str(out), "--seeds", "2", "--workers", "2")
+    assert code == 0, printed
+    lines = printed.splitlines()
+    assert lines[0].split()[:4] == ["rule", "seeds", "labels", "return"]
+    # rule name, then seeds, labels, return, return at equal labels, labels to reach (2 words)
+    rows = {line.split()[0]: line.split()[-6:] for line in lines[1:4]}
+    assert set(rows) == {rules.RECOMMENDED, "random", "dagger"}, printed
+    assert all(row[0] == "2" for row in rows.values()), printed
+    for name in ("report.md", "label_efficiency.png", "return.png", "summary.csv"):
+        assert (out / name).is_file(), name
+    assert "label_efficiency.png" in lines[-1] and "report.md" in lines[-1]
+    # DAgger labels every state it visits, the others alpha of them: it bought the most
+    labels = {name: int(row[1].replace(",", "")) for name, row in rows.items()}
+    assert labels["dagger"] > max(labels[rules.RECOMMENDED], labels["random"]), labels
+    metrics = sorted(out.glob("runs/*/metrics.csv"))
+    assert len(metrics) == 6
+    stamps = [p.stat().st_mtime_ns for p in metrics]
+    code, again = invoke(capsys, "demo", "--out", str(out), "--seeds", "2")  # nothing left to run
+    assert code == 0 and again.splitlines()[:4] == lines[:4]
+    assert [p.stat().st_mtime_ns for p in metrics] == stamps
+
+
+def test_demo_refuses_no_seeds(capsys):
+    code, _ = invoke(capsys, "demo", "--seeds", "0")
+    assert code != 0
+
+
+@pytest.mark.slow
+def test_on_the_demo_task_the_recommended_rule_beats_random_at_equal_labels(tmp_path):
+    """Seeds 0-2 of the demo itself; each run's return read at the label count that both rules
+    reached in every seed (203). Measured there when the demo was set: kcenter 98.2, sliced 97.6,
+    dadagger 96.7, random 87.6; the bar, 5 above random, sits below each rule's margin."""
+    demo.run_demo(tmp_path, workers=2, seeds=[0, 1, 2], echo=print)
+    _, runs = read_sweep_dir(tmp_path)
+    by_rule = {c.config["method"]: c.runs for c in configurations(runs)}
+    assert {len(r) for r in by_rule.values()} == {3}
+    mine, random = by_rule[rules.RECOMMENDED], by_rule["random"]
+    equal = min(r["metrics"][-1]["cumulative_queries"] for r in (*mine, *random))
+    at = {
+        name: np.mean([value_at(*return_curve(r), equal) for r in group])
+        for name, group in (("mine", mine), ("random", random))
+    }
+    assert at["mine"] >= at["random"] + 5, (equal, at)
