@@ -15,9 +15,25 @@ from dadagger.config import RunConfig, hint_alternatives
 from dadagger.errors import UserError
 
 BIN = [sys.executable, "-m", "dadagger.cli"]
-TINY = ["--env", "dadagger/PointMass-v0", "--expert", "point-mass", "--iterations", "2",
-        "--initial-episodes", "1", "--rollout-episodes", "1", "--eval-episodes", "2",
-        "--epochs", "2", "--hidden", "8", "--quiet"]
+TINY = [
+    "--env",
+    "dadagger/PointMass-v0",
+    "--expert",
+    "point-mass",
+    "--iterations",
+    "2",
+    "--initial-episodes",
+    "1",
+    "--rollout-episodes",
+    "1",
+    "--eval-episodes",
+    "2",
+    "--epochs",
+    "2",
+    "--hidden",
+    "8",
+    "--quiet",
+]
 
 
 def cli(*args: str, cwd: Path | None = None) -> subprocess.CompletedProcess:
@@ -40,11 +56,13 @@ def captured(monkeypatch):
     def fake_run(cfg, out, *, resume=False, progress=True):
         seen.update(cfg=cfg, out=out, resume=resume)
         return type("R", (), {"metrics": [], "best_iteration": None})()
+
     monkeypatch.setattr("dadagger.loop.run", fake_run)
     return seen
 
 
 # --- flags reach the config -------------------------------------------------------------------
+
 
 def _other_value(name: str, hint: Any, default: Any) -> tuple[list[str], Any]:
     """A value other than the default and the command-line words that say it."""
@@ -88,42 +106,107 @@ def test_every_config_key_is_a_flag_that_reaches_the_config(capsys, captured, tm
         assert code == 2 and expected in err
     else:
         assert code == 0, err
-        assert captured["cfg"] == expected and getattr(captured["cfg"], name) == getattr(expected, name)
+        assert captured["cfg"] == expected and getattr(captured["cfg"], name) == getattr(
+            expected, name
+        )
 
 
 def test_flags_parse_natural_and_json_forms(capsys, captured, tmp_path):
-    code, _, err = invoke(capsys, "run", "--hidden", "64", "32", "--cnn-channels", "[4, 8, 8, 16]",
-                          "--env-kwargs", '{"max_episode_steps": 9}', "--threshold", "none", "--method", "threshold",
-                          "--threshold", "0.25", "--max-episode-steps", "7", "--no-normalize-obs", "--alpha", "1",
-                          "--out", str(tmp_path / "r"))
+    code, _, err = invoke(
+        capsys,
+        "run",
+        "--hidden",
+        "64",
+        "32",
+        "--cnn-channels",
+        "[4, 8, 8, 16]",
+        "--env-kwargs",
+        '{"max_episode_steps": 9}',
+        "--threshold",
+        "none",
+        "--method",
+        "threshold",
+        "--threshold",
+        "0.25",
+        "--max-episode-steps",
+        "7",
+        "--no-normalize-obs",
+        "--alpha",
+        "1",
+        "--out",
+        str(tmp_path / "r"),
+    )
     assert code == 0, err
     cfg = captured["cfg"]
-    assert cfg.hidden == [64, 32] and cfg.cnn_channels == [4, 8, 8, 16] and cfg.env_kwargs == {"max_episode_steps": 9}
+    assert (
+        cfg.hidden == [64, 32]
+        and cfg.cnn_channels == [4, 8, 8, 16]
+        and cfg.env_kwargs == {"max_episode_steps": 9}
+    )
     assert cfg.threshold == 0.25 and cfg.max_episode_steps == 7 and cfg.normalize_obs is False
     assert cfg.alpha == 1.0 and isinstance(cfg.alpha, float)
-    code, _, err = invoke(capsys, "run", "--hidden", "5,6", "--max-episode-steps", "none", "--out", str(tmp_path / "r"))
-    assert code == 0 and captured["cfg"].hidden == [5, 6] and captured["cfg"].max_episode_steps is None
+    code, _, err = invoke(
+        capsys,
+        "run",
+        "--hidden",
+        "5,6",
+        "--max-episode-steps",
+        "none",
+        "--out",
+        str(tmp_path / "r"),
+    )
+    assert (
+        code == 0 and captured["cfg"].hidden == [5, 6] and captured["cfg"].max_episode_steps is None
+    )
 
 
 def test_config_file_and_flags_compose_and_flags_win(capsys, captured, tmp_path):
     (tmp_path / "cfg.yaml").write_text("alpha: 0.3\nmembers: 4\nepochs: 7\nhidden: [16, 16]\n")
-    code, _, err = invoke(capsys, "run", "--config", str(tmp_path / "cfg.yaml"), "--alpha", "0.5",
-                          "--hidden", "8", "--out", str(tmp_path / "r"))
+    code, _, err = invoke(
+        capsys,
+        "run",
+        "--config",
+        str(tmp_path / "cfg.yaml"),
+        "--alpha",
+        "0.5",
+        "--hidden",
+        "8",
+        "--out",
+        str(tmp_path / "r"),
+    )
     assert code == 0, err
     cfg = captured["cfg"]
     assert (cfg.alpha, cfg.members, cfg.epochs, cfg.hidden) == (0.5, 4, 7, [8])
     (tmp_path / "cfg.toml").write_text('act = "sample"\nseed = 3\n')
-    code, _, err = invoke(capsys, "run", "--config", str(tmp_path / "cfg.toml"), "--out", str(tmp_path / "r"))
+    code, _, err = invoke(
+        capsys, "run", "--config", str(tmp_path / "cfg.toml"), "--out", str(tmp_path / "r")
+    )
     assert code == 0 and (captured["cfg"].act, captured["cfg"].seed) == ("sample", 3)
 
 
 def test_old_set_form_still_works_and_names_the_flag(capsys, captured, tmp_path):
-    code, _, err = invoke(capsys, "run", "--set", "epochs=3", "--set", 'act="sample"', "--set", "hidden=[8]",
-                          "--out", str(tmp_path / "r"))
+    code, _, err = invoke(
+        capsys,
+        "run",
+        "--set",
+        "epochs=3",
+        "--set",
+        'act="sample"',
+        "--set",
+        "hidden=[8]",
+        "--out",
+        str(tmp_path / "r"),
+    )
     assert code == 0, err
-    assert (captured["cfg"].epochs, captured["cfg"].act, captured["cfg"].hidden) == (3, "sample", [8])
+    assert (captured["cfg"].epochs, captured["cfg"].act, captured["cfg"].hidden) == (
+        3,
+        "sample",
+        [8],
+    )
     assert "--epochs" in err and "--act" in err  # the note says which flag to use
-    code, _, err = invoke(capsys, "run", "--set", "epochs=3", "--epochs", "4", "--out", str(tmp_path / "r"))
+    code, _, err = invoke(
+        capsys, "run", "--set", "epochs=3", "--epochs", "4", "--out", str(tmp_path / "r")
+    )
     assert code == 2 and err.startswith("error: --epochs given both")
 
 
@@ -141,11 +224,18 @@ def test_help_shows_every_key_with_its_type_choices_and_default():
 
 # --- end to end -------------------------------------------------------------------------------
 
+
 def test_run_end_to_end_then_resume_does_nothing(tmp_path):
     out = tmp_path / "run"
     done = cli("run", *TINY, "--out", str(out))
     assert done.returncode == 0, done.stderr
-    for name in ("config.json", "metrics.csv", "dataset/part-000000.h5", "state.json", "checkpoints/iter_0002.pt"):
+    for name in (
+        "config.json",
+        "metrics.csv",
+        "dataset/part-000000.h5",
+        "state.json",
+        "checkpoints/iter_0002.pt",
+    ):
         assert (out / name).exists(), name
     cfg = json.loads((out / "config.json").read_text())
     assert cfg["iterations"] == 2 and cfg["hidden"] == [8]
@@ -160,7 +250,9 @@ def test_run_end_to_end_then_resume_does_nothing(tmp_path):
     assert len(json.loads((out / "test.json").read_text())["returns"]) == 2
     assert (out / "metrics.csv").read_text().splitlines() == lines  # the past is unchanged
     refused = cli("run", "--out", str(out), "--resume", "--quiet", "--alpha", "0.5")
-    assert refused.returncode == 2 and "alpha" in refused.stderr and "test_episodes" in refused.stderr
+    assert (
+        refused.returncode == 2 and "alpha" in refused.stderr and "test_episodes" in refused.stderr
+    )
     shorter = cli("run", "--out", str(out), "--resume", "--quiet", "--iterations", "1")
     assert shorter.returncode == 2 and "already completed 2" in shorter.stderr
 
@@ -174,14 +266,26 @@ def test_checkpoints_load_with_weights_only(tmp_path):
 
 
 def test_expert_eval_json():
-    done = cli("expert", "eval", "--env", "dadagger/PointMass-v0", "--expert", "point-mass",
-               "--episodes", "3", "--seed", "1000", "--json")
+    done = cli(
+        "expert",
+        "eval",
+        "--env",
+        "dadagger/PointMass-v0",
+        "--expert",
+        "point-mass",
+        "--episodes",
+        "3",
+        "--seed",
+        "1000",
+        "--json",
+    )
     assert done.returncode == 0, done.stderr
     report = json.loads(done.stdout)
     assert report["episodes"] == 3 and set(report) >= {"return_mean", "return_std", "success_rate"}
 
 
 # --- bad input: one message naming the option, exit 2, no traceback, nothing left behind ------
+
 
 def _files(tmp_path):
     (tmp_path / "afile").write_text("keep me")
@@ -198,10 +302,16 @@ BAD_RUNS = [  # (args; {T} is the test's directory), words the one error line ho
     (["--out", "{T}/empty", "--resume"], "--resume: {T}/empty holds no run to resume"),
     (["--out", "{T}/new/run", "--resume"], "holds no run to resume"),
     (["--env", "NoSuchEnv-v9"], "--env 'NoSuchEnv-v9'"),
-    (["--env-kwargs", "bogus=1"], "--env-kwargs {'bogus': 1}: dadagger/PointMass-v0 does not take them"),
+    (
+        ["--env-kwargs", "bogus=1"],
+        "--env-kwargs {'bogus': 1}: dadagger/PointMass-v0 does not take them",
+    ),
     (["--env-kwargs", "oops"], "Invalid value for '--env-kwargs': 'oops': expected KEY=VALUE"),
     (["--expert", "no-such-expert"], "--expert 'no-such-expert'"),
-    (["--expert", "{T}/missing.py:act"], "--expert '{T}/missing.py:act': file {T}/missing.py not found"),
+    (
+        ["--expert", "{T}/missing.py:act"],
+        "--expert '{T}/missing.py:act': file {T}/missing.py not found",
+    ),
     (["--expert", "sb3:{T}/missing.zip"], "--expert sb3:{T}/missing.zip: {T}/missing.zip: no such"),
     (["--expert", "gaussian-pkl:{T}/missing.pkl"], "--expert gaussian-pkl:{T}/missing.pkl"),
     (["--method", "best"], "--method 'best'"),
@@ -257,25 +367,67 @@ BAD_COMMANDS = [
     (["sweep", "{T}/list.yaml", "--dry-run"], "sweep {T}/list.yaml: expected a mapping"),
     (["report", "{T}/empty"], "holds no sweep.yaml"),
     (["report", "{T}/nothing"], "is not a directory"),
-    (["expert", "eval", "--env", "dadagger/PointMass-v0", "--expert", "point-mass", "--episodes", "0"],
-     "--episodes must be >= 1"),
-    (["expert", "eval", "--env", "dadagger/PointMass-v0", "--expert", "point-mass", "--num-envs", "0"],
-     "--num-envs must be >= 1"),
-    (["expert", "eval", "--env", "dadagger/PointMass-v0", "--expert", "point-mass", "--env-kwargs", "[1]"],
-     "--env-kwargs: expected a JSON object"),
-    (["expert", "eval", "--env", "dadagger/PointMass-v0", "--expert", "sb3:{T}/m.zip"], "--expert sb3:{T}/m.zip"),
+    (
+        [
+            "expert",
+            "eval",
+            "--env",
+            "dadagger/PointMass-v0",
+            "--expert",
+            "point-mass",
+            "--episodes",
+            "0",
+        ],
+        "--episodes must be >= 1",
+    ),
+    (
+        [
+            "expert",
+            "eval",
+            "--env",
+            "dadagger/PointMass-v0",
+            "--expert",
+            "point-mass",
+            "--num-envs",
+            "0",
+        ],
+        "--num-envs must be >= 1",
+    ),
+    (
+        [
+            "expert",
+            "eval",
+            "--env",
+            "dadagger/PointMass-v0",
+            "--expert",
+            "point-mass",
+            "--env-kwargs",
+            "[1]",
+        ],
+        "--env-kwargs: expected a JSON object",
+    ),
+    (
+        ["expert", "eval", "--env", "dadagger/PointMass-v0", "--expert", "sb3:{T}/m.zip"],
+        "--expert sb3:{T}/m.zip",
+    ),
     (["no-such-command"], "No such command 'no-such-command'"),
 ]
 
 
-@pytest.mark.parametrize("args, message", BAD_COMMANDS, ids=[" ".join(a[:2]) for a, _ in BAD_COMMANDS])
+@pytest.mark.parametrize(
+    "args, message", BAD_COMMANDS, ids=[" ".join(a[:2]) for a, _ in BAD_COMMANDS]
+)
 def test_bad_input_to_other_commands(capsys, tmp_path, args, message):
     _files(tmp_path)
     before = sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*"))
     code, _, err = invoke(capsys, *[a.replace("{T}", str(tmp_path)) for a in args])
     assert code == 2
     lines = err.splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: ") and message.replace("{T}", str(tmp_path)) in lines[0], err
+    assert (
+        len(lines) == 1
+        and lines[0].startswith("error: ")
+        and message.replace("{T}", str(tmp_path)) in lines[0]
+    ), err
     assert sorted(p.relative_to(tmp_path) for p in tmp_path.rglob("*")) == before
 
 
@@ -286,8 +438,13 @@ EXPERTS = {
     "exits": "import os\ndef act(obs):\n    os._exit(3)\n",
     "not_numbers": "def act(obs):\n    return 'left'\n",
 }
-MESSAGES = {"wrong_shape": "shape", "nan": "NaN", "raises": "raised RuntimeError: planner crashed",
-            "exits": "the expert's process died (exit code 3)", "not_numbers": "not numbers"}
+MESSAGES = {
+    "wrong_shape": "shape",
+    "nan": "NaN",
+    "raises": "raised RuntimeError: planner crashed",
+    "exits": "the expert's process died (exit code 3)",
+    "not_numbers": "not numbers",
+}
 
 
 @pytest.mark.parametrize("kind", sorted(EXPERTS))
@@ -295,7 +452,16 @@ def test_bad_expert_answers_stop_and_leave_nothing(tmp_path, kind):
     path = tmp_path / f"{kind}.py"
     path.write_text(EXPERTS[kind])
     out = tmp_path / "run"
-    done = cli("run", *TINY[4:], "--env", "dadagger/PointMass-v0", "--expert", f"{path}:act", "--out", str(out))
+    done = cli(
+        "run",
+        *TINY[4:],
+        "--env",
+        "dadagger/PointMass-v0",
+        "--expert",
+        f"{path}:act",
+        "--out",
+        str(out),
+    )
     assert done.returncode == 2, done.stderr
     assert MESSAGES[kind] in done.stderr and f"--expert {path}:act" in done.stderr
     assert "Traceback" not in done.stderr and len(done.stderr.splitlines()) == 1
@@ -315,15 +481,28 @@ def act(obs):
 """
 
 
-@pytest.mark.parametrize("obs, act, message", [
-    ("gym.spaces.Box(-1, 1, (2,))", "gym.spaces.MultiBinary(3)", "unsupported action space MultiBinary"),
-    ("gym.spaces.Dict({'a': gym.spaces.Box(-1, 1, (2,))})", "gym.spaces.Box(-1, 1, (3,))", "observation space"),
-])
+@pytest.mark.parametrize(
+    "obs, act, message",
+    [
+        (
+            "gym.spaces.Box(-1, 1, (2,))",
+            "gym.spaces.MultiBinary(3)",
+            "unsupported action space MultiBinary",
+        ),
+        (
+            "gym.spaces.Dict({'a': gym.spaces.Box(-1, 1, (2,))})",
+            "gym.spaces.Box(-1, 1, (3,))",
+            "observation space",
+        ),
+    ],
+)
 def test_unsupported_spaces_are_refused(tmp_path, obs, act, message):
     path = tmp_path / "envmod.py"
     path.write_text(ENV_MODULE.format(obs=obs, act=act))
     out = tmp_path / "r"
     done = cli("run", *TINY[4:], "--env", "test/E-v0", "--expert", f"{path}:act", "--out", str(out))
     # the env is registered by importing the expert module, which the run does first
-    assert done.returncode == 2 and message in done.stderr and "Traceback" not in done.stderr, done.stderr
+    assert done.returncode == 2 and message in done.stderr and "Traceback" not in done.stderr, (
+        done.stderr
+    )
     assert not out.exists()

@@ -185,7 +185,6 @@ def test_lazy_columns_read_any_rows_in_the_order_asked(tmp_path):
     assert store.rows_of_iteration(99) is None
 
 
-
 def test_rows_of_iteration_are_all_its_rows_across_segments_in_order(tmp_path):
     """What a resumed iteration re-uses as its paid labels (the old store's ``find``)."""
     store = DatasetStore(tmp_path / "dataset")

@@ -32,21 +32,43 @@ def _fit(cfg, space, obs, actions) -> tuple[tuple[float, float], dict[str, torch
     return losses, learner.net.state_dict()
 
 
-@pytest.mark.parametrize("space, cfg", [
-    (VECTOR, tiny(normalize_obs=True, val_fraction=0.5, batch_size=64, epochs=2)),  # val in 2 chunks
-    (PIXELS, tiny(head="classification", bins=5, hidden=[8], cnn_channels=[4], batch_size=32, epochs=2,
-                  class_weighting=True)),
-], ids=["mlp", "cnn"])
+@pytest.mark.parametrize(
+    "space, cfg",
+    [
+        (
+            VECTOR,
+            tiny(normalize_obs=True, val_fraction=0.5, batch_size=64, epochs=2),
+        ),  # val in 2 chunks
+        (
+            PIXELS,
+            tiny(
+                head="classification",
+                bins=5,
+                hidden=[8],
+                cnn_channels=[4],
+                batch_size=32,
+                epochs=2,
+                class_weighting=True,
+            ),
+        ),
+    ],
+    ids=["mlp", "cnn"],
+)
 def test_a_fit_from_disk_equals_the_fit_in_memory(tmp_path, monkeypatch, space, cfg):
     rng = np.random.default_rng(1)
     n = 2200 if space is VECTOR else 300
-    obs = (rng.normal(size=(n, 3)) if space is VECTOR
-           else rng.integers(0, 256, (n, 8, 8, 3), dtype=np.uint8))
+    obs = (
+        rng.normal(size=(n, 3))
+        if space is VECTOR
+        else rng.integers(0, 256, (n, 8, 8, 3), dtype=np.uint8)
+    )
     actions = rng.uniform(-1, 1, (n, 2)).astype(np.float32)
     store = _store(tmp_path / "dataset", obs, actions, cuts=[n // 7, n // 7 + 1, n // 2])
     reads = []
     real_take = Column.take
-    monkeypatch.setattr(Column, "take", lambda self, rows: reads.append(len(rows)) or real_take(self, rows))
+    monkeypatch.setattr(
+        Column, "take", lambda self, rows: reads.append(len(rows)) or real_take(self, rows)
+    )
 
     in_memory = _fit(cfg, space, obs, actions)
     assert reads == []
@@ -55,7 +77,9 @@ def test_a_fit_from_disk_equals_the_fit_in_memory(tmp_path, monkeypatch, space, 
     monkeypatch.setattr(training, "MEMORY_BUDGET_BYTES", obs.nbytes - 1)
     from_disk = _fit(cfg, space, store.columns["obs"], store["action"])
     n_train = n - round(cfg.val_fraction * n)
-    assert len(reads[3:]) > n_train // cfg.batch_size and max(reads[3:]) < n  # batch by batch, never whole
+    assert (
+        len(reads[3:]) > n_train // cfg.batch_size and max(reads[3:]) < n
+    )  # batch by batch, never whole
 
     for other in (loaded_once, from_disk):
         assert other[0] == in_memory[0]

@@ -23,23 +23,37 @@ cpu_only = pytest.mark.skipif(CUDA or MPS, reason="auto picks an accelerator her
 
 
 def _pixels(**changes) -> RunConfig:
-    return tiny(env="dadagger/PixelPoint-v0", expert="pixel-point", hidden=[8], cnn_channels=[4, 4],
-                act="sample", **changes)
+    return tiny(
+        env="dadagger/PixelPoint-v0",
+        expert="pixel-point",
+        hidden=[8],
+        cnn_channels=[4, 4],
+        act="sample",
+        **changes,
+    )
 
 
 def _outcome(path, result) -> tuple:
     rows = [{k: v for k, v in row.items() if not k.endswith("_seconds")} for row in result.metrics]
     state = json.loads((path / "state.json").read_text())
-    return rows, DatasetStore(path / "dataset.h5").checksum(), [c["sha256"] for c in state["checkpoints"]]
+    return (
+        rows,
+        DatasetStore(path / "dataset.h5").checksum(),
+        [c["sha256"] for c in state["checkpoints"]],
+    )
 
 
 @cpu_only
 def test_device_auto_and_cpu_give_bitwise_identical_runs_on_a_cpu_only_machine(tmp_path):
-    outcomes = [_outcome(tmp_path / d, run(_pixels(device=d), tmp_path / d, progress=False))
-                for d in ("cpu", "auto")]
+    outcomes = [
+        _outcome(tmp_path / d, run(_pixels(device=d), tmp_path / d, progress=False))
+        for d in ("cpu", "auto")
+    ]
     assert outcomes[0] == outcomes[1]
     seed1 = run(_pixels(device="cpu", seed=1), tmp_path / "seed1", progress=False)
-    assert _outcome(tmp_path / "seed1", seed1)[1] != outcomes[0][1]  # the comparison can see a change
+    assert (
+        _outcome(tmp_path / "seed1", seed1)[1] != outcomes[0][1]
+    )  # the comparison can see a change
 
 
 def test_auto_resolves_to_what_torch_sees():
@@ -79,10 +93,15 @@ def test_cuda_places_fitting_scoring_and_acting_on_the_gpu():
 def test_weights_saved_from_a_cuda_run_load_and_resume_on_the_cpu(tmp_path):
     run(_pixels(device="cuda", iterations=1), tmp_path, progress=False)
     state = json.loads((tmp_path / "state.json").read_text())
-    weights = torch.load(tmp_path / state["checkpoints"][-1]["file"], map_location="cpu", weights_only=True)
+    weights = torch.load(
+        tmp_path / state["checkpoints"][-1]["file"], map_location="cpu", weights_only=True
+    )
     assert all(t.device.type == "cpu" for t in weights.values())
     result = run(_pixels(device="cuda", iterations=2), tmp_path, resume=True, progress=False)
     assert [r["iteration"] for r in result.metrics] == [0, 1, 2]
-    cpu = Learner(_pixels(device="cpu"), gym.spaces.Box(0, 255, (16, 16, 3), np.uint8),
-                  gym.spaces.Box(-1, 1, (2,), np.float32))
+    cpu = Learner(
+        _pixels(device="cpu"),
+        gym.spaces.Box(0, 255, (16, 16, 3), np.uint8),
+        gym.spaces.Box(-1, 1, (2,), np.float32),
+    )
     cpu.net.load_state_dict(weights)

@@ -21,8 +21,10 @@ def _dataset(path) -> DatasetStore:
     return DatasetStore(path / "dataset.h5")
 
 
-@pytest.mark.parametrize("method, extra", [("dadagger", {}), ("random", {}), ("dagger", {}),
-                                           ("threshold", {"threshold": 0.002})])
+@pytest.mark.parametrize(
+    "method, extra",
+    [("dadagger", {}), ("random", {}), ("dagger", {}), ("threshold", {"threshold": 0.002})],
+)
 def test_expert_is_called_exactly_on_the_selected_states(tmp_path, spy, method, extra):
     result = run(tiny(method=method, **extra), tmp_path, progress=False)
     data = _dataset(tmp_path)
@@ -33,9 +35,11 @@ def test_expert_is_called_exactly_on_the_selected_states(tmp_path, spy, method, 
         rows = data["iteration"] == row["iteration"]
         assert row["queries"] == rows.sum()
     queried = data["source"] == 1
-    iteration_batches = spy.batches[-(tiny().iterations):]
-    assert np.array_equal(np.concatenate(iteration_batches) if queried.any() else np.empty((0, 2)),
-                          data["obs"][queried])
+    iteration_batches = spy.batches[-(tiny().iterations) :]
+    assert np.array_equal(
+        np.concatenate(iteration_batches) if queried.any() else np.empty((0, 2)),
+        data["obs"][queried],
+    )
     if method == "dadagger":
         for row in result.metrics[1:]:
             assert row["queries"] == math.ceil(0.2 * row["visited_states"])
@@ -54,7 +58,10 @@ def test_alpha_one_reproduces_dagger(tmp_path):
 def test_same_config_and_seed_give_identical_results(tmp_path):
     cfg = tiny(act="sample", uncertainty="ensemble")
     results = [run(cfg, tmp_path / str(k), progress=False) for k in range(2)]
-    strip = [[{k: v for k, v in row.items() if not k.endswith("_seconds")} for row in r.metrics] for r in results]
+    strip = [
+        [{k: v for k, v in row.items() if not k.endswith("_seconds")} for row in r.metrics]
+        for r in results
+    ]
     assert strip[0] == strip[1]
     a, b = _dataset(tmp_path / "0"), _dataset(tmp_path / "1")
     assert a.checksum() == b.checksum()
@@ -67,7 +74,11 @@ def test_dropout_is_on_while_training_and_scoring(tmp_path, monkeypatch):
 
     seen: list[bool] = []
     original = torch.nn.Dropout.forward
-    monkeypatch.setattr(torch.nn.Dropout, "forward", lambda self, x: (seen.append(self.training), original(self, x))[1])
+    monkeypatch.setattr(
+        torch.nn.Dropout,
+        "forward",
+        lambda self, x: (seen.append(self.training), original(self, x))[1],
+    )
     from dadagger import training
 
     phases: dict[str, list[bool]] = {}
@@ -110,13 +121,19 @@ class _Marked(gym.Env):
         assert not self.done, "stepped after the end"
         self.t += 1
         self.done = self.t == 3
-        obs = np.full(2, -9.0, np.float32) if self.done else self.np_random.uniform(-1, 1, 2).astype(np.float32)
+        obs = (
+            np.full(2, -9.0, np.float32)
+            if self.done
+            else self.np_random.uniform(-1, 1, 2).astype(np.float32)
+        )
         return obs, 0.0, self.done, False, {}
 
 
 def test_terminal_and_autoreset_states_are_never_labelled(tmp_path, spy):
     gym.register("test/Marked-v0", entry_point=_Marked)
-    result = run(tiny(env="test/Marked-v0", method="dagger", rollout_episodes=5), tmp_path, progress=False)
+    result = run(
+        tiny(env="test/Marked-v0", method="dagger", rollout_episodes=5), tmp_path, progress=False
+    )
     data = _dataset(tmp_path)
     assert not (data["obs"] == -9.0).any()
     assert all(row["visited_states"] == 3 * 5 for row in result.metrics[1:])
@@ -127,10 +144,16 @@ def test_empty_start_runs_and_oneshot_refit_is_saved(tmp_path, spy):
     assert result.metrics[0]["dataset_size"] == 0 and result.metrics[0]["queries"] == 0
     assert result.metrics[-1]["dataset_size"] > 0
     oneshot = json.loads((tmp_path / "oneshot.json").read_text())
-    assert oneshot["dataset_size"] == result.metrics[-1]["dataset_size"] and len(oneshot["eval_returns"]) == 2
+    assert (
+        oneshot["dataset_size"] == result.metrics[-1]["dataset_size"]
+        and len(oneshot["eval_returns"]) == 2
+    )
     n_calls = len(spy.batches)
     run(tiny(initial_episodes=0, iterations=2, oneshot=True), tmp_path, resume=True, progress=False)
-    assert len(spy.batches) == n_calls and json.loads((tmp_path / "oneshot.json").read_text()) == oneshot
+    assert (
+        len(spy.batches) == n_calls
+        and json.loads((tmp_path / "oneshot.json").read_text()) == oneshot
+    )
 
 
 def test_test_episodes_evaluate_the_final_policy_on_unseen_seeds(tmp_path, monkeypatch, spy):
@@ -138,13 +161,21 @@ def test_test_episodes_evaluate_the_final_policy_on_unseen_seeds(tmp_path, monke
 
     seeds = []
     real = loop.run_episodes
-    monkeypatch.setattr(loop, "run_episodes", lambda envs, driver, s, **kw: (seeds.append(list(s)), real(envs, driver, s, **kw))[1])
+    monkeypatch.setattr(
+        loop,
+        "run_episodes",
+        lambda envs, driver, s, **kw: (seeds.append(list(s)), real(envs, driver, s, **kw))[1],
+    )
     cfg = tiny(iterations=1, test_episodes=3, eval_seed=100, oneshot=True)
     result = run(cfg, tmp_path, progress=False)
     test, oneshot = (json.loads((tmp_path / f"{n}.json").read_text()) for n in ("test", "oneshot"))
-    others = {s for batch in seeds if batch != [97, 98, 99] for s in batch}  # roll-outs, evaluations
+    others = {
+        s for batch in seeds if batch != [97, 98, 99] for s in batch
+    }  # roll-outs, evaluations
     assert [97, 98, 99] in seeds and not others & {97, 98, 99} and {100, 101} <= others  # unseen
-    assert test["iteration"] == 1 and len(test["returns"]) == 3 and len(oneshot["test_returns"]) == 3
+    assert (
+        test["iteration"] == 1 and len(test["returns"]) == 3 and len(oneshot["test_returns"]) == 3
+    )
     assert test["return_mean"] != result.metrics[-1]["eval_return_mean"]  # other episodes
     n_calls = len(spy.batches)
     run(cfg, tmp_path, resume=True, progress=False)  # finished: nothing is redone
@@ -152,7 +183,9 @@ def test_test_episodes_evaluate_the_final_policy_on_unseen_seeds(tmp_path, monke
     run(cfg.replace(iterations=2), tmp_path, resume=True, progress=False)  # extended: redone
     assert json.loads((tmp_path / "test.json").read_text())["iteration"] == 2
     assert json.loads((tmp_path / "oneshot.json").read_text())["iteration"] == 2
-    run(cfg.replace(iterations=2, test_episodes=4), tmp_path, resume=True, progress=False)  # more tests
+    run(
+        cfg.replace(iterations=2, test_episodes=4), tmp_path, resume=True, progress=False
+    )  # more tests
     assert len(json.loads((tmp_path / "test.json").read_text())["returns"]) == 4
     assert len(json.loads((tmp_path / "oneshot.json").read_text())["test_returns"]) == 4
     with pytest.raises(UserError, match="already completed"):
@@ -168,11 +201,13 @@ def test_discrete_and_image_envs_are_labelled_by_their_experts(tmp_path):
     data = _dataset(tmp_path / "chain")
     assert data["action"].dtype == np.int64 and data["action"].shape == (len(data),)  # classes
     assert data["action"].tolist() == [chain_expert(obs) for obs in data["obs"]]
-    assert [r["queries"] for r in chain.metrics[1:]] == [math.ceil(0.2 * r["visited_states"])
-                                                         for r in chain.metrics[1:]]
+    assert [r["queries"] for r in chain.metrics[1:]] == [
+        math.ceil(0.2 * r["visited_states"]) for r in chain.metrics[1:]
+    ]
     assert all(r["eval_success_rate"] is None for r in chain.metrics)  # Chain reports no success
-    pixels = tiny(env="dadagger/PixelPoint-v0", expert="pixel-point", hidden=[8],
-                  cnn_channels=[4, 4])
+    pixels = tiny(
+        env="dadagger/PixelPoint-v0", expert="pixel-point", hidden=[8], cnn_channels=[4, 4]
+    )
     pixel = run(pixels, tmp_path / "pixel", progress=False)
     data = _dataset(tmp_path / "pixel")
     assert data["obs"].shape[1:] == (16, 16, 3) and data["obs"].dtype == np.uint8
@@ -187,7 +222,9 @@ def test_discrete_and_image_envs_are_labelled_by_their_experts(tmp_path):
 
 def test_existing_run_needs_resume_and_resume_of_finished_run_does_nothing(tmp_path, spy):
     run(tiny(), tmp_path, progress=False)
-    segments = lambda: sorted((p.name, p.stat().st_mtime_ns) for p in (tmp_path / "dataset").iterdir())  # noqa: E731
+    segments = lambda: sorted(
+        (p.name, p.stat().st_mtime_ns) for p in (tmp_path / "dataset").iterdir()
+    )  # noqa: E731
     before = (tmp_path / "metrics.csv").read_bytes(), segments()
     n_batches = len(spy.batches)
     with pytest.raises(UserError, match="--resume"):
@@ -197,7 +234,6 @@ def test_existing_run_needs_resume_and_resume_of_finished_run_does_nothing(tmp_p
     assert before == ((tmp_path / "metrics.csv").read_bytes(), segments())
     with pytest.raises(UserError, match="differs"):
         run(tiny(alpha=0.5), tmp_path, resume=True, progress=False)
-
 
 
 def test_extending_a_finished_run_equals_running_it_straight(tmp_path):
@@ -212,7 +248,9 @@ def test_extending_a_finished_run_equals_running_it_straight(tmp_path):
     assert a.columns.keys() == b.columns.keys()
     for name in a.columns:
         assert a[name].dtype == b[name].dtype and a[name].tobytes() == b[name].tobytes(), name
-    states = [json.loads((tmp_path / d / "state.json").read_text()) for d in ("straight", "extended")]
+    states = [
+        json.loads((tmp_path / d / "state.json").read_text()) for d in ("straight", "extended")
+    ]
     weights = [[c["sha256"] for c in state["checkpoints"]] for state in states]
     assert weights[0] == weights[1] and len(set(weights[0])) == 4
 
@@ -257,7 +295,7 @@ def test_reported_queries_are_the_labelled_states_and_diagnostic_answers_are_apa
     data = _dataset(tmp_path)
     # after iteration 0's step-by-step driving, each iteration asks for its labels, then
     # (diagnose_missed) about every visited state
-    later = spy.batches[-2 * cfg.iterations:]
+    later = spy.batches[-2 * cfg.iterations :]
     labels, diagnostics = later[0::2], later[1::2]
     diagnostic = sum(row.get("diagnostic_queries", 0) for row in metrics)
     assert diagnostic == sum(row["visited_states"] for row in metrics[1:]) > 0

@@ -8,26 +8,33 @@ from dadagger.policies import cnn, mlp
 
 def _split_member(net, k):
     """Member k of an ensemble as a stand-alone single net (weights copied)."""
-    single = (mlp(obs_dim=3, out_dim=2, hidden=[8, 8]) if not net.image
-              else cnn(obs_shape=(16, 16, 3), out_dim=2, hidden=[8], channels=[4, 4]))
+    single = (
+        mlp(obs_dim=3, out_dim=2, hidden=[8, 8])
+        if not net.image
+        else cnn(obs_shape=(16, 16, 3), out_dim=2, hidden=[8], channels=[4, 4])
+    )
     state = {}
     for name, value in net.state_dict().items():
         if name.startswith("obs_"):
             state[name] = value
         elif value.shape[0] == net.members:
-            state[name] = value[k:k + 1]
+            state[name] = value[k : k + 1]
         else:  # conv weights/bias are concatenated along the output channels
             per = value.shape[0] // net.members
-            state[name] = value[k * per:(k + 1) * per]
+            state[name] = value[k * per : (k + 1) * per]
     single.load_state_dict(state)
     return single.eval()
 
 
 def test_ensemble_members_equal_separate_nets():
     torch.manual_seed(0)
-    for net, obs in [(mlp(obs_dim=3, out_dim=2, hidden=[8, 8], members=4), torch.randn(5, 3)),
-                     (cnn(obs_shape=(16, 16, 3), out_dim=2, hidden=[8], members=3, channels=[4, 4]),
-                      torch.randint(0, 255, (5, 16, 16, 3), dtype=torch.uint8))]:
+    for net, obs in [
+        (mlp(obs_dim=3, out_dim=2, hidden=[8, 8], members=4), torch.randn(5, 3)),
+        (
+            cnn(obs_shape=(16, 16, 3), out_dim=2, hidden=[8], members=3, channels=[4, 4]),
+            torch.randint(0, 255, (5, 16, 16, 3), dtype=torch.uint8),
+        ),
+    ]:
         out = net.eval()(obs)
         for k in range(net.members):
             assert torch.allclose(out[k], _split_member(net, k)(obs)[0], atol=1e-5)
@@ -40,12 +47,18 @@ def _var_scores(samples):
 
 def test_batched_dropout_sampling_agrees_in_distribution_with_naive():
     torch.manual_seed(0)
-    for net, obs in [(mlp(obs_dim=6, out_dim=3, hidden=[64, 64], dropout=0.3), torch.randn(200, 6)),
-                     (cnn(obs_shape=(24, 24, 3), out_dim=4, hidden=[32], dropout=0.5, channels=[8, 8]),
-                      torch.randint(0, 255, (200, 24, 24, 3), dtype=torch.uint8))]:
+    for net, obs in [
+        (mlp(obs_dim=6, out_dim=3, hidden=[64, 64], dropout=0.3), torch.randn(200, 6)),
+        (
+            cnn(obs_shape=(24, 24, 3), out_dim=4, hidden=[32], dropout=0.5, channels=[8, 8]),
+            torch.randint(0, 255, (200, 24, 24, 3), dtype=torch.uint8),
+        ),
+    ]:
         with torch.no_grad():
             ours = torch.stack([_var_scores(net.train().sample(obs, 25)) for _ in range(6)]).mean(0)
-            naive = torch.stack([_var_scores(naive_samples(net, obs, 25)) for _ in range(6)]).mean(0)
+            naive = torch.stack([_var_scores(naive_samples(net, obs, 25)) for _ in range(6)]).mean(
+                0
+            )
         rel = (ours - naive).abs().mean() / naive.mean()
         assert rel < 0.1, rel
         quantiles = torch.tensor([0.1, 0.5, 0.9])
@@ -58,9 +71,13 @@ def test_batched_dropout_sampling_agrees_in_distribution_with_naive():
 
 def test_eval_mode_skips_dropout_exactly_and_train_mode_keeps_it():
     torch.manual_seed(0)
-    for net, obs in [(mlp(obs_dim=3, out_dim=2, hidden=[8, 8], dropout=0.5), torch.randn(5, 3)),
-                     (cnn(obs_shape=(16, 16, 3), out_dim=2, hidden=[8], dropout=0.5, channels=[4, 4]),
-                      torch.randint(0, 255, (5, 16, 16, 3), dtype=torch.uint8))]:
+    for net, obs in [
+        (mlp(obs_dim=3, out_dim=2, hidden=[8, 8], dropout=0.5), torch.randn(5, 3)),
+        (
+            cnn(obs_shape=(16, 16, 3), out_dim=2, hidden=[8], dropout=0.5, channels=[4, 4]),
+            torch.randint(0, 255, (5, 16, 16, 3), dtype=torch.uint8),
+        ),
+    ]:
         keys = set(net.state_dict())
         assert not any("_eval_layers" in k for k in keys)  # checkpoints are unchanged
         x = net.preprocess(obs).unsqueeze(0)

@@ -36,16 +36,47 @@ class Logged:
             time.sleep(3600)
         return np.clip(-2.5 * inputs, -1, 1)
 '''
-ARGS = ["--env", "dadagger/PointMass-v0", "--iterations", "3", "--initial-episodes", "1",
-        "--rollout-episodes", "2", "--eval-episodes", "2", "--alpha", "0.3", "--members", "4",
-        "--epochs", "3", "--hidden", "16", "--act", "sample", "--quiet"]
+ARGS = [
+    "--env",
+    "dadagger/PointMass-v0",
+    "--iterations",
+    "3",
+    "--initial-episodes",
+    "1",
+    "--rollout-episodes",
+    "2",
+    "--eval-episodes",
+    "2",
+    "--alpha",
+    "0.3",
+    "--members",
+    "4",
+    "--epochs",
+    "3",
+    "--hidden",
+    "16",
+    "--act",
+    "sample",
+    "--quiet",
+]
 
 
 def _run(tmp_path, out, env_extra=None, resume=False, extra=()):
     env = os.environ | {"EXPERT_LOG": str(tmp_path / f"{out}.log")} | (env_extra or {})
-    args = ARGS + ["--expert", f"{tmp_path / 'expert.py'}:Logged", "--out", str(tmp_path / out), *extra]
-    return subprocess.run([sys.executable, "-m", "dadagger.cli", "run", *args, *(["--resume"] if resume else [])],
-                          env=env, capture_output=True, text=True, timeout=180)
+    args = ARGS + [
+        "--expert",
+        f"{tmp_path / 'expert.py'}:Logged",
+        "--out",
+        str(tmp_path / out),
+        *extra,
+    ]
+    return subprocess.run(
+        [sys.executable, "-m", "dadagger.cli", "run", *args, *(["--resume"] if resume else [])],
+        env=env,
+        capture_output=True,
+        text=True,
+        timeout=180,
+    )
 
 
 def _outcome(path):
@@ -72,20 +103,28 @@ def reference(tmp_path_factory):
 
 # (crash, labels legitimately lost: asked again on resume)
 CRASHES = [
-    ({"DADAGGER_CRASH_AT": "drive:3"}, False),       # during a roll-out of the learner
-    ({"KILL_IN_EXPERT": "33"}, True),                # the expert's process, in its batch for iteration 1
-    ({"DADAGGER_CRASH_AT": "write:2"}, True),        # after writing iteration 1's segment, before its rename
-    ({"DADAGGER_CRASH_AT": "fit:2"}, False),         # during iteration 1's fit: its labels are on disk
-    ({"DADAGGER_CRASH_AT": "commit:3"}, False),      # after iteration 2's checkpoint, before its commit
+    ({"DADAGGER_CRASH_AT": "drive:3"}, False),  # during a roll-out of the learner
+    ({"KILL_IN_EXPERT": "33"}, True),  # the expert's process, in its batch for iteration 1
+    (
+        {"DADAGGER_CRASH_AT": "write:2"},
+        True,
+    ),  # after writing iteration 1's segment, before its rename
+    ({"DADAGGER_CRASH_AT": "fit:2"}, False),  # during iteration 1's fit: its labels are on disk
+    ({"DADAGGER_CRASH_AT": "commit:3"}, False),  # after iteration 2's checkpoint, before its commit
 ]
 
 
-@pytest.mark.parametrize("crash, lost", CRASHES, ids=[next(iter(c)) + "=" + next(iter(c.values())) for c, _ in CRASHES])
+@pytest.mark.parametrize(
+    "crash, lost", CRASHES, ids=[next(iter(c)) + "=" + next(iter(c.values())) for c, _ in CRASHES]
+)
 def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path, reference, crash, lost):
     (tmp_path / "expert.py").write_text(EXPERT)
     killed = _run(tmp_path, "run", crash)
     if "KILL_IN_EXPERT" in crash:  # the expert runs in a child process: the run reports its death
-        assert killed.returncode == 2 and "the expert's process died (killed by SIGKILL)" in killed.stderr
+        assert (
+            killed.returncode == 2
+            and "the expert's process died (killed by SIGKILL)" in killed.stderr
+        )
     else:
         assert killed.returncode == -signal.SIGKILL, killed.stderr
     resumed = _run(tmp_path, "run", resume=True)
@@ -94,9 +133,14 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path, reference, cr
     metrics, data = _outcome(tmp_path / "run")
     assert metrics == ref_metrics and data == ref_data
     asked = _asked(tmp_path, "run")
-    assert (asked > ref_asked) if lost else (asked == ref_asked)  # paid labels are never asked again
-    verify = subprocess.run([sys.executable, "-m", "dadagger.cli", "verify", str(tmp_path / "run")],
-                            capture_output=True, text=True)
+    assert (
+        (asked > ref_asked) if lost else (asked == ref_asked)
+    )  # paid labels are never asked again
+    verify = subprocess.run(
+        [sys.executable, "-m", "dadagger.cli", "verify", str(tmp_path / "run")],
+        capture_output=True,
+        text=True,
+    )
     assert verify.returncode == 0, verify.stdout
 
 
@@ -126,7 +170,9 @@ def test_a_run_directory_of_the_single_file_version_resumes(tmp_path, reference,
     (tmp_path / "expert.py").write_text(EXPERT)
     assert _run(tmp_path, "run", {"DADAGGER_CRASH_AT": crash}).returncode == -signal.SIGKILL
     path = tmp_path / "run"
-    assert json.loads((path / "state.json").read_text())["completed"] == (0 if crash == "drive:9" else 1)
+    assert json.loads((path / "state.json").read_text())["completed"] == (
+        0 if crash == "drive:9" else 1
+    )
     _as_old_version(path)
     resumed = _run(tmp_path, "run", resume=True)
     assert resumed.returncode == 0, resumed.stderr
@@ -144,7 +190,11 @@ def _finished(tmp_path):
 
 
 def _snapshot(path):
-    return {p.relative_to(path): p.read_bytes() for p in path.rglob("*") if p.is_file() and p.name != ".lock"}
+    return {
+        p.relative_to(path): p.read_bytes()
+        for p in path.rglob("*")
+        if p.is_file() and p.name != ".lock"
+    }
 
 
 def test_second_process_on_a_run_directory_stops_at_once(tmp_path):
@@ -156,36 +206,71 @@ def test_second_process_on_a_run_directory_stops_at_once(tmp_path):
         holder.close()
 
 
-@pytest.mark.parametrize("damage, message", [
-    (lambda p: (p / "dataset" / "part-000003.h5").write_bytes((p / "dataset" / "part-000003.h5").read_bytes()[:5000]),
-     "part-000003.h5: damaged"),
-    (lambda p: (p / "dataset" / "part-000001.h5").unlink(), "part-000001.h5: segment missing"),
-    (lambda p: (_as_old_version(p), (p / "dataset.h5").write_bytes((p / "dataset.h5").read_bytes()[:3000])),
-     "dataset.h5: damaged"),
-    (lambda p: (p / "checkpoints" / "iter_0003.pt").write_bytes(b"junk"), "iter_0003.pt: checkpoint does not match"),
-    (lambda p: (p / "state.json").write_text("{"), "state.json: damaged"),
-])
+@pytest.mark.parametrize(
+    "damage, message",
+    [
+        (
+            lambda p: (p / "dataset" / "part-000003.h5").write_bytes(
+                (p / "dataset" / "part-000003.h5").read_bytes()[:5000]
+            ),
+            "part-000003.h5: damaged",
+        ),
+        (lambda p: (p / "dataset" / "part-000001.h5").unlink(), "part-000001.h5: segment missing"),
+        (
+            lambda p: (
+                _as_old_version(p),
+                (p / "dataset.h5").write_bytes((p / "dataset.h5").read_bytes()[:3000]),
+            ),
+            "dataset.h5: damaged",
+        ),
+        (
+            lambda p: (p / "checkpoints" / "iter_0003.pt").write_bytes(b"junk"),
+            "iter_0003.pt: checkpoint does not match",
+        ),
+        (lambda p: (p / "state.json").write_text("{"), "state.json: damaged"),
+    ],
+)
 def test_damaged_run_files_give_one_message_and_stay_as_they_were(tmp_path, damage, message):
     path = _finished(tmp_path)
     damage(path)
     before = _snapshot(path)
     done = _run(tmp_path, "run", resume=True)
-    assert done.returncode == 2 and message in done.stderr and "Traceback" not in done.stderr, done.stderr
+    assert done.returncode == 2 and message in done.stderr and "Traceback" not in done.stderr, (
+        done.stderr
+    )
     assert _snapshot(path) == before
-    verify = subprocess.run([sys.executable, "-m", "dadagger.cli", "verify", str(path)], capture_output=True, text=True)
+    verify = subprocess.run(
+        [sys.executable, "-m", "dadagger.cli", "verify", str(path)], capture_output=True, text=True
+    )
     assert verify.returncode == 1 and "problem:" in verify.stdout
 
 
-@pytest.mark.parametrize("text, message", [
-    ("alpha: 0.2\nnot_a_key: 3\n", "unknown key(s) not_a_key"),
-    ("alpha: fast\n", "alpha must be a finite number"),
-    ("members: [1, 2]\n", "members must be int"),
-    ("alpha: [0.2\n", "cannot parse"),
-])
+@pytest.mark.parametrize(
+    "text, message",
+    [
+        ("alpha: 0.2\nnot_a_key: 3\n", "unknown key(s) not_a_key"),
+        ("alpha: fast\n", "alpha must be a finite number"),
+        ("members: [1, 2]\n", "members must be int"),
+        ("alpha: [0.2\n", "cannot parse"),
+    ],
+)
 def test_bad_config_file_names_the_file(tmp_path, text, message):
     (tmp_path / "cfg.yaml").write_text(text)
-    done = subprocess.run([sys.executable, "-m", "dadagger.cli", "run", "--config", str(tmp_path / "cfg.yaml"),
-                           "--out", str(tmp_path / "run"), "--quiet"], capture_output=True, text=True)
+    done = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "dadagger.cli",
+            "run",
+            "--config",
+            str(tmp_path / "cfg.yaml"),
+            "--out",
+            str(tmp_path / "run"),
+            "--quiet",
+        ],
+        capture_output=True,
+        text=True,
+    )
     named = f"--config {tmp_path / 'cfg.yaml'}: "
     assert done.returncode == 2 and named in done.stderr, done.stderr
     assert message in done.stderr, done.stderr
@@ -196,7 +281,15 @@ def test_a_bad_flag_beside_a_good_config_file_is_not_blamed_on_the_file(tmp_path
     from dadagger.cli import main
 
     (tmp_path / "cfg.yaml").write_text("alpha: 0.2\n")
-    args = ["run", "--config", str(tmp_path / "cfg.yaml"), "--alpha", "7", "--out", str(tmp_path / "r")]
+    args = [
+        "run",
+        "--config",
+        str(tmp_path / "cfg.yaml"),
+        "--alpha",
+        "7",
+        "--out",
+        str(tmp_path / "r"),
+    ]
     with pytest.raises(SystemExit) as stop:
         main(args)
     err = capsys.readouterr().err
@@ -229,15 +322,30 @@ def test_hung_expert_is_stopped_and_the_run_resumes_as_if_uninterrupted(tmp_path
     hang = {"HANG_IN_EXPERT": "33", "EXPERT_PID": str(tmp_path / "expert.pid")}
     if stop == "timeout":
         hung = _run(tmp_path, "run", hang, extra=["--expert-timeout", "2"])
-        assert hung.returncode == 2 and "no answer within 2 s (expert_timeout)" in hung.stderr, hung.stderr
+        assert hung.returncode == 2 and "no answer within 2 s (expert_timeout)" in hung.stderr, (
+            hung.stderr
+        )
         assert "was killed" in hung.stderr and "Traceback" not in hung.stderr
     else:  # killed from outside once the expert hangs: its process must not live on
         env = os.environ | {"EXPERT_LOG": str(tmp_path / "run.log")} | hang
-        args = ARGS + ["--expert", f"{tmp_path / 'expert.py'}:Logged", "--out", str(tmp_path / "run")]
-        run = subprocess.Popen([sys.executable, "-m", "dadagger.cli", "run", *args], env=env,
-                               stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        args = ARGS + [
+            "--expert",
+            f"{tmp_path / 'expert.py'}:Logged",
+            "--out",
+            str(tmp_path / "run"),
+        ]
+        run = subprocess.Popen(
+            [sys.executable, "-m", "dadagger.cli", "run", *args],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+        )
         deadline = time.monotonic() + 120
-        while not (tmp_path / "expert.pid").exists() and run.poll() is None and time.monotonic() < deadline:
+        while (
+            not (tmp_path / "expert.pid").exists()
+            and run.poll() is None
+            and time.monotonic() < deadline
+        ):
             time.sleep(0.05)
         run.kill()
         assert run.wait() == -signal.SIGKILL
@@ -246,5 +354,7 @@ def test_hung_expert_is_stopped_and_the_run_resumes_as_if_uninterrupted(tmp_path
     assert resumed.returncode == 0, resumed.stderr
     (ref_metrics, ref_data), ref_asked, _ = reference
     assert _outcome(tmp_path / "run") == (ref_metrics, ref_data)
-    assert _asked(tmp_path, "run") == ref_asked + int((tmp_path / "run.log").read_text().split()[32])
+    assert _asked(tmp_path, "run") == ref_asked + int(
+        (tmp_path / "run.log").read_text().split()[32]
+    )
     assert json.loads((tmp_path / "run" / "config.json").read_text())["expert_timeout"] == 30.0

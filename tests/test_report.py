@@ -828,11 +828,23 @@ def test_the_missed_states_diagnostic_is_drawn_where_runs_measured_it(tmp_path):
     from dadagger import run
     from dadagger.experiments.report import write_report
 
-    base = RunConfig(iterations=2, initial_episodes=1, rollout_episodes=1, eval_episodes=1,
-                     num_envs=1, epochs=2, hidden=[8], members=3, alpha=0.2)
+    base = RunConfig(
+        iterations=2,
+        initial_episodes=1,
+        rollout_episodes=1,
+        eval_episodes=1,
+        num_envs=1,
+        epochs=2,
+        hidden=[8],
+        members=3,
+        alpha=0.2,
+    )
     for method in ("dadagger", "random"):
-        run(base.replace(method=method, diagnose_missed=True), tmp_path / "runs" / method,
-            progress=False)
+        run(
+            base.replace(method=method, diagnose_missed=True),
+            tmp_path / "runs" / method,
+            progress=False,
+        )
     written = write_report(tmp_path)
     assert tmp_path / "missed.png" in written
     assert "![missed.png](missed.png)" in (tmp_path / "report.md").read_text()

@@ -38,6 +38,7 @@ def _count_epochs(monkeypatch, val_losses: list[float] | None = None) -> list[in
     def fake(*args):
         calls.append(1)
         return val_losses[len(calls) - 1] if val_losses else real(*args)
+
     monkeypatch.setattr(training, "_loss", fake)
     return calls
 
@@ -67,7 +68,9 @@ def test_finetune_starts_from_the_last_fit_and_scratch_does_not(monkeypatch):
 
 
 @pytest.mark.parametrize("patience, epochs_run", [(None, 8), (2, 4), (3, 5)])
-def test_patience_stops_after_epochs_without_improvement_and_keeps_the_best(monkeypatch, patience, epochs_run):
+def test_patience_stops_after_epochs_without_improvement_and_keeps_the_best(
+    monkeypatch, patience, epochs_run
+):
     cfg = tiny(epochs=8, patience=patience)
     val = [1.0, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99]  # best at the second epoch
     epochs = _count_epochs(monkeypatch, val)
@@ -90,17 +93,26 @@ def test_best_epoch_weights_are_restored_after_an_early_stop(monkeypatch):
 
 
 def test_bf16_fits_the_cnn_and_leaves_the_weights_fp32():
-    cfg = tiny(precision="bf16", hidden=[8], cnn_channels=[4, 4], epochs=2, head="classification", bins=5)
+    cfg = tiny(
+        precision="bf16", hidden=[8], cnn_channels=[4, 4], epochs=2, head="classification", bins=5
+    )
     learner = Learner(cfg, PIXELS, gym.spaces.Box(-1, 1, (1,), np.float32))
     rng = np.random.default_rng(0)
     obs = rng.integers(0, 256, (50, 16, 16, 3), dtype=np.uint8)
-    train_loss, val_loss = training.fit(learner, obs, rng.uniform(-1, 1, (50, 1)).astype(np.float32), cfg, rng)
+    train_loss, val_loss = training.fit(
+        learner, obs, rng.uniform(-1, 1, (50, 1)).astype(np.float32), cfg, rng
+    )
     assert np.isfinite(train_loss) and np.isfinite(val_loss)
     assert all(p.dtype == torch.float32 for p in learner.net.parameters())
     fp32 = Learner(cfg.replace(precision="fp32"), PIXELS, gym.spaces.Box(-1, 1, (1,), np.float32))
     rng = np.random.default_rng(0)
-    training.fit(fp32, rng.integers(0, 256, (50, 16, 16, 3), dtype=np.uint8),
-                 rng.uniform(-1, 1, (50, 1)).astype(np.float32), cfg.replace(precision="fp32"), rng)
+    training.fit(
+        fp32,
+        rng.integers(0, 256, (50, 16, 16, 3), dtype=np.uint8),
+        rng.uniform(-1, 1, (50, 1)).astype(np.float32),
+        cfg.replace(precision="fp32"),
+        rng,
+    )
     assert not torch.equal(_weights(learner), _weights(fp32))  # autocast did change the arithmetic
 
 
@@ -110,8 +122,10 @@ def test_a_resumed_finetune_run_continues_from_its_checkpoint(tmp_path):
     straight = run(cfg, tmp_path / "straight", progress=False)
     run(cfg.replace(iterations=1), tmp_path / "resumed", progress=False)
     resumed = run(cfg, tmp_path / "resumed", resume=True, progress=False)
-    strip = [[{k: v for k, v in row.items() if not k.endswith("_seconds")} for row in r.metrics]
-             for r in (straight, resumed)]
+    strip = [
+        [{k: v for k, v in row.items() if not k.endswith("_seconds")} for row in r.metrics]
+        for r in (straight, resumed)
+    ]
     assert strip[0] == strip[1]
 
 
@@ -125,9 +139,16 @@ def _spy_loss(monkeypatch) -> list[dict]:
     calls, real = [], ActionCoding.loss
 
     def spy(self, outputs, targets, class_weights, sample_weights=None):
-        calls.append({"n": len(targets), "class_weights": class_weights,
-                      "sample_weights": sample_weights, "grad": torch.is_grad_enabled()})
+        calls.append(
+            {
+                "n": len(targets),
+                "class_weights": class_weights,
+                "sample_weights": sample_weights,
+                "grad": torch.is_grad_enabled(),
+            }
+        )
         return real(self, outputs, targets, class_weights, sample_weights)
+
     monkeypatch.setattr(ActionCoding, "loss", spy)
     return calls
 
@@ -143,7 +164,8 @@ def test_the_fit_learns_a_smooth_function():
 
 @pytest.mark.parametrize("val_fraction, n, held_out", [(0.1, 200, 20), (0.0, 200, 0), (0.1, 9, 0)])
 def test_val_fraction_holds_out_that_share_and_zero_trains_on_everything(
-        monkeypatch, val_fraction, n, held_out):
+    monkeypatch, val_fraction, n, held_out
+):
     """A fit on fewer than 10 samples holds none out either; without a validation split the
     validation loss is NaN."""
     cfg = tiny(epochs=3, val_fraction=val_fraction)
@@ -172,8 +194,10 @@ def test_class_weighting_weighs_each_class_by_one_over_its_count_plus_one(monkey
         calls = _spy_loss(monkeypatch)
         learner = Learner(cfg, OBS, space)
         training.fit(learner, obs, labels, cfg, np.random.default_rng(0))
-        weights = {None if c["class_weights"] is None else tuple(c["class_weights"].tolist())
-                   for c in calls}
+        weights = {
+            None if c["class_weights"] is None else tuple(c["class_weights"].tolist())
+            for c in calls
+        }
         assert len(weights) == 1
         said[weighting] = (learner.act(test_obs) == 1).mean()
         monkeypatch.undo()

@@ -47,21 +47,35 @@ def _learner(obs_space: gym.spaces.Box, action_space: gym.spaces.Box, **cfg):
 def scoring(repeats: int) -> dict[str, float]:
     """The library's scoring (Learner.scores) against one plain pass and the paper's M passes."""
     steer = gym.spaces.Box(-1, 1, (1,), np.float32)
-    car = _learner(gym.spaces.Box(0, 255, (96, 96, 3), np.uint8), steer, head="classification",
-                   bins=20, hidden=[64], dropout=0.5)
+    car = _learner(
+        gym.spaces.Box(0, 255, (96, 96, 3), np.uint8),
+        steer,
+        head="classification",
+        bins=20,
+        hidden=[64],
+        dropout=0.5,
+    )
     frames = np.random.default_rng(0).integers(0, 256, (1000, 96, 96, 3), dtype=np.uint8)
     x = torch.as_tensor(frames)
     single = _best_of(lambda: car.net.eval()(x), repeats)
     ours = _best_of(lambda: car.scores(frames), repeats)
-    naive = _best_of(lambda: car.coding.disagreement(naive_samples(car.net, x, 25), "entropy"),
-                     max(1, repeats // 2))
-    cheetah = _learner(gym.spaces.Box(-np.inf, np.inf, (17,), np.float64), gym.spaces.Box(-1, 1, (6,), np.float32),
-                       hidden=[256, 128], dropout=0.1)
+    naive = _best_of(
+        lambda: car.coding.disagreement(naive_samples(car.net, x, 25), "entropy"),
+        max(1, repeats // 2),
+    )
+    cheetah = _learner(
+        gym.spaces.Box(-np.inf, np.inf, (17,), np.float64),
+        gym.spaces.Box(-1, 1, (6,), np.float32),
+        hidden=[256, 128],
+        dropout=0.1,
+    )
     states = np.random.default_rng(0).normal(size=(1000, 17))
     s = torch.as_tensor(states)
     mlp_ours = _best_of(lambda: cheetah.scores(states), repeats * 5)
-    mlp_naive = _best_of(lambda: cheetah.coding.disagreement(naive_samples(cheetah.net, s, 25), "variance"),
-                         repeats * 5)
+    mlp_naive = _best_of(
+        lambda: cheetah.coding.disagreement(naive_samples(cheetah.net, s, 25), "variance"),
+        repeats * 5,
+    )
     members = [mlp(obs_dim=17, out_dim=6, hidden=[256, 128]).eval() for _ in range(10)]
     ensemble = mlp(obs_dim=17, out_dim=6, hidden=[256, 128], members=10).eval()
     s32 = s.float()
@@ -70,15 +84,21 @@ def scoring(repeats: int) -> dict[str, float]:
     by_batch = {}  # where vectorising pays: small batches are overhead-bound, large compute-bound
     for b in (1, 4, 16, 64, 256):
         rows = s32[:b]
-        by_batch[str(b)] = (_best_of(lambda rows=rows: [m(rows) for m in members], repeats * 20)
-                            / _best_of(lambda rows=rows: ensemble(rows), repeats * 20))
+        by_batch[str(b)] = _best_of(
+            lambda rows=rows: [m(rows) for m in members], repeats * 20
+        ) / _best_of(lambda rows=rows: ensemble(rows), repeats * 20)
     by_batch["1000"] = loop / vectorised
     return {
-        "cnn_single_pass_seconds": single, "cnn_m25_ours_seconds": ours, "cnn_m25_naive_seconds": naive,
-        "cnn_m25_ours_over_single_pass": ours / single, "cnn_m25_naive_over_ours": naive / ours,
-        "mlp_m25_ours_seconds": mlp_ours, "mlp_m25_naive_seconds": mlp_naive,
+        "cnn_single_pass_seconds": single,
+        "cnn_m25_ours_seconds": ours,
+        "cnn_m25_naive_seconds": naive,
+        "cnn_m25_ours_over_single_pass": ours / single,
+        "cnn_m25_naive_over_ours": naive / ours,
+        "mlp_m25_ours_seconds": mlp_ours,
+        "mlp_m25_naive_seconds": mlp_naive,
         "mlp_m25_naive_over_ours": mlp_naive / mlp_ours,
-        "ensemble_m10_loop_seconds": loop, "ensemble_m10_vectorised_seconds": vectorised,
+        "ensemble_m10_loop_seconds": loop,
+        "ensemble_m10_vectorised_seconds": vectorised,
         "ensemble_m10_loop_over_vectorised": loop / vectorised,
         "ensemble_m10_batch4_loop_over_vectorised": by_batch["4"],
         "ensemble_m10_loop_over_vectorised_by_batch": by_batch,
@@ -102,8 +122,11 @@ def car_racing_steps(steps: int) -> dict[str, float]:
                 _, info = env.reset(seed=n)
         rates[renderer] = n / (time.perf_counter() - start)
         env.close()
-    return {"car_racing_ours_steps_per_s": rates["fast"], "car_racing_gymnasium_steps_per_s": rates["gymnasium"],
-            "car_racing_ours_over_gymnasium_steps_per_s": rates["fast"] / rates["gymnasium"]}
+    return {
+        "car_racing_ours_steps_per_s": rates["fast"],
+        "car_racing_gymnasium_steps_per_s": rates["gymnasium"],
+        "car_racing_ours_over_gymnasium_steps_per_s": rates["fast"] / rates["gymnasium"],
+    }
 
 
 def fit_speed(samples: int, repeats: int) -> dict[str, float]:
@@ -117,7 +140,8 @@ def fit_speed(samples: int, repeats: int) -> dict[str, float]:
     from dadagger.training import fit
 
     cfg = dict(load_sweep("car-racing-tuned").runs)["dadagger-M25-a0.1-s0"].replace(
-        epochs=1, patience=None, fit="scratch", device="cpu")
+        epochs=1, patience=None, fit="scratch", device="cpu"
+    )
     rng = np.random.default_rng(0)
     frames = rng.integers(0, 256, (samples, 48, 48, 3), dtype=np.uint8)
     steering = rng.uniform(-1, 1, (samples, 1)).astype(np.float32)
@@ -132,9 +156,13 @@ def fit_speed(samples: int, repeats: int) -> dict[str, float]:
             if r:
                 best[p] = min(best[p], time.process_time() - start)
     per_1k = {p: t / (samples * (1 - cfg.val_fraction) / 1000) for p, t in best.items()}
-    return {"fit_seconds_per_1k_samples": per_1k[cfg.precision], "fit_precision": cfg.precision,
-            "fit_seconds_per_1k_samples_fp32": per_1k["fp32"], "fit_seconds_per_1k_samples_bf16": per_1k["bf16"],
-            "fit_fp32_over_bf16": per_1k["fp32"] / per_1k["bf16"]}
+    return {
+        "fit_seconds_per_1k_samples": per_1k[cfg.precision],
+        "fit_precision": cfg.precision,
+        "fit_seconds_per_1k_samples_fp32": per_1k["fp32"],
+        "fit_seconds_per_1k_samples_bf16": per_1k["bf16"],
+        "fit_fp32_over_bf16": per_1k["fp32"] / per_1k["bf16"],
+    }
 
 
 def store_append(large_rows: int, repeats: int) -> dict[str, float]:
@@ -145,8 +173,13 @@ def store_append(large_rows: int, repeats: int) -> dict[str, float]:
     from dadagger.data import DatasetStore
 
     frames = np.random.default_rng(0).integers(0, 256, (1000, 96, 96, 3), dtype=np.uint8)
-    batch = {"obs": frames, "action": np.zeros((1000, 1), np.float32), "iteration": np.ones(1000, np.int32),
-             "score": np.zeros(1000), "source": np.ones(1000, np.uint8)}
+    batch = {
+        "obs": frames,
+        "action": np.zeros((1000, 1), np.float32),
+        "iteration": np.ones(1000, np.int32),
+        "score": np.zeros(1000),
+        "source": np.ones(1000, np.uint8),
+    }
 
     def timed_append(store: DatasetStore) -> float:
         start = time.perf_counter()
@@ -167,8 +200,12 @@ def store_append(large_rows: int, repeats: int) -> dict[str, float]:
         DatasetStore(large.path)
         opened = time.perf_counter() - start
     name, best_small, best_large = f"{large_rows // 1000}k", min(small[1:]), min(at_large[1:])
-    return {"store_append_1k_seconds": best_small, f"store_append_{name}_seconds": best_large,
-            f"store_append_{name}_over_1k": best_large / best_small, f"store_open_{name}_seconds": opened}
+    return {
+        "store_append_1k_seconds": best_small,
+        f"store_append_{name}_seconds": best_large,
+        f"store_append_{name}_over_1k": best_large / best_small,
+        f"store_open_{name}_seconds": opened,
+    }
 
 
 class _EnvClock(gym.Wrapper):
@@ -202,17 +239,23 @@ def iteration_over_floor(name: str, cfg) -> dict[str, float]:
         _EnvClock.seconds = 0.0  # count the last iteration only
         return real_iteration(self, i, bar)
 
-    with (tempfile.TemporaryDirectory() as out,
-          mock.patch.object(loop, "make_env", lambda *a, **k: _EnvClock(real_make(*a, **k))),
-          mock.patch.object(loop.Loop, "iteration", iteration)):
+    with (
+        tempfile.TemporaryDirectory() as out,
+        mock.patch.object(loop, "make_env", lambda *a, **k: _EnvClock(real_make(*a, **k))),
+        mock.patch.object(loop.Loop, "iteration", iteration),
+    ):
         row = run(cfg, out, progress=False).metrics[-1]
     phases = {k: row[f"{k}_seconds"] for k in ("rollout", "score", "query", "fit", "eval")}
     sim = _EnvClock.seconds
     floor = sim + phases["fit"]
     total = sum(phases.values())
-    return {f"{name}_iteration_seconds": total, f"{name}_floor_seconds": floor,
-            f"{name}_simulator_seconds": sim, f"{name}_iteration_over_floor": total / floor,
-            **{f"{name}_{k}_seconds": v for k, v in phases.items()}}
+    return {
+        f"{name}_iteration_seconds": total,
+        f"{name}_floor_seconds": floor,
+        f"{name}_simulator_seconds": sim,
+        f"{name}_iteration_over_floor": total / floor,
+        **{f"{name}_{k}_seconds": v for k, v in phases.items()},
+    }
 
 
 def _preset_run(preset: str, name: str, quick: bool):
@@ -230,13 +273,23 @@ def _preset_run(preset: str, name: str, quick: bool):
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
-    parser.add_argument("--quick", action="store_true", help="fewer repeats and steps (a smoke check)")
-    parser.add_argument("--skip", nargs="*", default=[],
-                        choices=["scoring", "car-racing", "fit", "store", "half-cheetah", "car-racing-iteration"])
+    parser.add_argument(
+        "--quick", action="store_true", help="fewer repeats and steps (a smoke check)"
+    )
+    parser.add_argument(
+        "--skip",
+        nargs="*",
+        default=[],
+        choices=["scoring", "car-racing", "fit", "store", "half-cheetah", "car-racing-iteration"],
+    )
     args = parser.parse_args()
     torch.set_num_threads(1)
-    results: dict[str, object] = {"date": time.strftime("%Y-%m-%d"), "machine": platform.machine(),
-                                  "cpu_threads": torch.get_num_threads(), "torch": torch.__version__}
+    results: dict[str, object] = {
+        "date": time.strftime("%Y-%m-%d"),
+        "machine": platform.machine(),
+        "cpu_threads": torch.get_num_threads(),
+        "torch": torch.__version__,
+    }
     if "scoring" not in args.skip:
         results |= scoring(repeats=2 if args.quick else 5)
     if "car-racing" not in args.skip:
@@ -246,9 +299,13 @@ def main() -> None:
     if "store" not in args.skip:
         results |= store_append(10_000 if args.quick else 100_000, 2 if args.quick else 5)
     if "half-cheetah" not in args.skip:
-        results |= iteration_over_floor("half_cheetah", _preset_run("half-cheetah-paper", "dadagger-M25-a0.1-s0", args.quick))
+        results |= iteration_over_floor(
+            "half_cheetah", _preset_run("half-cheetah-paper", "dadagger-M25-a0.1-s0", args.quick)
+        )
     if "car-racing-iteration" not in args.skip:
-        results |= iteration_over_floor("car_racing", _preset_run("car-racing-paper", "dadagger-M25-a0.1-s0", args.quick))
+        results |= iteration_over_floor(
+            "car_racing", _preset_run("car-racing-paper", "dadagger-M25-a0.1-s0", args.quick)
+        )
     if args.json:
         print(json.dumps(results, indent=2))
     else:

@@ -19,8 +19,12 @@ from dadagger import flags
 from dadagger.config import EXTENDABLE_KEYS, RunConfig, load_config_file, resume_refusals
 from dadagger.errors import UserError
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, pretty_exceptions_enable=False,
-                  help="Query-efficient interactive imitation learning: DADAgger, DAgger, random querying.")
+app = typer.Typer(
+    add_completion=False,
+    no_args_is_help=True,
+    pretty_exceptions_enable=False,
+    help="Query-efficient interactive imitation learning: DADAgger, DAgger, random querying.",
+)
 expert_app = typer.Typer(no_args_is_help=True, help="Inspect and measure experts.")
 app.add_typer(expert_app, name="expert")
 
@@ -28,24 +32,61 @@ _FIELDS = flags.FIELDS
 _help = flags.help_of
 _CONFIG_PANEL = "Config keys (also the keys of a --config file)"
 _RUN_OPTIONS = [
-    ("out", Path, Path("runs/demo"), typer.Option(
-        "--out", metavar="DIR", rich_help_panel="Run",
-        help="Run directory (config.json, metrics.csv, dataset, checkpoints/).")),
-    ("config", Path | None, None, typer.Option(
-        "--config", metavar="FILE", show_default=False, rich_help_panel="Run",
-        help="JSON, YAML or TOML file of config keys; flags given here win over it.")),
-    ("resume", bool, False, typer.Option(
-        "--resume", help="Continue the run in --out from its last completed iteration, with its saved config "
-             f"(only {', '.join(sorted(EXTENDABLE_KEYS))} may change; --iterations extends it).",
-        rich_help_panel="Run")),
+    (
+        "out",
+        Path,
+        Path("runs/demo"),
+        typer.Option(
+            "--out",
+            metavar="DIR",
+            rich_help_panel="Run",
+            help="Run directory (config.json, metrics.csv, dataset, checkpoints/).",
+        ),
+    ),
+    (
+        "config",
+        Path | None,
+        None,
+        typer.Option(
+            "--config",
+            metavar="FILE",
+            show_default=False,
+            rich_help_panel="Run",
+            help="JSON, YAML or TOML file of config keys; flags given here win over it.",
+        ),
+    ),
+    (
+        "resume",
+        bool,
+        False,
+        typer.Option(
+            "--resume",
+            help="Continue the run in --out from its last completed iteration, with its saved config "
+            f"(only {', '.join(sorted(EXTENDABLE_KEYS))} may change; --iterations extends it).",
+            rich_help_panel="Run",
+        ),
+    ),
     ("quiet", bool, False, typer.Option("--quiet", help="No progress bar.", rich_help_panel="Run")),
-    ("set_", list[str] | None, None, typer.Option(
-        "--set", hidden=True, help="The old form KEY=VALUE of a config key's flag; repeatable.")),
+    (
+        "set_",
+        list[str] | None,
+        None,
+        typer.Option(
+            "--set", hidden=True, help="The old form KEY=VALUE of a config key's flag; repeatable."
+        ),
+    ),
 ]
 
 
-def run_cmd(ctx: typer.Context, out: Path, config: Path | None, resume: bool, quiet: bool,
-            set_: list[str] | None, **keys: Any) -> None:
+def run_cmd(
+    ctx: typer.Context,
+    out: Path,
+    config: Path | None,
+    resume: bool,
+    quiet: bool,
+    set_: list[str] | None,
+    **keys: Any,
+) -> None:
     """Run DADAgger (or DAgger / random querying) and write a run directory.
 
     Every config key is a flag (choices and defaults below); --config FILE sets keys from a
@@ -55,7 +96,9 @@ def run_cmd(ctx: typer.Context, out: Path, config: Path | None, resume: bool, qu
     given = flags.given(ctx, keys)
     twice = sorted(old.keys() & given.keys())
     if twice:
-        raise UserError(f"{', '.join(flags.flag(k) for k in twice)} given both as a flag and with --set")
+        raise UserError(
+            f"{', '.join(flags.flag(k) for k in twice)} given both as a flag and with --set"
+        )
     for key in old:
         typer.echo(f"note: --set {key}=... is the old form of {flags.flag(key)}", err=True)
     cfg = _resolve_config(out, config, old | given, resume)
@@ -63,13 +106,22 @@ def run_cmd(ctx: typer.Context, out: Path, config: Path | None, resume: bool, qu
 
     result = run(cfg, out, resume=resume, progress=not quiet)
     last = result.metrics[-1] if result.metrics else {}
-    typer.echo(f"{out}: {len(result.metrics)} iterations, {last.get('cumulative_queries')} expert queries, "
-               f"final eval return {last.get('eval_return_mean')}, best iteration {result.best_iteration}")
+    typer.echo(
+        f"{out}: {len(result.metrics)} iterations, {last.get('cumulative_queries')} expert queries, "
+        f"final eval return {last.get('eval_return_mean')}, best iteration {result.best_iteration}"
+    )
 
 
 def _run_signature() -> inspect.Signature:
-    own = [inspect.Parameter(name, inspect.Parameter.KEYWORD_ONLY, annotation=Annotated[hint, option],
-                             default=default) for name, hint, default, option in _RUN_OPTIONS]
+    own = [
+        inspect.Parameter(
+            name,
+            inspect.Parameter.KEYWORD_ONLY,
+            annotation=Annotated[hint, option],
+            default=default,
+        )
+        for name, hint, default, option in _RUN_OPTIONS
+    ]
     ctx = inspect.Parameter("ctx", inspect.Parameter.KEYWORD_ONLY, annotation=typer.Context)
     taken = {"ctx", "out", "config", "resume", "quiet", "set", "set_"}
     keys = flags.config_parameters(_CONFIG_PANEL, taken=taken)
@@ -82,7 +134,9 @@ run_cmd.__annotations__ = {p.name: p.annotation for p in _SIGNATURE.parameters.v
 app.command("run", cls=flags.RunCommand)(run_cmd)
 
 
-def _resolve_config(out: Path, config: Path | None, given: dict[str, Any], resume: bool) -> RunConfig:
+def _resolve_config(
+    out: Path, config: Path | None, given: dict[str, Any], resume: bool
+) -> RunConfig:
     """The run's config: --config's keys, then the flags; a resumed run starts from its saved
     config, and only the keys that may change on resume may differ from it."""
     from dadagger.rundir import check_dir_path
@@ -102,8 +156,10 @@ def _resolve_config(out: Path, config: Path | None, given: dict[str, Any], resum
             raise UserError(f"--resume: {'; '.join(refusals)} ({saved})")
         return cfg
     if resume and not _holds_labels(out):
-        raise UserError(f"--resume: {out} holds no run to resume (no {saved.name}); "
-                        "leave out --resume to start one")
+        raise UserError(
+            f"--resume: {out} holds no run to resume (no {saved.name}); "
+            "leave out --resume to start one"
+        )
     return _composed({**data, **given}, data, source)
 
 
@@ -152,10 +208,19 @@ def expert_eval(
     episodes: Annotated[int, typer.Option(help="Number of episodes.")] = 10,
     seed: Annotated[int, typer.Option(help="First reset seed; episodes use seed, seed+1, ...")] = 0,
     num_envs: Annotated[int, typer.Option(help="Environments stepped together.")] = 4,
-    env_kwargs: Annotated[str, typer.Option(help="JSON object of gymnasium.make keyword arguments, e.g. a preset's env_kwargs.")] = "{}",
+    env_kwargs: Annotated[
+        str,
+        typer.Option(
+            help="JSON object of gymnasium.make keyword arguments, e.g. a preset's env_kwargs."
+        ),
+    ] = "{}",
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
-    timeout: Annotated[float, typer.Option(help=_FIELDS["expert_timeout"].metadata["help"])] = 600.0,
-    trust_pickle: Annotated[bool, typer.Option("--trust-pickle", help=_FIELDS["trust_pickle"].metadata["help"])] = False,
+    timeout: Annotated[
+        float, typer.Option(help=_FIELDS["expert_timeout"].metadata["help"])
+    ] = 600.0,
+    trust_pickle: Annotated[
+        bool, typer.Option("--trust-pickle", help=_FIELDS["trust_pickle"].metadata["help"])
+    ] = False,
 ) -> None:
     """Measure an expert alone: return mean/std and success rate over seeded episodes."""
     from dadagger.evaluation import evaluate_expert
@@ -171,8 +236,16 @@ def expert_eval(
         raise UserError(f"--env-kwargs: not JSON ({exc})") from None
     if not isinstance(kwargs, dict):
         raise UserError("--env-kwargs: expected a JSON object")
-    report = evaluate_expert(env, expert, episodes=episodes, seed=seed, num_envs=num_envs, env_kwargs=kwargs,
-                             timeout=timeout, trust_pickle=trust_pickle)
+    report = evaluate_expert(
+        env,
+        expert,
+        episodes=episodes,
+        seed=seed,
+        num_envs=num_envs,
+        env_kwargs=kwargs,
+        timeout=timeout,
+        trust_pickle=trust_pickle,
+    )
     if as_json:
         typer.echo(json.dumps(report))
     else:
@@ -182,7 +255,9 @@ def expert_eval(
 
 @app.command("demo")
 def demo_cmd(
-    out: Annotated[Path, typer.Option(help="Sweep directory of the demo (rerun to resume).")] = Path("runs/demo"),
+    out: Annotated[
+        Path, typer.Option(help="Sweep directory of the demo (rerun to resume).")
+    ] = Path("runs/demo"),
     workers: Annotated[int, typer.Option(help="Runs at once.")] = 2,
     seeds: Annotated[int, typer.Option(help="Seeds per rule (0, 1, ...).")] = 3,
 ) -> None:
@@ -215,10 +290,22 @@ def methods_cmd(
 
 @app.command("serve")
 def serve_cmd(
-    run_dir: Annotated[Path, typer.Argument(help="The run directory of a `dadagger run --expert remote` (before, during or after the run).")],
-    host: Annotated[str, typer.Option(help="Address to listen on; 0.0.0.0 lets other machines (a tablet) reach the page.")] = "127.0.0.1",
+    run_dir: Annotated[
+        Path,
+        typer.Argument(
+            help="The run directory of a `dadagger run --expert remote` (before, during or after the run)."
+        ),
+    ],
+    host: Annotated[
+        str,
+        typer.Option(
+            help="Address to listen on; 0.0.0.0 lets other machines (a tablet) reach the page."
+        ),
+    ] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="Port (0: any free one).")] = 8765,
-    new_token: Annotated[bool, typer.Option(help="A new access token instead of the one in RUN_DIR/serve.json.")] = False,
+    new_token: Annotated[
+        bool, typer.Option(help="A new access token instead of the one in RUN_DIR/serve.json.")
+    ] = False,
 ) -> None:
     """Serve the labelling page and the JSON API of a remote-expert run; prints the URL with its token."""
     from dadagger.remote.server import serve
@@ -241,15 +328,55 @@ def verify_cmd(run_dir: Annotated[Path, typer.Argument(help="A run directory.")]
 
 @app.command("sweep")
 def sweep_cmd(
-    sweep: Annotated[str | None, typer.Argument(help="A preset name (see --list) or a YAML/TOML sweep file.", show_default=False)] = None,
-    out: Annotated[Path | None, typer.Option(help="Sweep directory: sweep.yaml and runs/<name>/; rerun the same command to resume.", show_default=False)] = None,
-    backend: Annotated[str, typer.Option(help="local (a process pool here) or ray (tasks on a Ray cluster; --out must be on a filesystem every node sees).")] = "local",
-    workers: Annotated[int | None, typer.Option(help="Runs at once (default: the CPU count; with ray, the cluster's CPUs).", show_default=False)] = None,
-    ray_address: Annotated[str | None, typer.Option(help="Ray cluster to join, e.g. auto or ray://HOST:10001 (default: start a local Ray with --workers CPUs).", show_default=False)] = None,
-    list_: Annotated[bool, typer.Option("--list", help="List the presets with their descriptions and exit.")] = False,
-    only: Annotated[str | None, typer.Option(help="Run only the runs whose name matches this glob, e.g. 'dadagger-M10-*-s0'.", show_default=False)] = None,
-    dry_run: Annotated[bool, typer.Option(help="Print the run names and exit; runs nothing.")] = False,
-    quiet: Annotated[bool, typer.Option(help="No overall progress bar (run state lines stay).")] = False,
+    sweep: Annotated[
+        str | None,
+        typer.Argument(
+            help="A preset name (see --list) or a YAML/TOML sweep file.", show_default=False
+        ),
+    ] = None,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            help="Sweep directory: sweep.yaml and runs/<name>/; rerun the same command to resume.",
+            show_default=False,
+        ),
+    ] = None,
+    backend: Annotated[
+        str,
+        typer.Option(
+            help="local (a process pool here) or ray (tasks on a Ray cluster; --out must be on a filesystem every node sees)."
+        ),
+    ] = "local",
+    workers: Annotated[
+        int | None,
+        typer.Option(
+            help="Runs at once (default: the CPU count; with ray, the cluster's CPUs).",
+            show_default=False,
+        ),
+    ] = None,
+    ray_address: Annotated[
+        str | None,
+        typer.Option(
+            help="Ray cluster to join, e.g. auto or ray://HOST:10001 (default: start a local Ray with --workers CPUs).",
+            show_default=False,
+        ),
+    ] = None,
+    list_: Annotated[
+        bool, typer.Option("--list", help="List the presets with their descriptions and exit.")
+    ] = False,
+    only: Annotated[
+        str | None,
+        typer.Option(
+            help="Run only the runs whose name matches this glob, e.g. 'dadagger-M10-*-s0'.",
+            show_default=False,
+        ),
+    ] = None,
+    dry_run: Annotated[
+        bool, typer.Option(help="Print the run names and exit; runs nothing.")
+    ] = False,
+    quiet: Annotated[
+        bool, typer.Option(help="No overall progress bar (run state lines stay).")
+    ] = False,
 ) -> None:
     """Run a grid of runs (finished runs skipped, unfinished ones resumed); exit 1 if any failed."""
     from dadagger.experiments import sweep as sweeps
@@ -262,7 +389,9 @@ def sweep_cmd(
         raise UserError("give a preset name or a sweep file (presets: dadagger sweep --list)")
     resolved = sweeps.load_sweep(sweep)
     if only is not None:
-        resolved = dataclasses.replace(resolved, runs=[r for r in resolved.runs if fnmatch.fnmatchcase(r[0], only)])
+        resolved = dataclasses.replace(
+            resolved, runs=[r for r in resolved.runs if fnmatch.fnmatchcase(r[0], only)]
+        )
         if not resolved.runs:
             raise UserError(f"--only {only!r}: no run of {sweep} matches (see --dry-run)")
     if dry_run:
@@ -271,18 +400,31 @@ def sweep_cmd(
         return
     if out is None:
         raise UserError("--out DIR is required (the sweep directory)")
-    outcome = sweeps.run_sweep(resolved, out, backend=backend, workers=workers,
-                               ray_address=ray_address, progress=not quiet)
-    typer.echo(f"{out}: {len(outcome.finished)} runs finished now, {len(outcome.skipped)} earlier, "
-               f"{len(outcome.failed)} failed" + (f" ({', '.join(outcome.failed)})" if outcome.failed else ""))
+    outcome = sweeps.run_sweep(
+        resolved, out, backend=backend, workers=workers, ray_address=ray_address, progress=not quiet
+    )
+    typer.echo(
+        f"{out}: {len(outcome.finished)} runs finished now, {len(outcome.skipped)} earlier, "
+        f"{len(outcome.failed)} failed"
+        + (f" ({', '.join(outcome.failed)})" if outcome.failed else "")
+    )
     if outcome.failed:
         raise typer.Exit(1)
 
 
 @app.command("report")
 def report_cmd(
-    sweep_dir: Annotated[Path, typer.Argument(help="A sweep directory written by `dadagger sweep`.", show_default=False)],
-    expert_return: Annotated[float | None, typer.Option(help="Expert's return: a level line on the return plots and the '% of expert' column (default: report.expert_return in sweep.yaml).", show_default=False)] = None,
+    sweep_dir: Annotated[
+        Path,
+        typer.Argument(help="A sweep directory written by `dadagger sweep`.", show_default=False),
+    ],
+    expert_return: Annotated[
+        float | None,
+        typer.Option(
+            help="Expert's return: a level line on the return plots and the '% of expert' column (default: report.expert_return in sweep.yaml).",
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """Write report.md, summary.csv and plots (return and success vs iteration and vs expert queries)."""
     from dadagger.experiments.report import write_report
@@ -294,9 +436,27 @@ def report_cmd(
 @app.command("export")
 def export_cmd(
     run_dir: Annotated[Path, typer.Argument(help="A run directory.", show_default=False)],
-    format_: Annotated[str, typer.Option("--format", help="parquet (the labelled states with their provenance) or minari (the recorded roll-out episodes with the expert's labels; needs record_rollouts).", show_default=False)],
-    out: Annotated[Path, typer.Option(help="parquet: the file to write; minari: the Minari root (MINARI_DATASETS_PATH) to add the dataset to.", show_default=False)],
-    dataset_id: Annotated[str | None, typer.Option(help="minari: the dataset id (default: dadagger/<run-name>-v0).", show_default=False)] = None,
+    format_: Annotated[
+        str,
+        typer.Option(
+            "--format",
+            help="parquet (the labelled states with their provenance) or minari (the recorded roll-out episodes with the expert's labels; needs record_rollouts).",
+            show_default=False,
+        ),
+    ],
+    out: Annotated[
+        Path,
+        typer.Option(
+            help="parquet: the file to write; minari: the Minari root (MINARI_DATASETS_PATH) to add the dataset to.",
+            show_default=False,
+        ),
+    ],
+    dataset_id: Annotated[
+        str | None,
+        typer.Option(
+            help="minari: the dataset id (default: dadagger/<run-name>-v0).", show_default=False
+        ),
+    ] = None,
 ) -> None:
     """Export a run's committed data to Parquet (pandas, Hugging Face datasets) or Minari."""
     from dadagger import export
@@ -305,8 +465,10 @@ def export_cmd(
         typer.echo(f"wrote {export.export_parquet(run_dir, out)}")
     elif format_ == "minari":
         dataset_id = export.export_minari(run_dir, out, dataset_id)
-        typer.echo(f"wrote Minari dataset {dataset_id} in {out}; load it with MINARI_DATASETS_PATH={out} "
-                   f"and minari.load_dataset({dataset_id!r})")
+        typer.echo(
+            f"wrote Minari dataset {dataset_id} in {out}; load it with MINARI_DATASETS_PATH={out} "
+            f"and minari.load_dataset({dataset_id!r})"
+        )
     else:
         raise UserError(f"--format {format_!r}: expected parquet or minari")
 

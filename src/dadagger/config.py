@@ -43,11 +43,15 @@ def resume_refusals(saved: RunConfig, new: RunConfig, completed: int = -1) -> li
     ``new`` (empty: it can). The one rule of the CLI, the loop and sweeps: only EXTENDABLE_KEYS
     may differ, and ``iterations`` may not fall below the iterations already completed."""
     old, cur = saved.to_dict(), new.to_dict()
-    fixed = sorted(k for k in old.keys() | cur.keys() if old.get(k) != cur.get(k) and k not in EXTENDABLE_KEYS)
+    fixed = sorted(
+        k for k in old.keys() | cur.keys() if old.get(k) != cur.get(k) and k not in EXTENDABLE_KEYS
+    )
     refusals = []
     if fixed:
-        refusals.append(f"{', '.join(fixed)} differ from the saved config; a resumed run keeps its config "
-                        f"(only {', '.join(sorted(EXTENDABLE_KEYS))} may change)")
+        refusals.append(
+            f"{', '.join(fixed)} differ from the saved config; a resumed run keeps its config "
+            f"(only {', '.join(sorted(EXTENDABLE_KEYS))} may change)"
+        )
     if new.iterations < completed:
         refusals.append(f"iterations {new.iterations}: the run already completed {completed}")
     return refusals
@@ -59,54 +63,138 @@ class RunConfig:
 
     env: str = _f("dadagger/PointMass-v0", "Gymnasium environment id.")
     env_kwargs: dict[str, Any] = _f({}, "Keyword arguments for gymnasium.make.")
-    expert: str = _f("point-mass", "Expert: a built-in name, package.module:attr, path/file.py:attr, sb3:PATH.zip, gaussian-pkl:PATH, or remote (people label through `dadagger serve RUN_DIR`; remote:SPEC also imports the expert SPEC, never calling it, for its env registration and uses_privileged).")
-    method: str = _f("dadagger", "Query rule: a name from `dadagger methods` (dadagger, random, dagger, threshold, sliced, kcenter, calibrated, novelty, novel-disagreement) or a user's rule as package.module:attr or path/file.py:attr.")
-    uncertainty: Uncertainty = _f("dropout", "Disagreement source: dropout (M masks of one net), ensemble (M separately initialised nets, all fitted on the whole dataset) or bootstrap (M members, each fitted on its own resample of it).")
+    expert: str = _f(
+        "point-mass",
+        "Expert: a built-in name, package.module:attr, path/file.py:attr, sb3:PATH.zip, gaussian-pkl:PATH, or remote (people label through `dadagger serve RUN_DIR`; remote:SPEC also imports the expert SPEC, never calling it, for its env registration and uses_privileged).",
+    )
+    method: str = _f(
+        "dadagger",
+        "Query rule: a name from `dadagger methods` (dadagger, random, dagger, threshold, sliced, kcenter, calibrated, novelty, novel-disagreement) or a user's rule as package.module:attr or path/file.py:attr.",
+    )
+    uncertainty: Uncertainty = _f(
+        "dropout",
+        "Disagreement source: dropout (M masks of one net), ensemble (M separately initialised nets, all fitted on the whole dataset) or bootstrap (M members, each fitted on its own resample of it).",
+    )
     members: int = _f(10, "M: dropout samples or ensemble members scored per state.")
-    alpha: float = _f(0.1, "Fraction of visited states the rule sends to the expert (for calibrated: the target query rate); in (0, 1]. Rules that ignore it: see `dadagger methods`.")
+    alpha: float = _f(
+        0.1,
+        "Fraction of visited states the rule sends to the expert (for calibrated: the target query rate); in (0, 1]. Rules that ignore it: see `dadagger methods`.",
+    )
     threshold: float | None = _f(None, "Absolute disagreement threshold for method=threshold.")
-    disagreement: Literal["auto", "variance", "entropy"] = _f("auto", "auto (variance for regression, entropy of votes for classes), variance, or entropy.")
+    disagreement: Literal["auto", "variance", "entropy"] = _f(
+        "auto",
+        "auto (variance for regression, entropy of votes for classes), variance, or entropy.",
+    )
     iterations: int = _f(5, "Number of roll-out/query/fit iterations.")
-    initial_episodes: int = _f(2, "Expert episodes labelled before the first iteration (0: empty start); ignored when initial_steps is set.")
-    initial_steps: int | None = _f(None, "Start set: the first N expert-driven steps instead of initial_episodes whole episodes (0: empty start).")
-    initial_data: str | None = _f(None, "Start set from recorded demonstrations instead of expert-driven episodes: a run's dataset.h5 (or its directory) or a Parquet export; every row's obs, action (and expert_input) counts as a label of iteration 0. With expert=remote (a person through `dadagger serve`) iteration 0 is this or empty: initial_episodes and initial_steps are ignored.")
-    budget: int | None = _f(None, "Total expert labels of the run, start set included; every rule stops asking once it is spent (None: no limit).")
+    initial_episodes: int = _f(
+        2,
+        "Expert episodes labelled before the first iteration (0: empty start); ignored when initial_steps is set.",
+    )
+    initial_steps: int | None = _f(
+        None,
+        "Start set: the first N expert-driven steps instead of initial_episodes whole episodes (0: empty start).",
+    )
+    initial_data: str | None = _f(
+        None,
+        "Start set from recorded demonstrations instead of expert-driven episodes: a run's dataset.h5 (or its directory) or a Parquet export; every row's obs, action (and expert_input) counts as a label of iteration 0. With expert=remote (a person through `dadagger serve`) iteration 0 is this or empty: initial_episodes and initial_steps are ignored.",
+    )
+    budget: int | None = _f(
+        None,
+        "Total expert labels of the run, start set included; every rule stops asking once it is spent (None: no limit).",
+    )
     rollout_episodes: int = _f(2, "Learner episodes rolled out per iteration.")
-    eval_episodes: int = _f(5, "Evaluation episodes per iteration (fixed seeds, separate from roll-outs).")
-    eval_every: int = _f(1, "Evaluate iteration 0, every Nth iteration and the last; the others record no evaluation (best.pt is the best evaluated iterate).")
-    eval_seed: int = _f(1_000_000, "First evaluation reset seed; episodes use eval_seed, eval_seed+1, ...")
-    test_episodes: int = _f(0, "After the last iteration, evaluate the final policy (and the one-shot learner) on this many further unseen episodes, seeds eval_seed-K .. eval_seed-1; saved in test.json.")
+    eval_episodes: int = _f(
+        5, "Evaluation episodes per iteration (fixed seeds, separate from roll-outs)."
+    )
+    eval_every: int = _f(
+        1,
+        "Evaluate iteration 0, every Nth iteration and the last; the others record no evaluation (best.pt is the best evaluated iterate).",
+    )
+    eval_seed: int = _f(
+        1_000_000, "First evaluation reset seed; episodes use eval_seed, eval_seed+1, ..."
+    )
+    test_episodes: int = _f(
+        0,
+        "After the last iteration, evaluate the final policy (and the one-shot learner) on this many further unseen episodes, seeds eval_seed-K .. eval_seed-1; saved in test.json.",
+    )
     num_envs: int = _f(4, "Environments stepped together for batched inference.")
     max_episode_steps: int | None = _f(None, "Cap on episode length (None: the env's own limit).")
-    act: Literal["mean", "sample"] = _f("mean", "How the learner acts: mean (dropout off / ensemble mean) or sample (one dropout mask / member 0, as in the paper).")
-    head: Literal["auto", "regression", "classification"] = _f("auto", "auto (regression for Box, classes for Discrete), regression, or classification.")
+    act: Literal["mean", "sample"] = _f(
+        "mean",
+        "How the learner acts: mean (dropout off / ensemble mean) or sample (one dropout mask / member 0, as in the paper).",
+    )
+    head: Literal["auto", "regression", "classification"] = _f(
+        "auto", "auto (regression for Box, classes for Discrete), regression, or classification."
+    )
     bins: int = _f(20, "Classes per action dimension when a Box action is classified.")
-    hidden: list[int] = _f([256, 128], "Hidden widths of the MLP, or of the CNN's fully connected head.")
-    activation: Literal["tanh", "relu"] = _f("tanh", "MLP activation: tanh or relu (the CNN uses relu).")
+    hidden: list[int] = _f(
+        [256, 128], "Hidden widths of the MLP, or of the CNN's fully connected head."
+    )
+    activation: Literal["tanh", "relu"] = _f(
+        "tanh", "MLP activation: tanh or relu (the CNN uses relu)."
+    )
     dropout: float = _f(0.1, "Dropout rate (active while training and scoring).")
-    cnn_channels: list[int] = _f([24, 36, 48, 64], "Channels of the CNN's 4x4 stride-2 convolutions.")
+    cnn_channels: list[int] = _f(
+        [24, 36, 48, 64], "Channels of the CNN's 4x4 stride-2 convolutions."
+    )
     normalize_obs: bool = _f(True, "Standardise vector observations by dataset statistics.")
-    fit: Literal["scratch", "finetune"] = _f("scratch", "Retrain from scratch each iteration, or finetune the previous weights.")
+    fit: Literal["scratch", "finetune"] = _f(
+        "scratch", "Retrain from scratch each iteration, or finetune the previous weights."
+    )
     epochs: int = _f(30, "Training epochs per iteration (a fresh net's, with fit=finetune).")
-    finetune_epochs: int | None = _f(None, "With fit=finetune: epochs of each warm-started fit after the first (None: epochs).")
-    patience: int | None = _f(None, "Stop a fit after this many epochs without a better validation loss; the best epoch's weights are kept (None: run every epoch).")
-    precision: Literal["fp32", "bf16"] = _f("fp32", "Arithmetic of the fit's forward and backward passes: fp32, or bf16 autocast (fp32 weights and optimiser; faster for the CNN on CPUs with AMX, see results/bench.md; not bitwise equal to fp32).")
+    finetune_epochs: int | None = _f(
+        None, "With fit=finetune: epochs of each warm-started fit after the first (None: epochs)."
+    )
+    patience: int | None = _f(
+        None,
+        "Stop a fit after this many epochs without a better validation loss; the best epoch's weights are kept (None: run every epoch).",
+    )
+    precision: Literal["fp32", "bf16"] = _f(
+        "fp32",
+        "Arithmetic of the fit's forward and backward passes: fp32, or bf16 autocast (fp32 weights and optimiser; faster for the CNN on CPUs with AMX, see results/bench.md; not bitwise equal to fp32).",
+    )
     batch_size: int = _f(64, "Minibatch size.")
     lr: float = _f(1e-3, "Learning rate.")
     optimizer: Literal["adam", "sgd"] = _f("adam", "adam or sgd.")
     weight_decay: float = _f(0.0, "L2 weight decay.")
-    class_weighting: bool = _f(False, "Weight the class loss by 1/(class count + 1), as the authors did.")
+    class_weighting: bool = _f(
+        False, "Weight the class loss by 1/(class count + 1), as the authors did."
+    )
     val_fraction: float = _f(0.1, "Share of the dataset held out for validation (best epoch).")
-    diagnose_missed: bool = _f(False, "Measure the authors' failure mode each iteration: ask the expert (counted apart as diagnostic_queries, never stored or learnt from) about every visited state, and log the share of states the learner got wrong (wrong_share) and of those the rule did not select (missed_wrong_share).")
-    wrong_tolerance: float = _f(0.1, "For diagnose_missed: a learner action is wrong when it differs from the expert's by more than this fraction of the action range (Box) or is another class (Discrete).")
-    oneshot: bool = _f(False, "After the last iteration, fit a FRESH learner once on the final dataset and evaluate it (the paper's dataset-construction check); saved in oneshot.json.")
-    log: list[LogSink] = _f([], "Where the per-iteration metrics go besides metrics.csv (always written): tensorboard (event files in RUN_DIR/tb/, step = cumulative expert queries), wandb (Weights & Biases, if installed); e.g. --log tensorboard, or log: [tensorboard] in a config file.")
-    record_rollouts: bool = _f(False, "Keep each iteration's roll-out episodes (observations, actions, rewards, ends, and the expert's label on the queried steps) in RUN_DIR/rollouts/, for `dadagger export --format minari`.")
-    expert_timeout: float = _f(600.0, "Seconds the expert may take to load or to answer one batch; it runs in a child process, killed when it takes longer, and the run stops (resumable).")
-    trust_pickle: bool = _f(False, "Load sb3: zips with Stable-Baselines3's own loader, which unpickles them (a crafted zip runs its code); without it the standard MLP policies are rebuilt from the zip's plain fields and tensors.")
+    diagnose_missed: bool = _f(
+        False,
+        "Measure the authors' failure mode each iteration: ask the expert (counted apart as diagnostic_queries, never stored or learnt from) about every visited state, and log the share of states the learner got wrong (wrong_share) and of those the rule did not select (missed_wrong_share).",
+    )
+    wrong_tolerance: float = _f(
+        0.1,
+        "For diagnose_missed: a learner action is wrong when it differs from the expert's by more than this fraction of the action range (Box) or is another class (Discrete).",
+    )
+    oneshot: bool = _f(
+        False,
+        "After the last iteration, fit a FRESH learner once on the final dataset and evaluate it (the paper's dataset-construction check); saved in oneshot.json.",
+    )
+    log: list[LogSink] = _f(
+        [],
+        "Where the per-iteration metrics go besides metrics.csv (always written): tensorboard (event files in RUN_DIR/tb/, step = cumulative expert queries), wandb (Weights & Biases, if installed); e.g. --log tensorboard, or log: [tensorboard] in a config file.",
+    )
+    record_rollouts: bool = _f(
+        False,
+        "Keep each iteration's roll-out episodes (observations, actions, rewards, ends, and the expert's label on the queried steps) in RUN_DIR/rollouts/, for `dadagger export --format minari`.",
+    )
+    expert_timeout: float = _f(
+        600.0,
+        "Seconds the expert may take to load or to answer one batch; it runs in a child process, killed when it takes longer, and the run stops (resumable).",
+    )
+    trust_pickle: bool = _f(
+        False,
+        "Load sb3: zips with Stable-Baselines3's own loader, which unpickles them (a crafted zip runs its code); without it the standard MLP policies are rebuilt from the zip's plain fields and tensors.",
+    )
     seed: int = _f(0, "Run seed; all randomness derives from it and the iteration.")
     threads: int = _f(1, "torch threads (1 per run lets N runs share N cores).")
-    device: Literal["auto", "cpu", "cuda", "mps"] = _f("auto", "Where fitting, scoring and acting run: auto (cuda, else mps, else cpu), cpu, cuda or mps; on the CPU every choice gives the same run bitwise.")
+    device: Literal["auto", "cpu", "cuda", "mps"] = _f(
+        "auto",
+        "Where fitting, scoring and acting run: auto (cuda, else mps, else cpu), cpu, cuda or mps; on the CPU every choice gives the same run bitwise.",
+    )
 
     def __post_init__(self) -> None:
         _check_types(self)
@@ -172,7 +260,11 @@ def _check_types(cfg: RunConfig) -> None:
         problem = _type_problem(value, hint)
         if problem:
             raise UserError(f"invalid config: {f.name} must be {problem}, got {value!r}")
-        if float in hint_alternatives(hint) and isinstance(value, int) and not isinstance(value, bool):
+        if (
+            float in hint_alternatives(hint)
+            and isinstance(value, int)
+            and not isinstance(value, bool)
+        ):
             object.__setattr__(cfg, f.name, float(value))
 
 
@@ -198,7 +290,9 @@ def _fits(value: Any, hint: Any) -> bool:
     if hint is Any:
         return True
     if hint is float:
-        return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        return (
+            isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+        )
     if hint in (int, str, bool):
         return isinstance(value, hint) and (hint is bool or not isinstance(value, bool))
     if hint is list or origin is list:
@@ -249,7 +343,9 @@ def _problems(c: RunConfig):
         yield "rollout_episodes must be >= 1"
     if c.test_episodes > c.eval_seed:
         yield f"test_episodes ({c.test_episodes}) uses the seeds below eval_seed ({c.eval_seed}): lower it or raise eval_seed"
-    if (c.initial_episodes == 0 if c.initial_steps is None else c.initial_steps == 0) and c.iterations < 1:
+    if (
+        c.initial_episodes == 0 if c.initial_steps is None else c.initial_steps == 0
+    ) and c.iterations < 1:
         yield "an empty start needs at least one iteration"
     if not 0.0 <= c.val_fraction < 1.0:
         yield f"val_fraction must be in [0, 1), got {c.val_fraction}"

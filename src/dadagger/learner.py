@@ -38,7 +38,9 @@ class ActionCoding:
             if not (np.isfinite(space.low).all() and np.isfinite(space.high).all()) or bins < 2:
                 raise UserError("--head classification needs finite Box bounds and --bins >= 2")
             return cls(space, bins)
-        raise UserError(f"unsupported action space {space}: dadagger supports Box and Discrete actions")
+        raise UserError(
+            f"unsupported action space {space}: dadagger supports Box and Discrete actions"
+        )
 
     @property
     def dims(self) -> int:
@@ -69,10 +71,19 @@ class ActionCoding:
 
     def split(self, outputs: torch.Tensor) -> torch.Tensor:
         """Raw outputs ``(G, N, out)`` -> values ``(G, N, D)`` or logits ``(G, N, D, K)``."""
-        return outputs if self.classes == 0 else outputs.reshape(*outputs.shape[:2], self.dims, self.classes)
+        return (
+            outputs
+            if self.classes == 0
+            else outputs.reshape(*outputs.shape[:2], self.dims, self.classes)
+        )
 
-    def loss(self, outputs: torch.Tensor, targets: torch.Tensor, class_weights: torch.Tensor | None,
-             sample_weights: torch.Tensor | None = None) -> torch.Tensor:
+    def loss(
+        self,
+        outputs: torch.Tensor,
+        targets: torch.Tensor,
+        class_weights: torch.Tensor | None,
+        sample_weights: torch.Tensor | None = None,
+    ) -> torch.Tensor:
         """Summed over members, averaged over samples and action dims; ``sample_weights (G, N)``
         (a bootstrap ensemble's resample counts) weight each member's samples."""
         pred = self.split(outputs)
@@ -100,7 +111,9 @@ class ActionCoding:
         low, step = self._bin_centres()
         return (low + idx * step).astype(self.space.dtype).reshape(-1, *self.action_shape)
 
-    def wrong(self, actions: np.ndarray, expert_actions: np.ndarray, tolerance: float) -> np.ndarray:
+    def wrong(
+        self, actions: np.ndarray, expert_actions: np.ndarray, tolerance: float
+    ) -> np.ndarray:
         """``(N,)`` bool: the learner's action is another class than the expert's (Discrete), or
         further from it than ``tolerance`` of the action range in some dimension (Box; where a
         bound is infinite, ``tolerance`` in the action's own units)."""
@@ -108,8 +121,10 @@ class ActionCoding:
             return np.asarray(actions).reshape(-1) != np.asarray(expert_actions).reshape(-1)
         width = (self.space.high - self.space.low).reshape(-1)
         width = np.where(np.isfinite(width), width, 1.0)
-        gap = np.abs(np.asarray(actions, np.float64).reshape(len(actions), -1)
-                     - np.asarray(expert_actions, np.float64).reshape(len(actions), -1))
+        gap = np.abs(
+            np.asarray(actions, np.float64).reshape(len(actions), -1)
+            - np.asarray(expert_actions, np.float64).reshape(len(actions), -1)
+        )
         return (gap / width > tolerance).any(axis=1)
 
     def disagreement(self, outputs: torch.Tensor, rule: str) -> torch.Tensor:
@@ -124,12 +139,18 @@ class ActionCoding:
 def resolve_device(name: str) -> torch.device:
     """``auto``: CUDA if present, else Apple's MPS, else the CPU; a named device must exist."""
     mps = getattr(torch.backends, "mps", None)
-    available = {"cpu": True, "cuda": torch.cuda.is_available(), "mps": bool(mps and mps.is_available())}
+    available = {
+        "cpu": True,
+        "cuda": torch.cuda.is_available(),
+        "mps": bool(mps and mps.is_available()),
+    }
     if name == "auto":
         name = next(d for d in ("cuda", "mps", "cpu") if available[d])
     elif not available.get(name, False):
-        raise UserError(f"--device {name}: no such device on this machine (torch sees: "
-                        f"{', '.join(d for d, ok in available.items() if ok)})")
+        raise UserError(
+            f"--device {name}: no such device on this machine (torch sees: "
+            f"{', '.join(d for d, ok in available.items() if ok)})"
+        )
     if name == "cuda":  # a run should be a function of its config: no autotuned, racy kernels
         torch.backends.cudnn.deterministic, torch.backends.cudnn.benchmark = True, False
     return torch.device(name)
@@ -143,10 +164,18 @@ class Learner:
     scores out, are numpy arrays on the CPU.
     """
 
-    def __init__(self, cfg: RunConfig, obs_space: gym.spaces.Space, action_space: gym.spaces.Space) -> None:
+    def __init__(
+        self, cfg: RunConfig, obs_space: gym.spaces.Space, action_space: gym.spaces.Space
+    ) -> None:
         if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) not in (1, 3):
-            raise UserError(f"unsupported observation space {obs_space}: need a Box of shape (D,) or (H, W, C)")
-        if cfg.disagreement == "variance" and cfg.head == "auto" and isinstance(action_space, gym.spaces.Discrete):
+            raise UserError(
+                f"unsupported observation space {obs_space}: need a Box of shape (D,) or (H, W, C)"
+            )
+        if (
+            cfg.disagreement == "variance"
+            and cfg.head == "auto"
+            and isinstance(action_space, gym.spaces.Discrete)
+        ):
             raise UserError("--disagreement variance: Discrete actions are unordered; use entropy")
         self.cfg, self.obs_space = cfg, obs_space
         self.coding = ActionCoding.for_space(action_space, cfg.head, cfg.bins)
@@ -160,13 +189,27 @@ class Learner:
         c = self.cfg
         if len(self.obs_space.shape) == 3:
             if min(self.obs_space.shape[:2]) < 2 ** (len(c.cnn_channels) + 1):
-                raise UserError(f"--set cnn_channels: {len(c.cnn_channels)} stride-2 convolutions need "
-                                f"images larger than {self.obs_space.shape}")
-            net = cnn(obs_shape=self.obs_space.shape, out_dim=self.coding.out_dim, hidden=c.hidden,
-                      members=self.members, dropout=c.dropout, channels=c.cnn_channels)
+                raise UserError(
+                    f"--set cnn_channels: {len(c.cnn_channels)} stride-2 convolutions need "
+                    f"images larger than {self.obs_space.shape}"
+                )
+            net = cnn(
+                obs_shape=self.obs_space.shape,
+                out_dim=self.coding.out_dim,
+                hidden=c.hidden,
+                members=self.members,
+                dropout=c.dropout,
+                channels=c.cnn_channels,
+            )
         else:
-            net = mlp(obs_dim=self.obs_space.shape[0], out_dim=self.coding.out_dim, hidden=c.hidden,
-                      members=self.members, dropout=c.dropout, activation=c.activation)
+            net = mlp(
+                obs_dim=self.obs_space.shape[0],
+                out_dim=self.coding.out_dim,
+                hidden=c.hidden,
+                members=self.members,
+                dropout=c.dropout,
+                activation=c.activation,
+            )
         return net.to(self.device)  # initialised from the CPU generator whatever the device
 
     @torch.inference_mode()
@@ -191,7 +234,7 @@ class Learner:
         chunk = max(1, 8192 // self.cfg.members)  # M x chunk rows stay in cache: ~1.3x faster
         parts = []
         for start in range(0, len(obs), chunk):
-            x = torch.as_tensor(obs[start:start + chunk]).to(self.device)
+            x = torch.as_tensor(obs[start : start + chunk]).to(self.device)
             out = self.net(x) if self.members > 1 else self.net.sample(x, self.cfg.members)
             parts.append(self.coding.disagreement(out, self.rule))
         return torch.cat(parts).cpu().numpy().astype(np.float64) if parts else np.zeros(0)
@@ -201,6 +244,10 @@ class Learner:
         """States in the learner's feature space ``(N, F)`` (see ``Policy.embed``), for the rules
         that measure spread or novelty."""
         self._mode(train=False)
-        parts = [self.net.embed(torch.as_tensor(obs[start:start + 4096]).to(self.device)).flatten(1).cpu()
-                 for start in range(0, len(obs), 4096)]
+        parts = [
+            self.net.embed(torch.as_tensor(obs[start : start + 4096]).to(self.device))
+            .flatten(1)
+            .cpu()
+            for start in range(0, len(obs), 4096)
+        ]
         return torch.cat(parts).numpy().astype(np.float64) if parts else np.zeros((0, 0))

@@ -33,7 +33,16 @@ from dadagger.atomic import atomic_write_json
 from dadagger.rundir import RunDir
 from dadagger.training import fit
 
-PHASES = {"rollout": 1, "select": 2, "fit": 3, "score": 4, "eval": 5, "query": 6, "test": 7, "init": 8}
+PHASES = {
+    "rollout": 1,
+    "select": 2,
+    "fit": 3,
+    "score": 4,
+    "eval": 5,
+    "query": 6,
+    "test": 7,
+    "init": 8,
+}
 
 
 @dataclass(frozen=True)
@@ -43,13 +52,21 @@ class RunResult:
     best_iteration: int | None
 
 
-def run(cfg: RunConfig, out: str | Path, *, resume: bool = False, progress: bool = True) -> RunResult:
+def run(
+    cfg: RunConfig, out: str | Path, *, resume: bool = False, progress: bool = True
+) -> RunResult:
     """Run (or, with ``resume``, continue) the loop of ``cfg`` in the directory ``out``."""
     run_dir, loop, failed = RunDir(out), None, True
     try:
         loop = Loop(cfg, run_dir, resume)
-        bar = tqdm(range(loop.next_iteration, cfg.iterations + 1), desc=str(out), disable=not progress,
-                   initial=loop.next_iteration, total=cfg.iterations + 1, unit="iter")
+        bar = tqdm(
+            range(loop.next_iteration, cfg.iterations + 1),
+            desc=str(out),
+            disable=not progress,
+            initial=loop.next_iteration,
+            total=cfg.iterations + 1,
+            unit="iter",
+        )
         for i in bar:
             loop.iteration(i, bar)
         if cfg.test_episodes and loop.stale("test"):
@@ -62,8 +79,11 @@ def run(cfg: RunConfig, out: str | Path, *, resume: bool = False, progress: bool
         if loop is not None:
             loop.close()
         # a run that failed before recording anything leaves nothing behind (no empty directory)
-        run_dir.close(remove_created=failed and not run_dir.config_path.exists()
-                      and not DatasetStore.exists(run_dir.dataset_path))  # never paid labels
+        run_dir.close(
+            remove_created=failed
+            and not run_dir.config_path.exists()
+            and not DatasetStore.exists(run_dir.dataset_path)
+        )  # never paid labels
 
 
 class Loop:
@@ -82,19 +102,41 @@ class Loop:
         self._opened.close()
 
     def _open(self, cfg: RunConfig, run_dir: RunDir) -> None:
-        remote = is_remote(cfg.expert)  # remote:SPEC: SPEC is loaded (never called) for its env and inputs
-        template = load_expert(cfg.expert.removeprefix("remote:"), trust_pickle=cfg.trust_pickle) \
-            if remote and cfg.expert != "remote" else None
+        remote = is_remote(
+            cfg.expert
+        )  # remote:SPEC: SPEC is loaded (never called) for its env and inputs
+        template = (
+            load_expert(cfg.expert.removeprefix("remote:"), trust_pickle=cfg.trust_pickle)
+            if remote and cfg.expert != "remote"
+            else None
+        )
         # a child process, killed if it hangs; started first, so that its loading overlaps making
         # the envs (and a user's expert module, imported here too, may register the env)
-        expert = None if remote else open_expert(cfg.expert, timeout=cfg.expert_timeout, threads=cfg.threads,
-                                                 trust_pickle=cfg.trust_pickle)
+        expert = (
+            None
+            if remote
+            else open_expert(
+                cfg.expert,
+                timeout=cfg.expert_timeout,
+                threads=cfg.threads,
+                trust_pickle=cfg.trust_pickle,
+            )
+        )
         if hasattr(expert, "close"):
             self._opened.callback(expert.close)
         self.envs = [make_env(cfg.env, **_env_kwargs(cfg)) for _ in range(cfg.num_envs)]
         space = self.envs[0].action_space
-        self.remote = RemoteExpert.open(run_dir.path, cfg, space, template=template, make_env=lambda **kw: make_env(
-            cfg.env, **{**_env_kwargs(cfg), **kw})) if remote else None  # a person labels, via dadagger serve
+        self.remote = (
+            RemoteExpert.open(
+                run_dir.path,
+                cfg,
+                space,
+                template=template,
+                make_env=lambda **kw: make_env(cfg.env, **{**_env_kwargs(cfg), **kw}),
+            )
+            if remote
+            else None
+        )  # a person labels, via dadagger serve
         if self.remote:
             self._opened.callback(self.remote.close)
         self.expert = CheckedExpert(self.remote or expert, space, spec=cfg.expert)
@@ -117,11 +159,19 @@ class Loop:
         phase = _phases(seconds, bar, i, cfg.seed)
         paid = self._labels_of(i)  # labels bought before a crash in this iteration
         with phase("rollout"):
-            eps = self._initial_episodes(paid) if i == 0 else \
-                self._episodes(self._rollout_seeds(i), self._learner_drives, record=cfg.record_rollouts)
+            eps = (
+                self._initial_episodes(paid)
+                if i == 0
+                else self._episodes(
+                    self._rollout_seeds(i), self._learner_drives, record=cfg.record_rollouts
+                )
+            )
         with phase("score"):
-            scores = self.learner.scores(eps.obs) if self.rule.needs_scores and i > 0 \
+            scores = (
+                self.learner.scores(eps.obs)
+                if self.rule.needs_scores and i > 0
                 else np.full(len(eps.obs), np.nan)
+            )
             picked = self._select(scores, eps, i) if i > 0 else np.arange(len(eps.obs))
         with phase("query"):
             if paid is None and len(picked):
@@ -129,30 +179,54 @@ class Loop:
                 if self.remote and i > 0:  # what a person sees: the state, the frames before it
                     self.remote.describe(i, eps, picked, self._rollout_seeds(i))
                 labels = eps.actions if i == 0 else self.expert(inputs[picked])
-                self._record_rollouts(i, eps, picked, labels, scores)  # before the labels: a resumed
-                self._aggregate(eps, picked, labels, scores, i)        # iteration 0 rolls out nothing
+                self._record_rollouts(
+                    i, eps, picked, labels, scores
+                )  # before the labels: a resumed
+                self._aggregate(eps, picked, labels, scores, i)  # iteration 0 rolls out nothing
             elif len(eps.obs):
-                self._record_rollouts(i, eps, picked, None if paid is None else paid["action"], scores)
+                self._record_rollouts(
+                    i, eps, picked, None if paid is None else paid["action"], scores
+                )
             bought = self._labels_of(i)
             n_queries = 0 if bought is None else len(bought["obs"])
             n_visited = n_queries if i == 0 else len(eps.obs)  # iteration 0: the expert drove
         with phase("fit"):
             crash_point("fit")
-            train_loss, val_loss = fit(self.learner, self.store.columns["obs"], self.store["action"], cfg,
-                                       _rng(cfg.seed, i, "fit")) if len(self.store) else (np.nan, np.nan)
+            train_loss, val_loss = (
+                fit(
+                    self.learner,
+                    self.store.columns["obs"],
+                    self.store["action"],
+                    cfg,
+                    _rng(cfg.seed, i, "fit"),
+                )
+                if len(self.store)
+                else (np.nan, np.nan)
+            )
         with phase("eval"):
             evaluated = i % cfg.eval_every == 0 or i == cfg.iterations
             ev = self._episodes(self._eval_seeds() if evaluated else (), self._learner_drives)
-        self._commit(i, {
-            "iteration": i, "visited_states": n_visited, "queries": n_queries,
-            "cumulative_queries": sum(r["queries"] for r in self.state["metrics"]) + n_queries,
-            "dataset_size": len(self.store), "eval_return_mean": _mean(ev.returns),
-            "eval_return_std": float(np.std(ev.returns)) if len(ev.returns) else None,
-            "eval_success_rate": ev.success_rate, "eval_episode_length": _mean(ev.lengths),
-            "train_loss": train_loss, "val_loss": val_loss, "mean_score": _nanmean(scores),
-            "selected_mean_score": _nanmean(scores[picked]), **self._missed(i, eps, picked),
-            **{f"{k}_seconds": v for k, v in seconds.items()},
-        }, scores)
+        self._commit(
+            i,
+            {
+                "iteration": i,
+                "visited_states": n_visited,
+                "queries": n_queries,
+                "cumulative_queries": sum(r["queries"] for r in self.state["metrics"]) + n_queries,
+                "dataset_size": len(self.store),
+                "eval_return_mean": _mean(ev.returns),
+                "eval_return_std": float(np.std(ev.returns)) if len(ev.returns) else None,
+                "eval_success_rate": ev.success_rate,
+                "eval_episode_length": _mean(ev.lengths),
+                "train_loss": train_loss,
+                "val_loss": val_loss,
+                "mean_score": _nanmean(scores),
+                "selected_mean_score": _nanmean(scores[picked]),
+                **self._missed(i, eps, picked),
+                **{f"{k}_seconds": v for k, v in seconds.items()},
+            },
+            scores,
+        )
 
     def _missed(self, i: int, eps: Episodes, picked: np.ndarray) -> dict:
         """The authors' failure mode, measured (``diagnose_missed``): of the visited states whose
@@ -162,11 +236,16 @@ class Loop:
         if not self.cfg.diagnose_missed or i == 0 or not len(eps.obs):
             return {}
         inputs = eps.expert_input if self.expert.uses_privileged else eps.obs
-        wrong = self.learner.coding.wrong(eps.actions, self.expert(inputs), self.cfg.wrong_tolerance)
+        wrong = self.learner.coding.wrong(
+            eps.actions, self.expert(inputs), self.cfg.wrong_tolerance
+        )
         missed = wrong.copy()
         missed[picked] = False
-        return {"wrong_share": float(wrong.mean()), "diagnostic_queries": len(inputs),
-                "missed_wrong_share": float(missed.sum() / wrong.sum()) if wrong.any() else None}
+        return {
+            "wrong_share": float(wrong.mean()),
+            "diagnostic_queries": len(inputs),
+            "missed_wrong_share": float(missed.sum() / wrong.sum()) if wrong.any() else None,
+        }
 
     def stale(self, name: str) -> bool:
         """Whether test.json / oneshot.json is missing, or from another final iteration or test
@@ -180,8 +259,14 @@ class Loop:
         cfg, start = self.cfg, time.perf_counter()
         _seed_torch(cfg.seed, cfg.iterations, "test")
         ev = self._episodes(self._test_seeds(), self._learner_drives)
-        self._finish("test", {"iteration": cfg.iterations, **_numbers(ev, ""),
-                              "seconds": time.perf_counter() - start})
+        self._finish(
+            "test",
+            {
+                "iteration": cfg.iterations,
+                **_numbers(ev, ""),
+                "seconds": time.perf_counter() - start,
+            },
+        )
 
     def oneshot(self) -> None:
         """The paper's dataset-construction check: a fresh learner, fitted once on the final
@@ -189,15 +274,25 @@ class Loop:
         cfg, start = self.cfg, time.perf_counter()
         _seed_torch(cfg.seed, cfg.iterations + 1, "rollout")  # its init
         fresh = Learner(cfg, self.envs[0].observation_space, self.envs[0].action_space)
-        train_loss, val_loss = fit(fresh, self.store.columns["obs"], self.store["action"], cfg,
-                                   _rng(cfg.seed, cfg.iterations + 1, "fit"))
+        train_loss, val_loss = fit(
+            fresh,
+            self.store.columns["obs"],
+            self.store["action"],
+            cfg,
+            _rng(cfg.seed, cfg.iterations + 1, "fit"),
+        )
         _seed_torch(cfg.seed, cfg.iterations + 1, "eval")
 
         def drives(obs: np.ndarray, _: np.ndarray | None) -> np.ndarray:
             return fresh.act(obs)
 
-        record = {"iteration": cfg.iterations, "dataset_size": len(self.store), "train_loss": train_loss,
-                  "val_loss": val_loss, **_numbers(self._episodes(self._eval_seeds(), drives), "eval_")}
+        record = {
+            "iteration": cfg.iterations,
+            "dataset_size": len(self.store),
+            "train_loss": train_loss,
+            "val_loss": val_loss,
+            **_numbers(self._episodes(self._eval_seeds(), drives), "eval_"),
+        }
         if cfg.test_episodes:
             _seed_torch(cfg.seed, cfg.iterations + 1, "test")
             record |= _numbers(self._episodes(self._test_seeds(), drives), "test_")
@@ -218,22 +313,36 @@ class Loop:
     def _select(self, scores: np.ndarray, eps: Episodes, i: int) -> np.ndarray:
         """The rule's picks, cut to what is left of the label budget, in time order."""
         context = rules.Context(
-            iteration=i, alpha=self.cfg.alpha, threshold=self.cfg.threshold,
+            iteration=i,
+            alpha=self.cfg.alpha,
+            threshold=self.cfg.threshold,
             episode=np.repeat(np.arange(len(eps.lengths)), eps.lengths),
             features=lambda: self.learner.features(eps.obs),
-            labelled_features=lambda: self.learner.features(_spread_rows(self.store.columns["obs"], 20_000)),
-            past_scores=lambda: self.dir.past_scores(self.state, i))
-        picked = _checked(self.rule.select(scores, context, _rng(self.cfg.seed, i, "select")),
-                          len(scores), self.cfg.method)
+            labelled_features=lambda: self.learner.features(
+                _spread_rows(self.store.columns["obs"], 20_000)
+            ),
+            past_scores=lambda: self.dir.past_scores(self.state, i),
+        )
+        picked = _checked(
+            self.rule.select(scores, context, _rng(self.cfg.seed, i, "select")),
+            len(scores),
+            self.cfg.method,
+        )
         if self.cfg.budget is not None:  # rows before this iteration: the last commit's
-            picked = picked[:max(0, self.cfg.budget - self.state["dataset_rows"])]
+            picked = picked[: max(0, self.cfg.budget - self.state["dataset_rows"])]
         return np.sort(picked)
 
-    def _aggregate(self, eps: Episodes, picked: np.ndarray, labels: np.ndarray, scores: np.ndarray, i: int) -> None:
+    def _aggregate(
+        self, eps: Episodes, picked: np.ndarray, labels: np.ndarray, scores: np.ndarray, i: int
+    ) -> None:
         self._write_config()  # before the first paid labels: a directory with labels holds a run
-        batch = {"obs": eps.obs[picked], "action": labels, "iteration": np.full(len(picked), i, np.int32),
-                 "score": scores[picked].astype(np.float64),
-                 "source": np.full(len(picked), SOURCES["initial" if i == 0 else "queried"], np.uint8)}
+        batch = {
+            "obs": eps.obs[picked],
+            "action": labels,
+            "iteration": np.full(len(picked), i, np.int32),
+            "score": scores[picked].astype(np.float64),
+            "source": np.full(len(picked), SOURCES["initial" if i == 0 else "queried"], np.uint8),
+        }
         if eps.expert_input is not None:
             batch["expert_input"] = eps.expert_input[picked]
         if self.remote:
@@ -248,9 +357,17 @@ class Loop:
         expert-driven steps (one env, so the expert is asked about exactly those), within budget."""
         cfg = self.cfg
         if paid is None and cfg.initial_data is not None:  # recorded demonstrations, not episodes
-            return load_initial(cfg.initial_data, self.envs[0].observation_space, self.envs[0].action_space,
-                                expert_input=self.expert.uses_privileged)
-        steps = 0 if cfg.initial_steps is None and cfg.initial_episodes == 0 or self.remote else cfg.initial_steps
+            return load_initial(
+                cfg.initial_data,
+                self.envs[0].observation_space,
+                self.envs[0].action_space,
+                expert_input=self.expert.uses_privileged,
+            )
+        steps = (
+            0
+            if cfg.initial_steps is None and cfg.initial_episodes == 0 or self.remote
+            else cfg.initial_steps
+        )
         if cfg.budget is not None:
             steps = cfg.budget if steps is None else min(steps, cfg.budget)
         if paid is not None or steps == 0:
@@ -260,11 +377,22 @@ class Loop:
             return self.expert(inp if self.expert.uses_privileged else obs)
 
         if steps is None:
-            return self._episodes(self._rollout_seeds(0, cfg.initial_episodes), expert_drives,
-                                  record=cfg.record_rollouts)
-        seeds = self._rollout_seeds(0, steps if cfg.initial_steps is not None else cfg.initial_episodes)
-        return run_episodes(self.envs[:1], expert_drives, seeds, max_steps=steps,
-                            record_expert_input=self.expert.uses_privileged, record_steps=cfg.record_rollouts)
+            return self._episodes(
+                self._rollout_seeds(0, cfg.initial_episodes),
+                expert_drives,
+                record=cfg.record_rollouts,
+            )
+        seeds = self._rollout_seeds(
+            0, steps if cfg.initial_steps is not None else cfg.initial_episodes
+        )
+        return run_episodes(
+            self.envs[:1],
+            expert_drives,
+            seeds,
+            max_steps=steps,
+            record_expert_input=self.expert.uses_privileged,
+            record_steps=cfg.record_rollouts,
+        )
 
     def _learner_drives(self, obs: np.ndarray, _: np.ndarray | None) -> np.ndarray:
         crash_point("drive")
@@ -274,19 +402,34 @@ class Loop:
         seeds = list(seeds)
         if not seeds:
             return _no_episodes(self.envs[0])
-        return run_episodes(self.envs, driver, seeds, record_expert_input=self.expert.uses_privileged,
-                            record_steps=record)
+        return run_episodes(
+            self.envs,
+            driver,
+            seeds,
+            record_expert_input=self.expert.uses_privileged,
+            record_steps=record,
+        )
 
-    def _record_rollouts(self, i: int, eps: Episodes, picked: np.ndarray, labels: np.ndarray | None,
-                         scores: np.ndarray) -> None:
+    def _record_rollouts(
+        self,
+        i: int,
+        eps: Episodes,
+        picked: np.ndarray,
+        labels: np.ndarray | None,
+        scores: np.ndarray,
+    ) -> None:
         """With ``record_rollouts``: iteration i's episodes and the expert's labels on them in
         rollouts/iter_NNNN.npz, committed (state["rollouts"]) with the iteration."""
-        if self.cfg.record_rollouts and eps.steps is not None:  # None: --initial-data, nothing was played
+        if (
+            self.cfg.record_rollouts and eps.steps is not None
+        ):  # None: --initial-data, nothing was played
             self.dir.save_rollouts(i, rollout_record(eps, picked, labels, scores))
 
     def _rollout_seeds(self, i: int, n: int | None = None) -> np.ndarray:
         low = self.cfg.eval_seed + self.cfg.eval_episodes  # disjoint from the evaluation seeds
-        return _rng(self.cfg.seed, i, "rollout").integers(low, 2**31 - 1, size=n or self.cfg.rollout_episodes)
+        return _rng(self.cfg.seed, i, "rollout").integers(
+            low, 2**31 - 1, size=n or self.cfg.rollout_episodes
+        )
 
     def _write_config(self) -> None:
         if not self.dir.config_path.exists():  # written once the expert has answered well
@@ -295,18 +438,29 @@ class Loop:
     def _commit(self, i: int, row: dict, scores: np.ndarray) -> None:
         state = self.state
         if len(scores) and not np.isnan(scores).all():  # the calibrated rule's history
-            state.setdefault("scores", []).append({"iteration": i, **self.dir.save_array(f"scores_{i:04d}", scores)})
+            state.setdefault("scores", []).append(
+                {"iteration": i, **self.dir.save_array(f"scores_{i:04d}", scores)}
+            )
         self._write_config()
-        state["checkpoints"].append(self.dir.save_checkpoint(f"iter_{i:04d}", self.learner.net.state_dict()))
+        state["checkpoints"].append(
+            self.dir.save_checkpoint(f"iter_{i:04d}", self.learner.net.state_dict())
+        )
         state["metrics"].append(row)
         best = row["eval_return_mean"]
-        if best is not None and (state["best"]["iteration"] is None or best >= state["best"]["eval_return_mean"]):
-            state["best"] = {"iteration": i, "eval_return_mean": best,
-                             **self.dir.save_checkpoint("best", self.learner.net.state_dict())}
+        if best is not None and (
+            state["best"]["iteration"] is None or best >= state["best"]["eval_return_mean"]
+        ):
+            state["best"] = {
+                "iteration": i,
+                "eval_return_mean": best,
+                **self.dir.save_checkpoint("best", self.learner.net.state_dict()),
+            }
         if self.cfg.record_rollouts and (entry := self.dir.rollouts_entry(i)) is not None:
             state.setdefault("rollouts", []).append(entry)
         crash_point("commit")
-        state.update(completed=i, dataset_rows=len(self.store), dataset_sha256=self.store.checksum())
+        state.update(
+            completed=i, dataset_rows=len(self.store), dataset_sha256=self.store.checksum()
+        )
         self.dir.commit(state)
         self.sinks.write(row)  # after the commit: only committed rows are logged
 
@@ -314,22 +468,33 @@ class Loop:
 def _restore(cfg: RunConfig, run_dir: RunDir, resume: bool) -> dict:
     saved = run_dir.read_state()
     if (run_dir.config_path.exists() or DatasetStore.exists(run_dir.dataset_path)) and not resume:
-        raise UserError(f"{run_dir.path} already holds a run: pass --resume to continue it, or another --out")
+        raise UserError(
+            f"{run_dir.path} already holds a run: pass --resume to continue it, or another --out"
+        )
     if run_dir.config_path.exists():
         # through RunConfig, so keys added to it since the run started take their defaults
-        old = RunConfig.from_dict(json.loads(run_dir.config_path.read_text()), str(run_dir.config_path))
+        old = RunConfig.from_dict(
+            json.loads(run_dir.config_path.read_text()), str(run_dir.config_path)
+        )
         refusals = resume_refusals(old, cfg, (saved or {}).get("completed", -1))
         if refusals:
             raise UserError(f"{run_dir.config_path}: " + "; ".join(refusals))
         if old != cfg:
             atomic_write_json(run_dir.config_path, cfg.to_dict())
-    return saved or {"completed": -1, "metrics": [], "checkpoints": [], "dataset_rows": 0,
-                     "best": {"iteration": None, "eval_return_mean": None}}
+    return saved or {
+        "completed": -1,
+        "metrics": [],
+        "checkpoints": [],
+        "dataset_rows": 0,
+        "best": {"iteration": None, "eval_return_mean": None},
+    }
 
 
 def _check_prefix(store: DatasetStore, state: dict, run_dir: RunDir) -> None:
     if not store.verify_prefix(state["dataset_rows"], state["dataset_sha256"]):
-        raise UserError(f"{run_dir.dataset_path}: does not match state.json (damaged, or from another run)")
+        raise UserError(
+            f"{run_dir.dataset_path}: does not match state.json (damaged, or from another run)"
+        )
 
 
 def _checked(picked: object, n: int, method: str) -> np.ndarray:
@@ -338,11 +503,14 @@ def _checked(picked: object, n: int, method: str) -> np.ndarray:
     if out.size == 0:
         return np.zeros(0, dtype=int)
     if out.ndim != 1 or not np.issubdtype(out.dtype, np.integer):
-        raise UserError(f"--method {method}: select() must return a 1-D array of indices, got "
-                        f"{out.dtype} of shape {out.shape}")
+        raise UserError(
+            f"--method {method}: select() must return a 1-D array of indices, got "
+            f"{out.dtype} of shape {out.shape}"
+        )
     if out.min() < 0 or out.max() >= n or len(np.unique(out)) != len(out):
-        raise UserError(f"--method {method}: select() returned indices outside 0..{n - 1} or "
-                        "repeated ones")
+        raise UserError(
+            f"--method {method}: select() returned indices outside 0..{n - 1} or repeated ones"
+        )
     return out.astype(int)
 
 
@@ -360,8 +528,14 @@ def _env_kwargs(cfg: RunConfig) -> dict:
 
 def _no_episodes(env) -> Episodes:
     obs_space, act_space = env.observation_space, env.action_space
-    return Episodes(np.empty((0, *obs_space.shape), obs_space.dtype), None,
-                    np.empty((0, *act_space.shape), act_space.dtype), np.empty(0), np.empty(0, int), [])
+    return Episodes(
+        np.empty((0, *obs_space.shape), obs_space.dtype),
+        None,
+        np.empty((0, *act_space.shape), act_space.dtype),
+        np.empty(0),
+        np.empty(0, int),
+        [],
+    )
 
 
 def _rng(seed: int, iteration: int, phase: str) -> np.random.Generator:
@@ -369,8 +543,12 @@ def _rng(seed: int, iteration: int, phase: str) -> np.random.Generator:
 
 
 def _numbers(ev: Episodes, prefix: str) -> dict:
-    return {f"{prefix}return_mean": _mean(ev.returns), f"{prefix}return_std": float(np.std(ev.returns)),
-            f"{prefix}success_rate": ev.success_rate, f"{prefix}returns": [float(r) for r in ev.returns]}
+    return {
+        f"{prefix}return_mean": _mean(ev.returns),
+        f"{prefix}return_std": float(np.std(ev.returns)),
+        f"{prefix}success_rate": ev.success_rate,
+        f"{prefix}returns": [float(r) for r in ev.returns],
+    }
 
 
 def _mean(x: np.ndarray) -> float | None:
@@ -396,4 +574,5 @@ def _phases(seconds: dict, bar, i: int, seed: int):
         start = time.perf_counter()
         yield
         seconds[name] = time.perf_counter() - start
+
     return phase

@@ -47,8 +47,13 @@ class EnsembleConv2d(nn.Module):
         if self.members == 1:
             y = F.conv2d(x.reshape(g * b, c, h, w), self.weight, self.bias, self.stride)
             return y.reshape(g, b, *y.shape[1:])
-        y = F.conv2d(x.transpose(0, 1).reshape(b, g * c, h, w), self.weight, self.bias, self.stride,
-                     groups=self.members)
+        y = F.conv2d(
+            x.transpose(0, 1).reshape(b, g * c, h, w),
+            self.weight,
+            self.bias,
+            self.stride,
+            groups=self.members,
+        )
         return y.reshape(b, g, -1, *y.shape[2:]).transpose(0, 1)
 
 
@@ -66,8 +71,9 @@ class Policy(nn.Module):
         torch.Size([4, 5, 2])
     """
 
-    def __init__(self, layers: list[nn.Module], *, members: int, obs_shape: tuple[int, ...],
-                 image: bool) -> None:
+    def __init__(
+        self, layers: list[nn.Module], *, members: int, obs_shape: tuple[int, ...], image: bool
+    ) -> None:
         super().__init__()
         self.layers = nn.Sequential(*layers)
         # dropout is the identity in eval mode, but its module calls are not free at roll-out batch
@@ -98,7 +104,9 @@ class Policy(nn.Module):
         only the rest runs on ``samples`` copies.
         """
         if self.members != 1:
-            raise ValueError("sample() draws dropout masks of a single net; use forward() for ensembles")
+            raise ValueError(
+                "sample() draws dropout masks of a single net; use forward() for ensembles"
+            )
         layers = list(self.layers)
         first = next((i for i, m in enumerate(layers) if isinstance(m, nn.Dropout)), len(layers))
         x = self.preprocess(obs).unsqueeze(0)
@@ -121,8 +129,15 @@ class Policy(nn.Module):
         return x.mean(dim=0)
 
 
-def mlp(*, obs_dim: int, out_dim: int, hidden: list[int], members: int = 1, dropout: float = 0.0,
-        activation: str = "tanh") -> Policy:
+def mlp(
+    *,
+    obs_dim: int,
+    out_dim: int,
+    hidden: list[int],
+    members: int = 1,
+    dropout: float = 0.0,
+    activation: str = "tanh",
+) -> Policy:
     """The paper's Half Cheetah learner for hidden=[256, 128]: Linear-act-dropout per hidden layer."""
     act = {"tanh": nn.Tanh, "relu": nn.ReLU}[activation]
     layers: list[nn.Module] = []
@@ -134,8 +149,15 @@ def mlp(*, obs_dim: int, out_dim: int, hidden: list[int], members: int = 1, drop
     return Policy(layers, members=members, obs_shape=(obs_dim,), image=False)
 
 
-def cnn(*, obs_shape: tuple[int, int, int], out_dim: int, hidden: list[int], members: int = 1,
-        dropout: float = 0.0, channels: list[int] = (24, 36, 48, 64)) -> Policy:
+def cnn(
+    *,
+    obs_shape: tuple[int, int, int],
+    out_dim: int,
+    hidden: list[int],
+    members: int = 1,
+    dropout: float = 0.0,
+    channels: list[int] = (24, 36, 48, 64),
+) -> Policy:
     """The paper's Car Racing learner: 4x4 stride-2 convolutions, dropout only in the FC head."""
     h, w, c = obs_shape
     layers: list[nn.Module] = []
@@ -143,7 +165,9 @@ def cnn(*, obs_shape: tuple[int, int, int], out_dim: int, hidden: list[int], mem
         layers += [EnsembleConv2d(members, c, out_ch, 4, 2), nn.ReLU()]
         c, h, w = out_ch, (h - 4) // 2 + 1, (w - 4) // 2 + 1
         if min(h, w) < 1:
-            raise ValueError(f"observation {obs_shape} is too small for {len(channels)} convolutions")
+            raise ValueError(
+                f"observation {obs_shape} is too small for {len(channels)} convolutions"
+            )
     layers.append(Flatten())
     width = c * h * w
     for units in hidden:

@@ -29,8 +29,13 @@ class Rows(Protocol):
     def take(self, rows: np.ndarray) -> np.ndarray: ...
 
 
-def fit(learner: Learner, obs: np.ndarray | Rows, actions: np.ndarray, cfg: RunConfig,
-        rng: np.random.Generator) -> tuple[float, float]:
+def fit(
+    learner: Learner,
+    obs: np.ndarray | Rows,
+    actions: np.ndarray,
+    cfg: RunConfig,
+    rng: np.random.Generator,
+) -> tuple[float, float]:
     """Train ``learner.net`` in place; returns (train loss, validation loss) of the kept weights.
 
     Randomness (split, shuffles, dropout masks, and the init of a fresh net) all comes from
@@ -56,11 +61,24 @@ def fit(learner: Learner, obs: np.ndarray | Rows, actions: np.ndarray, cfg: RunC
     if not net.image and cfg.normalize_obs:
         x = rows(train_idx).double()
         net.obs_mean.copy_(x.mean(dim=0).float())
-        net.obs_std.copy_(x.std(dim=0, unbiased=False).clamp_min(1e-6).float() if len(x) > 1 else torch.ones_like(net.obs_std))
-    weights = _class_weights(targets[train_idx], coding.classes) if cfg.class_weighting and coding.classes else None
-    resampled = _bootstrap(n, train_idx, net.members, rng).to(device) if cfg.uncertainty == "bootstrap" else None
+        net.obs_std.copy_(
+            x.std(dim=0, unbiased=False).clamp_min(1e-6).float()
+            if len(x) > 1
+            else torch.ones_like(net.obs_std)
+        )
+    weights = (
+        _class_weights(targets[train_idx], coding.classes)
+        if cfg.class_weighting and coding.classes
+        else None
+    )
+    resampled = (
+        _bootstrap(n, train_idx, net.members, rng).to(device)
+        if cfg.uncertainty == "bootstrap"
+        else None
+    )
     opt = (torch.optim.Adam if cfg.optimizer == "adam" else torch.optim.SGD)(
-        net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay)
+        net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay
+    )
     best, stale = (float("inf"), float("nan"), copy.deepcopy(net.state_dict())), 0
     val_idx_t = torch.as_tensor(val_idx, device=device)
     for _ in range(epochs):
@@ -68,17 +86,23 @@ def fit(learner: Learner, obs: np.ndarray | Rows, actions: np.ndarray, cfg: RunC
         order = torch.as_tensor(train_idx[rng.permutation(len(train_idx))], device=device)
         total = torch.zeros((), dtype=torch.float64, device=device)  # no per-batch device sync
         for start in range(0, len(order), cfg.batch_size):
-            batch = order[start:start + cfg.batch_size]
+            batch = order[start : start + cfg.batch_size]
             with _autocast(cfg.precision, device):
                 out = net(rows(batch))
-            loss = coding.loss(out.float(), targets[batch], weights,
-                               None if resampled is None else resampled[:, batch])
+            loss = coding.loss(
+                out.float(),
+                targets[batch],
+                weights,
+                None if resampled is None else resampled[:, batch],
+            )
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
             total += loss.detach().double() * len(batch)
         train_loss = float(total) / len(order) / net.members
-        val_loss = _loss(learner, rows, val_idx_t, targets[val_idx_t], weights) if n_val else train_loss
+        val_loss = (
+            _loss(learner, rows, val_idx_t, targets[val_idx_t], weights) if n_val else train_loss
+        )
         if val_loss <= best[0]:
             best, stale = (val_loss, train_loss, copy.deepcopy(net.state_dict())), 0
         else:
@@ -90,11 +114,15 @@ def fit(learner: Learner, obs: np.ndarray | Rows, actions: np.ndarray, cfg: RunC
     return best[1], best[0] if n_val else float("nan")
 
 
-def _rows(obs: np.ndarray | Rows, device: torch.device) -> Callable[[torch.Tensor | np.ndarray], torch.Tensor]:
+def _rows(
+    obs: np.ndarray | Rows, device: torch.device
+) -> Callable[[torch.Tensor | np.ndarray], torch.Tensor]:
     """``rows(indices)``: those observations as a tensor on ``device``; from memory (the whole
     column read once) when it fits ``MEMORY_BUDGET_BYTES``, else from disk on each call."""
     if isinstance(obs, np.ndarray) or obs.nbytes <= MEMORY_BUDGET_BYTES:
-        obs_t = torch.as_tensor(obs if isinstance(obs, np.ndarray) else obs.take(np.arange(len(obs)))).to(device)
+        obs_t = torch.as_tensor(
+            obs if isinstance(obs, np.ndarray) else obs.take(np.arange(len(obs)))
+        ).to(device)
         return lambda idx: obs_t[idx]
     return lambda idx: torch.as_tensor(obs.take(torch.as_tensor(idx).cpu().numpy())).to(device)
 
@@ -107,21 +135,32 @@ def _autocast(precision: str, device: torch.device):
 
 
 @torch.no_grad()
-def _loss(learner: Learner, rows: Callable[[torch.Tensor], torch.Tensor], idx: torch.Tensor,
-          targets: torch.Tensor, weights: torch.Tensor | None) -> float:
+def _loss(
+    learner: Learner,
+    rows: Callable[[torch.Tensor], torch.Tensor],
+    idx: torch.Tensor,
+    targets: torch.Tensor,
+    weights: torch.Tensor | None,
+) -> float:
     learner.net.eval()
     total = 0.0
     for start in range(0, len(idx), 1024):
-        out = learner.net(rows(idx[start:start + 1024]))
-        total += float(learner.coding.loss(out, targets[start:start + 1024], weights)) * len(out[0])
+        out = learner.net(rows(idx[start : start + 1024]))
+        total += float(learner.coding.loss(out, targets[start : start + 1024], weights)) * len(
+            out[0]
+        )
     return total / len(idx) / learner.net.members
 
 
-def _bootstrap(n: int, train_idx: np.ndarray, members: int, rng: np.random.Generator) -> torch.Tensor:
+def _bootstrap(
+    n: int, train_idx: np.ndarray, members: int, rng: np.random.Generator
+) -> torch.Tensor:
     """``(members, n)``: how often each member's bootstrap resample of the training split holds
     each sample (0 for validation samples), so each member fits its own resample."""
     counts = torch.zeros(members, n)
-    draws = rng.multinomial(len(train_idx), np.full(len(train_idx), 1.0 / len(train_idx)), size=members)
+    draws = rng.multinomial(
+        len(train_idx), np.full(len(train_idx), 1.0 / len(train_idx)), size=members
+    )
     counts[:, train_idx] = torch.as_tensor(draws, dtype=torch.float32)
     return counts
 

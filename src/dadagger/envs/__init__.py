@@ -14,11 +14,16 @@ def register_envs() -> None:
     global _REGISTERED
     if _REGISTERED:
         return
-    gym.register("dadagger/PointMass-v0", entry_point="dadagger.envs.toy:PointMass", max_episode_steps=30)
+    gym.register(
+        "dadagger/PointMass-v0", entry_point="dadagger.envs.toy:PointMass", max_episode_steps=30
+    )
     gym.register("dadagger/Chain-v0", entry_point="dadagger.envs.toy:Chain", max_episode_steps=30)
-    gym.register("dadagger/Corridor-v0", entry_point="dadagger.envs.toy:Corridor",
-                 max_episode_steps=400)
-    gym.register("dadagger/PixelPoint-v0", entry_point="dadagger.envs.toy:PixelPoint", max_episode_steps=20)
+    gym.register(
+        "dadagger/Corridor-v0", entry_point="dadagger.envs.toy:Corridor", max_episode_steps=400
+    )
+    gym.register(
+        "dadagger/PixelPoint-v0", entry_point="dadagger.envs.toy:PixelPoint", max_episode_steps=20
+    )
     gym.register("dadagger/CarRacing-v0", entry_point="dadagger.envs.car_racing:make_car_racing")
     _REGISTERED = True
 

@@ -19,7 +19,9 @@ class _Toy(gym.Env):
 
     def _guard(self) -> None:
         if self._done:
-            raise RuntimeError(f"{type(self).__name__}: step() after the episode ended; call reset()")
+            raise RuntimeError(
+                f"{type(self).__name__}: step() after the episode ended; call reset()"
+            )
 
 
 class PointMass(_Toy):

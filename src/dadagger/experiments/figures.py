@@ -190,8 +190,11 @@ def plot_missed(confs: list[Configuration], path: Path) -> bool:
     """The authors' failure mode (runs with ``diagnose_missed``): per configuration, the share of
     the states the learner got wrong that the rule did not select, against the iteration (mean ±
     s.e. over seeds). False (no file) where no run measured it."""
-    measured = [c for c in confs if any(
-        row.get("missed_wrong_share") is not None for r in c.runs for row in r["metrics"])]
+    measured = [
+        c
+        for c in confs
+        if any(row.get("missed_wrong_share") is not None for r in c.runs for row in r["metrics"])
+    ]
     if not measured:
         return False
     fig = _new_figure((9, 4.8))
@@ -199,17 +202,32 @@ def plot_missed(confs: list[Configuration], path: Path) -> bool:
     names, styles = display_names(measured), _rule_styles(measured)
     for c in measured:
         n = min(len(r["metrics"]) for r in c.runs)
-        share = np.array([[np.nan if row.get("missed_wrong_share") is None
-                           else 100 * row["missed_wrong_share"] for row in r["metrics"][:n]]
-                          for r in c.runs])
+        share = np.array(
+            [
+                [
+                    np.nan
+                    if row.get("missed_wrong_share") is None
+                    else 100 * row["missed_wrong_share"]
+                    for row in r["metrics"][:n]
+                ]
+                for r in c.runs
+            ]
+        )
         mean = np.nanmean(share, axis=0)
-        err = np.nanstd(share, axis=0, ddof=1) / np.sqrt(len(c.runs)) if len(c.runs) > 1 \
+        err = (
+            np.nanstd(share, axis=0, ddof=1) / np.sqrt(len(c.runs))
+            if len(c.runs) > 1
             else np.zeros(n)
+        )
         x = np.arange(n)
         ax.plot(x, mean, lw=1.6, label=f"{names[c.key]} (n={len(c.runs)})", **styles[c.key])
         ax.fill_between(x, mean - err, mean + err, color=styles[c.key]["color"], alpha=0.12, lw=0)
-    ax.set(xlabel="iteration", ylabel="% of wrongly acted states not selected", ylim=(0, 100),
-           title="Confidently wrong: states the learner got wrong that the rule did not query")
+    ax.set(
+        xlabel="iteration",
+        ylabel="% of wrongly acted states not selected",
+        ylim=(0, 100),
+        title="Confidently wrong: states the learner got wrong that the rule did not query",
+    )
     ax.legend(fontsize=7, loc="center left", bbox_to_anchor=(1.01, 0.5))
     ax.grid(alpha=0.3)
     fig.tight_layout()

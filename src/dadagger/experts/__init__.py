@@ -22,19 +22,24 @@ from dadagger.plugins import import_attr
 def _toy(name: str, privileged: bool = False) -> Callable[[], Expert]:
     def build() -> Expert:
         from dadagger.envs import toy
+
         return FunctionExpert(getattr(toy, name), uses_privileged=privileged)
+
     return build
 
 
 def _car_racing_pid() -> Expert:
     from dadagger.experts.car_racing_pid import CarRacingPID
+
     return CarRacingPID()
 
 
 def _sac_actor(weights: str) -> Callable[[], Expert]:
     def build() -> Expert:
         from dadagger.experts.sac import ActorExpert
+
         return ActorExpert.from_file(Path(__file__).parent / "weights" / weights)
+
     return build
 
 
@@ -42,14 +47,25 @@ BUILTINS: dict[str, tuple[Callable[[], Expert], str]] = {
     "point-mass": (_toy("point_mass_expert"), "proportional controller for dadagger/PointMass-v0"),
     "chain": (_toy("chain_expert"), "walks to the target in dadagger/Chain-v0"),
     "corridor": (_toy("corridor_expert"), "pure pursuit round the corners of dadagger/Corridor-v0"),
-    "pixel-point": (_toy("pixel_point_expert", True), "privileged centring controller for dadagger/PixelPoint-v0"),
-    "car-racing-pid": (_car_racing_pid, "privileged pure-pursuit steering on the true pose for dadagger/CarRacing-v0"),
-    "half-cheetah-sac": (_sac_actor("half_cheetah_sac.pt"), "SAC actor trained by this project for HalfCheetah-v5"),
+    "pixel-point": (
+        _toy("pixel_point_expert", True),
+        "privileged centring controller for dadagger/PixelPoint-v0",
+    ),
+    "car-racing-pid": (
+        _car_racing_pid,
+        "privileged pure-pursuit steering on the true pose for dadagger/CarRacing-v0",
+    ),
+    "half-cheetah-sac": (
+        _sac_actor("half_cheetah_sac.pt"),
+        "SAC actor trained by this project for HalfCheetah-v5",
+    ),
     "hopper-sac": (_sac_actor("hopper_sac.pt"), "SAC actor trained by this project for Hopper-v5"),
 }
 
 
-def open_expert(spec: str, *, timeout: float | None, threads: int = 1, trust_pickle: bool = False) -> Expert:
+def open_expert(
+    spec: str, *, timeout: float | None, threads: int = 1, trust_pickle: bool = False
+) -> Expert:
     """The expert of ``spec``, ready to label. With a ``timeout`` it runs in a child process
     (:class:`~dadagger.experts.process.ExpertProcess`) that is killed when loading or one batch
     takes longer, or when this process dies; with None it is loaded here and has no limit.
@@ -81,17 +97,23 @@ def load_expert(spec: str, *, trust_pickle: bool = False) -> Expert:
         return BUILTINS[spec][0]()
     kind, sep, rest = spec.partition(":")
     if kind == "remote":  # the loop builds it (dadagger.remote): it needs the run directory
-        raise UserError(f"--expert {spec}: a person labels through `dadagger serve RUN_DIR` while "
-                        "`dadagger run --expert remote` waits; it is no expert outside such a run")
+        raise UserError(
+            f"--expert {spec}: a person labels through `dadagger serve RUN_DIR` while "
+            "`dadagger run --expert remote` waits; it is no expert outside such a run"
+        )
     if kind == "sb3" and sep:
         from dadagger.experts.sb3_expert import load_sb3
+
         return load_sb3(rest, trust_pickle=trust_pickle)
     if kind == "gaussian-pkl" and sep:
         from dadagger.experts.gaussian_pkl import load_gaussian_pkl
+
         return load_gaussian_pkl(rest)
     if not sep:
-        raise UserError(f"--expert {spec!r}: not a built-in ({', '.join(BUILTINS)}) "
-                        "and not of the form module:attr, file.py:attr, sb3:PATH or gaussian-pkl:PATH")
+        raise UserError(
+            f"--expert {spec!r}: not a built-in ({', '.join(BUILTINS)}) "
+            "and not of the form module:attr, file.py:attr, sb3:PATH or gaussian-pkl:PATH"
+        )
     return _as_expert(import_attr(spec, "--expert"), spec)
 
 
@@ -120,11 +142,19 @@ class CheckedExpert:
     process that enforces it; ``timeout`` here is only ever None (an in-process expert, such as
     the remote one, cannot be stopped, so it has no limit)."""
 
-    def __init__(self, expert: Expert, action_space: gym.spaces.Space, *, spec: str,
-                 timeout: float | None = None) -> None:
+    def __init__(
+        self,
+        expert: Expert,
+        action_space: gym.spaces.Space,
+        *,
+        spec: str,
+        timeout: float | None = None,
+    ) -> None:
         if timeout is not None:
-            raise ValueError("CheckedExpert cannot stop an expert in this process: give it "
-                             "open_expert(spec, timeout=...), which runs the expert in a child process")
+            raise ValueError(
+                "CheckedExpert cannot stop an expert in this process: give it "
+                "open_expert(spec, timeout=...), which runs the expert in a child process"
+            )
         self.expert, self.space, self.spec = expert, action_space, spec
         self.uses_privileged = bool(getattr(expert, "uses_privileged", False))
 
@@ -151,17 +181,23 @@ class CheckedExpert:
     def _check(self, actions: np.ndarray, n: int) -> np.ndarray:
         shape = self.space.shape
         if actions.size != n * int(np.prod(shape)):
-            raise UserError(f"--expert {self.spec}: returned actions of shape {actions.shape} for {n} "
-                            f"inputs; expected {(n, *shape)}")
+            raise UserError(
+                f"--expert {self.spec}: returned actions of shape {actions.shape} for {n} "
+                f"inputs; expected {(n, *shape)}"
+            )
         actions = actions.reshape(n, *shape)
         if isinstance(self.space, gym.spaces.Discrete):
             if not np.issubdtype(actions.dtype, np.integer) and not np.all(np.mod(actions, 1) == 0):
-                raise UserError(f"--expert {self.spec}: returned non-integer actions for a Discrete space")
+                raise UserError(
+                    f"--expert {self.spec}: returned non-integer actions for a Discrete space"
+                )
             actions = actions.astype(np.int64)
             if not all(self.space.contains(a) for a in actions):
                 raise UserError(f"--expert {self.spec}: returned an action outside {self.space}")
             return actions
         if not np.all(np.isfinite(actions)):
             bad = int(np.flatnonzero(~np.isfinite(actions).reshape(n, -1).all(axis=1))[0])
-            raise UserError(f"--expert {self.spec}: returned a NaN or infinite action (input {bad} of {n})")
+            raise UserError(
+                f"--expert {self.spec}: returned a NaN or infinite action (input {bad} of {n})"
+            )
         return actions.astype(self.space.dtype)
