@@ -50,7 +50,8 @@ def invoke(capsys, *args: str) -> tuple[int, str, str]:
 
 @pytest.fixture
 def captured(monkeypatch):
-    """`dadagger run` parses and resolves its config, but the loop is not run: the config is kept."""
+    """`dadagger run` parses and resolves its config, but the loop is not run: the config is
+    kept."""
     seen: dict[str, Any] = {}
 
     def fake_run(cfg, out, *, resume=False, progress=True):

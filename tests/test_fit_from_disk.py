@@ -20,7 +20,7 @@ STEER = gym.spaces.Box(-1, 1, (2,), np.float32)
 
 def _store(path, obs: np.ndarray, actions: np.ndarray, cuts: list[int]) -> DatasetStore:
     store = DatasetStore(path)
-    for a, b in zip([0, *cuts], [*cuts, len(obs)]):
+    for a, b in zip([0, *cuts], [*cuts, len(obs)], strict=True):
         store.append(obs=obs[a:b], action=actions[a:b], iteration=np.zeros(b - a, np.int32))
     return store
 

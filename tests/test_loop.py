@@ -222,9 +222,10 @@ def test_discrete_and_image_envs_are_labelled_by_their_experts(tmp_path):
 
 def test_existing_run_needs_resume_and_resume_of_finished_run_does_nothing(tmp_path, spy):
     run(tiny(), tmp_path, progress=False)
-    segments = lambda: sorted(
-        (p.name, p.stat().st_mtime_ns) for p in (tmp_path / "dataset").iterdir()
-    )  # noqa: E731
+
+    def segments():
+        return sorted((p.name, p.stat().st_mtime_ns) for p in (tmp_path / "dataset").iterdir())
+
     before = (tmp_path / "metrics.csv").read_bytes(), segments()
     n_batches = len(spy.batches)
     with pytest.raises(UserError, match="--resume"):

@@ -63,7 +63,8 @@ ARGS = [
 
 def _run(tmp_path, out, env_extra=None, resume=False, extra=()):
     env = os.environ | {"EXPERT_LOG": str(tmp_path / f"{out}.log")} | (env_extra or {})
-    args = ARGS + [
+    args = [
+        *ARGS,
         "--expert",
         f"{tmp_path / 'expert.py'}:Logged",
         "--out",
@@ -328,7 +329,8 @@ def test_hung_expert_is_stopped_and_the_run_resumes_as_if_uninterrupted(tmp_path
         assert "was killed" in hung.stderr and "Traceback" not in hung.stderr
     else:  # killed from outside once the expert hangs: its process must not live on
         env = os.environ | {"EXPERT_LOG": str(tmp_path / "run.log")} | hang
-        args = ARGS + [
+        args = [
+            *ARGS,
             "--expert",
             f"{tmp_path / 'expert.py'}:Logged",
             "--out",

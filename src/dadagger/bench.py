@@ -1,6 +1,7 @@
 """Benchmarks: the cost of disagreement scoring, ensembles, the Car Racing renderer, the CNN's fit,
-a dataset append at 1k and 100k rows, and one loop iteration against its floor. ``python -m dadagger.bench [--json] [--quick]``; ratios come from one
-run on one machine, so they compare like with like.
+a dataset append at 1k and 100k rows, and one loop iteration against its floor.
+``python -m dadagger.bench [--json] [--quick]``; ratios come from one run on one machine, so they
+compare like with like.
 """
 
 from __future__ import annotations

@@ -61,8 +61,11 @@ _RUN_OPTIONS = [
         False,
         typer.Option(
             "--resume",
-            help="Continue the run in --out from its last completed iteration, with its saved config "
-            f"(only {', '.join(sorted(EXTENDABLE_KEYS))} may change; --iterations extends it).",
+            help=(
+                "Continue the run in --out from its last completed iteration, with its saved "
+                f"config (only {', '.join(sorted(EXTENDABLE_KEYS))} may change; --iterations "
+                "extends it)."
+            ),
             rich_help_panel="Run",
         ),
     ),
@@ -107,8 +110,9 @@ def run_cmd(
     result = run(cfg, out, resume=resume, progress=not quiet)
     last = result.metrics[-1] if result.metrics else {}
     typer.echo(
-        f"{out}: {len(result.metrics)} iterations, {last.get('cumulative_queries')} expert queries, "
-        f"final eval return {last.get('eval_return_mean')}, best iteration {result.best_iteration}"
+        f"{out}: {len(result.metrics)} iterations, {last.get('cumulative_queries')} expert "
+        f"queries, final eval return {last.get('eval_return_mean')}, "
+        f"best iteration {result.best_iteration}"
     )
 
 
@@ -293,7 +297,10 @@ def serve_cmd(
     run_dir: Annotated[
         Path,
         typer.Argument(
-            help="The run directory of a `dadagger run --expert remote` (before, during or after the run)."
+            help=(
+                "The run directory of a `dadagger run --expert remote` (before, during or after "
+                "the run)."
+            )
         ),
     ],
     host: Annotated[
@@ -307,7 +314,8 @@ def serve_cmd(
         bool, typer.Option(help="A new access token instead of the one in RUN_DIR/serve.json.")
     ] = False,
 ) -> None:
-    """Serve the labelling page and the JSON API of a remote-expert run; prints the URL with its token."""
+    """Serve the labelling page and the JSON API of a remote-expert run; prints the URL with its
+    token."""
     from dadagger.remote.server import serve
 
     serve(run_dir, host=host, port=port, new_token=new_token)
@@ -344,7 +352,10 @@ def sweep_cmd(
     backend: Annotated[
         str,
         typer.Option(
-            help="local (a process pool here) or ray (tasks on a Ray cluster; --out must be on a filesystem every node sees)."
+            help=(
+                "local (a process pool here) or ray (tasks on a Ray cluster; --out must be on a "
+                "filesystem every node sees)."
+            )
         ),
     ] = "local",
     workers: Annotated[
@@ -357,7 +368,10 @@ def sweep_cmd(
     ray_address: Annotated[
         str | None,
         typer.Option(
-            help="Ray cluster to join, e.g. auto or ray://HOST:10001 (default: start a local Ray with --workers CPUs).",
+            help=(
+                "Ray cluster to join, e.g. auto or ray://HOST:10001 (default: start a local Ray "
+                "with --workers CPUs)."
+            ),
             show_default=False,
         ),
     ] = None,
@@ -421,12 +435,16 @@ def report_cmd(
     expert_return: Annotated[
         float | None,
         typer.Option(
-            help="Expert's return: a level line on the return plots and the '% of expert' column (default: report.expert_return in sweep.yaml).",
+            help=(
+                "Expert's return: a level line on the return plots and the '% of expert' column "
+                "(default: report.expert_return in sweep.yaml)."
+            ),
             show_default=False,
         ),
     ] = None,
 ) -> None:
-    """Write report.md, summary.csv and plots (return and success vs iteration and vs expert queries)."""
+    """Write report.md, summary.csv and plots (return and success vs iteration and vs expert
+    queries)."""
     from dadagger.experiments.report import write_report
 
     written = write_report(sweep_dir, expert_return=expert_return)
@@ -440,14 +458,20 @@ def export_cmd(
         str,
         typer.Option(
             "--format",
-            help="parquet (the labelled states with their provenance) or minari (the recorded roll-out episodes with the expert's labels; needs record_rollouts).",
+            help=(
+                "parquet (the labelled states with their provenance) or minari (the recorded "
+                "roll-out episodes with the expert's labels; needs record_rollouts)."
+            ),
             show_default=False,
         ),
     ],
     out: Annotated[
         Path,
         typer.Option(
-            help="parquet: the file to write; minari: the Minari root (MINARI_DATASETS_PATH) to add the dataset to.",
+            help=(
+                "parquet: the file to write; minari: the Minari root (MINARI_DATASETS_PATH) to "
+                "add the dataset to."
+            ),
             show_default=False,
         ),
     ],

@@ -65,20 +65,28 @@ class RunConfig:
     env_kwargs: dict[str, Any] = _f({}, "Keyword arguments for gymnasium.make.")
     expert: str = _f(
         "point-mass",
-        "Expert: a built-in name, package.module:attr, path/file.py:attr, sb3:PATH.zip, gaussian-pkl:PATH, or remote (people label through `dadagger serve RUN_DIR`; remote:SPEC also imports the expert SPEC, never calling it, for its env registration and uses_privileged).",
+        "Expert: a built-in name, package.module:attr, path/file.py:attr, sb3:PATH.zip, "
+        "gaussian-pkl:PATH, or remote (people label through `dadagger serve RUN_DIR`; remote:SPEC "
+        "also imports the expert SPEC, never calling it, for its env registration and "
+        "uses_privileged).",
     )
     method: str = _f(
         "dadagger",
-        "Query rule: a name from `dadagger methods` (dadagger, random, dagger, threshold, sliced, kcenter, calibrated, novelty, novel-disagreement) or a user's rule as package.module:attr or path/file.py:attr.",
+        "Query rule: a name from `dadagger methods` (dadagger, random, dagger, threshold, sliced, "
+        "kcenter, calibrated, novelty, novel-disagreement) or a user's rule as "
+        "package.module:attr or path/file.py:attr.",
     )
     uncertainty: Uncertainty = _f(
         "dropout",
-        "Disagreement source: dropout (M masks of one net), ensemble (M separately initialised nets, all fitted on the whole dataset) or bootstrap (M members, each fitted on its own resample of it).",
+        "Disagreement source: dropout (M masks of one net), ensemble (M separately initialised "
+        "nets, all fitted on the whole dataset) or bootstrap (M members, each fitted on its own "
+        "resample of it).",
     )
     members: int = _f(10, "M: dropout samples or ensemble members scored per state.")
     alpha: float = _f(
         0.1,
-        "Fraction of visited states the rule sends to the expert (for calibrated: the target query rate); in (0, 1]. Rules that ignore it: see `dadagger methods`.",
+        "Fraction of visited states the rule sends to the expert (for calibrated: the target "
+        "query rate); in (0, 1]. Rules that ignore it: see `dadagger methods`.",
     )
     threshold: float | None = _f(None, "Absolute disagreement threshold for method=threshold.")
     disagreement: Literal["auto", "variance", "entropy"] = _f(
@@ -88,19 +96,26 @@ class RunConfig:
     iterations: int = _f(5, "Number of roll-out/query/fit iterations.")
     initial_episodes: int = _f(
         2,
-        "Expert episodes labelled before the first iteration (0: empty start); ignored when initial_steps is set.",
+        "Expert episodes labelled before the first iteration (0: empty start); ignored when "
+        "initial_steps is set.",
     )
     initial_steps: int | None = _f(
         None,
-        "Start set: the first N expert-driven steps instead of initial_episodes whole episodes (0: empty start).",
+        "Start set: the first N expert-driven steps instead of initial_episodes whole episodes "
+        "(0: empty start).",
     )
     initial_data: str | None = _f(
         None,
-        "Start set from recorded demonstrations instead of expert-driven episodes: a run's dataset.h5 (or its directory) or a Parquet export; every row's obs, action (and expert_input) counts as a label of iteration 0. With expert=remote (a person through `dadagger serve`) iteration 0 is this or empty: initial_episodes and initial_steps are ignored.",
+        "Start set from recorded demonstrations instead of expert-driven episodes: a run's "
+        "dataset.h5 (or its directory) or a Parquet export; every row's obs, action (and "
+        "expert_input) counts as a label of iteration 0. With expert=remote (a person through "
+        "`dadagger serve`) iteration 0 is this or empty: initial_episodes and initial_steps are "
+        "ignored.",
     )
     budget: int | None = _f(
         None,
-        "Total expert labels of the run, start set included; every rule stops asking once it is spent (None: no limit).",
+        "Total expert labels of the run, start set included; every rule stops asking once it is "
+        "spent (None: no limit).",
     )
     rollout_episodes: int = _f(2, "Learner episodes rolled out per iteration.")
     eval_episodes: int = _f(
@@ -108,20 +123,23 @@ class RunConfig:
     )
     eval_every: int = _f(
         1,
-        "Evaluate iteration 0, every Nth iteration and the last; the others record no evaluation (best.pt is the best evaluated iterate).",
+        "Evaluate iteration 0, every Nth iteration and the last; the others record no evaluation "
+        "(best.pt is the best evaluated iterate).",
     )
     eval_seed: int = _f(
         1_000_000, "First evaluation reset seed; episodes use eval_seed, eval_seed+1, ..."
     )
     test_episodes: int = _f(
         0,
-        "After the last iteration, evaluate the final policy (and the one-shot learner) on this many further unseen episodes, seeds eval_seed-K .. eval_seed-1; saved in test.json.",
+        "After the last iteration, evaluate the final policy (and the one-shot learner) on this "
+        "many further unseen episodes, seeds eval_seed-K .. eval_seed-1; saved in test.json.",
     )
     num_envs: int = _f(4, "Environments stepped together for batched inference.")
     max_episode_steps: int | None = _f(None, "Cap on episode length (None: the env's own limit).")
     act: Literal["mean", "sample"] = _f(
         "mean",
-        "How the learner acts: mean (dropout off / ensemble mean) or sample (one dropout mask / member 0, as in the paper).",
+        "How the learner acts: mean (dropout off / ensemble mean) or sample (one dropout mask / "
+        "member 0, as in the paper).",
     )
     head: Literal["auto", "regression", "classification"] = _f(
         "auto", "auto (regression for Box, classes for Discrete), regression, or classification."
@@ -147,11 +165,14 @@ class RunConfig:
     )
     patience: int | None = _f(
         None,
-        "Stop a fit after this many epochs without a better validation loss; the best epoch's weights are kept (None: run every epoch).",
+        "Stop a fit after this many epochs without a better validation loss; the best epoch's "
+        "weights are kept (None: run every epoch).",
     )
     precision: Literal["fp32", "bf16"] = _f(
         "fp32",
-        "Arithmetic of the fit's forward and backward passes: fp32, or bf16 autocast (fp32 weights and optimiser; faster for the CNN on CPUs with AMX, see results/bench.md; not bitwise equal to fp32).",
+        "Arithmetic of the fit's forward and backward passes: fp32, or bf16 autocast (fp32 "
+        "weights and optimiser; faster for the CNN on CPUs with AMX, see results/bench.md; not "
+        "bitwise equal to fp32).",
     )
     batch_size: int = _f(64, "Minibatch size.")
     lr: float = _f(1e-3, "Learning rate.")
@@ -163,37 +184,50 @@ class RunConfig:
     val_fraction: float = _f(0.1, "Share of the dataset held out for validation (best epoch).")
     diagnose_missed: bool = _f(
         False,
-        "Measure the authors' failure mode each iteration: ask the expert (counted apart as diagnostic_queries, never stored or learnt from) about every visited state, and log the share of states the learner got wrong (wrong_share) and of those the rule did not select (missed_wrong_share).",
+        "Measure the authors' failure mode each iteration: ask the expert (counted apart as "
+        "diagnostic_queries, never stored or learnt from) about every visited state, and log the "
+        "share of states the learner got wrong (wrong_share) and of those the rule did not select "
+        "(missed_wrong_share).",
     )
     wrong_tolerance: float = _f(
         0.1,
-        "For diagnose_missed: a learner action is wrong when it differs from the expert's by more than this fraction of the action range (Box) or is another class (Discrete).",
+        "For diagnose_missed: a learner action is wrong when it differs from the expert's by more "
+        "than this fraction of the action range (Box) or is another class (Discrete).",
     )
     oneshot: bool = _f(
         False,
-        "After the last iteration, fit a FRESH learner once on the final dataset and evaluate it (the paper's dataset-construction check); saved in oneshot.json.",
+        "After the last iteration, fit a FRESH learner once on the final dataset and evaluate it "
+        "(the paper's dataset-construction check); saved in oneshot.json.",
     )
     log: list[LogSink] = _f(
         [],
-        "Where the per-iteration metrics go besides metrics.csv (always written): tensorboard (event files in RUN_DIR/tb/, step = cumulative expert queries), wandb (Weights & Biases, if installed); e.g. --log tensorboard, or log: [tensorboard] in a config file.",
+        "Where the per-iteration metrics go besides metrics.csv (always written): tensorboard "
+        "(event files in RUN_DIR/tb/, step = cumulative expert queries), wandb (Weights & Biases, "
+        "if installed); e.g. --log tensorboard, or log: [tensorboard] in a config file.",
     )
     record_rollouts: bool = _f(
         False,
-        "Keep each iteration's roll-out episodes (observations, actions, rewards, ends, and the expert's label on the queried steps) in RUN_DIR/rollouts/, for `dadagger export --format minari`.",
+        "Keep each iteration's roll-out episodes (observations, actions, rewards, ends, and the "
+        "expert's label on the queried steps) in RUN_DIR/rollouts/, for `dadagger export --format "
+        "minari`.",
     )
     expert_timeout: float = _f(
         600.0,
-        "Seconds the expert may take to load or to answer one batch; it runs in a child process, killed when it takes longer, and the run stops (resumable).",
+        "Seconds the expert may take to load or to answer one batch; it runs in a child process, "
+        "killed when it takes longer, and the run stops (resumable).",
     )
     trust_pickle: bool = _f(
         False,
-        "Load sb3: zips with Stable-Baselines3's own loader, which unpickles them (a crafted zip runs its code); without it the standard MLP policies are rebuilt from the zip's plain fields and tensors.",
+        "Load sb3: zips with Stable-Baselines3's own loader, which unpickles them (a crafted zip "
+        "runs its code); without it the standard MLP policies are rebuilt from the zip's plain "
+        "fields and tensors.",
     )
     seed: int = _f(0, "Run seed; all randomness derives from it and the iteration.")
     threads: int = _f(1, "torch threads (1 per run lets N runs share N cores).")
     device: Literal["auto", "cpu", "cuda", "mps"] = _f(
         "auto",
-        "Where fitting, scoring and acting run: auto (cuda, else mps, else cpu), cpu, cuda or mps; on the CPU every choice gives the same run bitwise.",
+        "Where fitting, scoring and acting run: auto (cuda, else mps, else cpu), cpu, cuda or "
+        "mps; on the CPU every choice gives the same run bitwise.",
     )
 
     def __post_init__(self) -> None:
@@ -342,7 +376,10 @@ def _problems(c: RunConfig):
     if c.rollout_episodes < 1:
         yield "rollout_episodes must be >= 1"
     if c.test_episodes > c.eval_seed:
-        yield f"test_episodes ({c.test_episodes}) uses the seeds below eval_seed ({c.eval_seed}): lower it or raise eval_seed"
+        yield (
+            f"test_episodes ({c.test_episodes}) uses the seeds below eval_seed ({c.eval_seed}): "
+            "lower it or raise eval_seed"
+        )
     if (
         c.initial_episodes == 0 if c.initial_steps is None else c.initial_steps == 0
     ) and c.iterations < 1:
@@ -350,7 +387,10 @@ def _problems(c: RunConfig):
     if not 0.0 <= c.val_fraction < 1.0:
         yield f"val_fraction must be in [0, 1), got {c.val_fraction}"
     if c.diagnose_missed and c.expert.startswith("remote"):
-        yield "diagnose_missed asks the expert about every visited state: it needs a programmatic expert, not remote"
+        yield (
+            "diagnose_missed asks the expert about every visited state: it needs a programmatic "
+            "expert, not remote"
+        )
     if not c.wrong_tolerance > 0:
         yield f"wrong_tolerance must be > 0, got {c.wrong_tolerance}"
     for name in ("lr", "expert_timeout"):

@@ -23,8 +23,8 @@ from typing import Any
 
 import numpy as np
 
-from dadagger.config import RunConfig
 from dadagger.atomic import replacing
+from dadagger.config import RunConfig
 from dadagger.data import SOURCES, DatasetStore
 from dadagger.errors import UserError
 

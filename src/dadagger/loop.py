@@ -18,6 +18,7 @@ import torch
 from tqdm.auto import tqdm
 
 from dadagger import rules
+from dadagger.atomic import atomic_write_json
 from dadagger.config import RunConfig, resume_refusals
 from dadagger.data import SOURCES, DatasetStore
 from dadagger.envs import make_env
@@ -29,7 +30,6 @@ from dadagger.metric_sinks import open_sinks
 from dadagger.remote.expert import RemoteExpert, is_remote
 from dadagger.remote.initial import load_initial
 from dadagger.rollout import Episodes, rollout_record, run_episodes
-from dadagger.atomic import atomic_write_json
 from dadagger.rundir import RunDir
 from dadagger.training import fit
 
@@ -141,7 +141,7 @@ class Loop:
             self._opened.callback(self.remote.close)
         self.expert = CheckedExpert(self.remote or expert, space, spec=cfg.expert)
         self.rule = rules.get(cfg.method)
-        # torch's default seed differs per process: seed the first net, which an empty start acts with
+        # torch's default seed differs per process: seed the first net (an empty start acts with it)
         _seed_torch(cfg.seed, 0, "init")
         self.learner = Learner(cfg, self.envs[0].observation_space, space)
         self.store = DatasetStore(run_dir.dataset_path)
@@ -365,7 +365,7 @@ class Loop:
             )
         steps = (
             0
-            if cfg.initial_steps is None and cfg.initial_episodes == 0 or self.remote
+            if (cfg.initial_steps is None and cfg.initial_episodes == 0) or self.remote
             else cfg.initial_steps
         )
         if cfg.budget is not None:

@@ -15,7 +15,8 @@ from torch import nn
 
 
 class EnsembleLinear(nn.Module):
-    """``(G, B, in) -> (G, B, out)`` with one weight matrix per member (G == members, or members == 1)."""
+    """``(G, B, in) -> (G, B, out)`` with one weight matrix per member (G == members, or
+    members == 1)."""
 
     def __init__(self, members: int, in_features: int, out_features: int) -> None:
         super().__init__()
@@ -138,7 +139,8 @@ def mlp(
     dropout: float = 0.0,
     activation: str = "tanh",
 ) -> Policy:
-    """The paper's Half Cheetah learner for hidden=[256, 128]: Linear-act-dropout per hidden layer."""
+    """The paper's Half Cheetah learner for hidden=[256, 128]: Linear-act-dropout per hidden
+    layer."""
     act = {"tanh": nn.Tanh, "relu": nn.ReLU}[activation]
     layers: list[nn.Module] = []
     width = obs_dim

@@ -54,7 +54,7 @@ def fit(
     if n == 0:
         return float("nan"), float("nan")
     perm = rng.permutation(n)
-    n_val = int(round(cfg.val_fraction * n)) if n >= 10 else 0
+    n_val = round(cfg.val_fraction * n) if n >= 10 else 0
     val_idx, train_idx = perm[:n_val], perm[n_val:]
     rows = _rows(obs, device)
     targets = coding.targets(actions).to(device)

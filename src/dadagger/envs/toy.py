@@ -25,7 +25,8 @@ class _Toy(gym.Env):
 
 
 class PointMass(_Toy):
-    """Drive a point in the plane to the origin; success = within 0.15 of it when the episode ends."""
+    """Drive a point in the plane to the origin; success = within 0.15 of it when the episode
+    ends."""
 
     def __init__(self) -> None:
         self.observation_space = spaces.Box(-2.0, 2.0, shape=(2,), dtype=np.float32)

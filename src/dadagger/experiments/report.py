@@ -19,8 +19,8 @@ from typing import Any
 import numpy as np
 
 from dadagger import rules
-from dadagger.experiments import efficiency
 from dadagger.atomic import atomic_write_bytes
+from dadagger.experiments import efficiency
 from dadagger.experiments.figures import (
     plot_curves,
     plot_label_efficiency,
