@@ -16,6 +16,7 @@ import sys
 import tempfile
 import time
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -23,10 +24,21 @@ from dadagger.atomic import atomic_write_json
 from dadagger.config import RunConfig
 from dadagger.data import DatasetStore
 
-CONFIG = {"env": "dadagger/PointMass-v0", "expert": "point-mass", "method": "dadagger",
-          "members": 5, "alpha": 0.1, "initial_episodes": 1, "rollout_episodes": 1,
-          "eval_episodes": 2, "num_envs": 2, "hidden": [16, 16], "epochs": 3, "fit": "finetune",
-          "finetune_epochs": 2}
+CONFIG: dict[str, Any] = {
+    "env": "dadagger/PointMass-v0",
+    "expert": "point-mass",
+    "method": "dadagger",
+    "members": 5,
+    "alpha": 0.1,
+    "initial_episodes": 1,
+    "rollout_episodes": 1,
+    "eval_episodes": 2,
+    "num_envs": 2,
+    "hidden": [16, 16],
+    "epochs": 3,
+    "fit": "finetune",
+    "finetune_epochs": 2,
+}
 
 
 def _child(config: Path, out: Path, resume: bool, crash_at: str | None) -> tuple[int, float]:
@@ -34,8 +46,18 @@ def _child(config: Path, out: Path, resume: bool, crash_at: str | None) -> tuple
     env = {k: v for k, v in os.environ.items() if k != "DADAGGER_CRASH_AT"}
     if crash_at:
         env["DADAGGER_CRASH_AT"] = crash_at
-    cmd = [sys.executable, "-m", "dadagger.cli", "run", "--config", str(config), "--out", str(out),
-           "--quiet", *(["--resume"] if resume else [])]
+    cmd = [
+        sys.executable,
+        "-m",
+        "dadagger.cli",
+        "run",
+        "--config",
+        str(config),
+        "--out",
+        str(out),
+        "--quiet",
+        *(["--resume"] if resume else []),
+    ]
     proc = subprocess.Popen(cmd, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     _, status, usage = os.wait4(proc.pid, 0)
     proc.returncode = os.waitstatus_to_exitcode(status)
@@ -44,7 +66,9 @@ def _child(config: Path, out: Path, resume: bool, crash_at: str | None) -> tuple
 
 def _metrics(out: Path) -> list[dict]:
     state = json.loads((out / "state.json").read_text())
-    return [{k: v for k, v in row.items() if not k.endswith("_seconds")} for row in state["metrics"]]
+    return [
+        {k: v for k, v in row.items() if not k.endswith("_seconds")} for row in state["metrics"]
+    ]
 
 
 def _iteration_seconds(out: Path) -> np.ndarray:
@@ -54,7 +78,7 @@ def _iteration_seconds(out: Path) -> np.ndarray:
 
 def soak(iterations: int, crash_every: int, root: Path) -> dict:
     config = root / "config.json"
-    atomic_write_json(config, RunConfig(**CONFIG, iterations=iterations).to_dict())
+    atomic_write_json(config, RunConfig.from_dict({**CONFIG, "iterations": iterations}).to_dict())
     start = time.perf_counter()
     status, straight_rss = _child(config, root / "straight", False, None)
     if status:
@@ -74,20 +98,28 @@ def soak(iterations: int, crash_every: int, root: Path) -> dict:
     per_iteration = _iteration_seconds(crashed)
     k = max(1, min(20, len(per_iteration) // 4))
     return {
-        "iterations": iterations, "crash_every": crash_every, "kills": restarts,
-        "identical_to_uninterrupted": bool(same), "dataset_rows": len(b),
+        "iterations": iterations,
+        "crash_every": crash_every,
+        "kills": restarts,
+        "identical_to_uninterrupted": bool(same),
+        "dataset_rows": len(b),
         "uninterrupted_seconds": round(straight_seconds, 1),
         "uninterrupted_peak_rss_mib": round(straight_rss, 1),
-        "segment_peak_rss_mib_first": round(rss[0], 1), "segment_peak_rss_mib_last": round(rss[-1], 1),
+        "segment_peak_rss_mib_first": round(rss[0], 1),
+        "segment_peak_rss_mib_last": round(rss[-1], 1),
         "segment_peak_rss_last_over_first": round(rss[-1] / rss[0], 3),
         "iteration_seconds_first": round(float(per_iteration[:k].mean()), 4),
         "iteration_seconds_last": round(float(per_iteration[-k:].mean()), 4),
-        "iteration_seconds_last_over_first": round(float(per_iteration[-k:].mean() / per_iteration[:k].mean()), 3),
+        "iteration_seconds_last_over_first": round(
+            float(per_iteration[-k:].mean() / per_iteration[:k].mean()), 3
+        ),
     }
 
 
 def main() -> None:
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser = argparse.ArgumentParser(
+        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter
+    )
     parser.add_argument("--iterations", type=int, default=200)
     parser.add_argument("--crash-every", type=int, default=10)
     parser.add_argument("--json", action="store_true", help="print one JSON object")
