@@ -7,6 +7,7 @@ compare like with like.
 from __future__ import annotations
 
 import argparse
+import functools
 import json
 import platform
 import tempfile
@@ -45,7 +46,7 @@ def _learner(obs_space: gym.spaces.Box, action_space: gym.spaces.Box, **cfg):
 
 
 @torch.inference_mode()
-def scoring(repeats: int) -> dict[str, float]:
+def scoring(repeats: int) -> dict[str, float | dict[str, float]]:
     """The library's scoring (Learner.scores) against one plain pass and the paper's M passes."""
     steer = gym.spaces.Box(-1, 1, (1,), np.float32)
     car = _learner(
@@ -82,12 +83,12 @@ def scoring(repeats: int) -> dict[str, float]:
     s32 = s.float()
     loop = _best_of(lambda: [m(s32) for m in members], repeats * 5)
     vectorised = _best_of(lambda: ensemble(s32), repeats * 5)
-    by_batch = {}  # where vectorising pays: small batches are overhead-bound, large compute-bound
+    # where vectorising pays: small batches are overhead-bound, large compute-bound
+    by_batch: dict[str, float] = {}
     for b in (1, 4, 16, 64, 256):
         rows = s32[:b]
-        by_batch[str(b)] = _best_of(
-            lambda rows=rows: [m(rows) for m in members], repeats * 20
-        ) / _best_of(lambda rows=rows: ensemble(rows), repeats * 20)
+        each = _best_of(functools.partial(_each, members, rows), repeats * 20)
+        by_batch[str(b)] = each / _best_of(functools.partial(ensemble, rows), repeats * 20)
     by_batch["1000"] = loop / vectorised
     return {
         "cnn_single_pass_seconds": single,
@@ -104,6 +105,10 @@ def scoring(repeats: int) -> dict[str, float]:
         "ensemble_m10_batch4_loop_over_vectorised": by_batch["4"],
         "ensemble_m10_loop_over_vectorised_by_batch": by_batch,
     }
+
+
+def _each(members: list[Policy], x: torch.Tensor) -> list[torch.Tensor]:
+    return [m(x) for m in members]
 
 
 def car_racing_steps(steps: int) -> dict[str, float]:
@@ -130,7 +135,7 @@ def car_racing_steps(steps: int) -> dict[str, float]:
     }
 
 
-def fit_speed(samples: int, repeats: int) -> dict[str, float]:
+def fit_speed(samples: int, repeats: int) -> dict[str, float | str]:
     """CPU seconds of ``training.fit`` per 1,000 training samples per epoch (forward, backward
     and optimiser step, the validation pass included) for the Car Racing presets' CNN learner
     (car-racing-tuned: 48x48 frames, batch 64, 20 classes), in fp32 and bf16 autocast; the best
@@ -174,7 +179,7 @@ def store_append(large_rows: int, repeats: int) -> dict[str, float]:
     from dadagger.data import DatasetStore
 
     frames = np.random.default_rng(0).integers(0, 256, (1000, 96, 96, 3), dtype=np.uint8)
-    batch = {
+    batch: dict[str, np.ndarray] = {
         "obs": frames,
         "action": np.zeros((1000, 1), np.float32),
         "iteration": np.ones(1000, np.int32),

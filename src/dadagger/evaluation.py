@@ -6,7 +6,7 @@ import numpy as np
 
 from dadagger.envs import make_env
 from dadagger.experts import CheckedExpert, open_expert
-from dadagger.rollout import run_episodes
+from dadagger.rollout import expert_driver, run_episodes
 
 
 def evaluate_expert(
@@ -30,7 +30,7 @@ def evaluate_expert(
         expert = CheckedExpert(raw, envs[0].action_space, spec=spec)
         eps = run_episodes(
             envs,
-            lambda obs, inp: expert(inp if expert.uses_privileged else obs),
+            expert_driver(expert, expert.uses_privileged),
             range(seed, seed + episodes),
             record_expert_input=expert.uses_privileged,
         )

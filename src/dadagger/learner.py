@@ -23,7 +23,7 @@ from dadagger.policies import Policy, cnn, mlp
 class ActionCoding:
     """Targets, decoding and loss for one action space; ``classes == 0`` means regression."""
 
-    space: gym.spaces.Space
+    space: gym.spaces.Box | gym.spaces.Discrete
     classes: int
 
     @classmethod
@@ -54,8 +54,15 @@ class ActionCoding:
     def action_shape(self) -> tuple[int, ...]:
         return () if isinstance(self.space, gym.spaces.Discrete) else tuple(self.space.shape)
 
+    @property
+    def box(self) -> gym.spaces.Box:
+        """The space, where the coding needs its bounds (regression, bins)."""
+        if not isinstance(self.space, gym.spaces.Box):
+            raise TypeError(f"expected a Box action space, got {self.space}")
+        return self.space
+
     def _bin_centres(self) -> tuple[np.ndarray, np.ndarray]:
-        low, high = self.space.low.reshape(-1), self.space.high.reshape(-1)
+        low, high = self.box.low.reshape(-1), self.box.high.reshape(-1)
         return low, (high - low) / (self.classes - 1)
 
     def targets(self, actions: np.ndarray) -> torch.Tensor:
@@ -104,7 +111,7 @@ class ActionCoding:
         pred = self.split(outputs)
         if self.classes == 0:
             flat = (pred[0] if len(pred) == 1 else pred.mean(dim=0)).cpu().numpy()
-            return np.clip(flat.reshape(-1, *self.action_shape), self.space.low, self.space.high)
+            return np.clip(flat.reshape(-1, *self.action_shape), self.box.low, self.box.high)
         idx = pred.softmax(dim=-1).mean(dim=0).argmax(dim=-1).cpu().numpy()  # (N, D)
         if isinstance(self.space, gym.spaces.Discrete):
             return idx[:, 0] + self.space.start
@@ -125,7 +132,7 @@ class ActionCoding:
             np.asarray(actions, np.float64).reshape(len(actions), -1)
             - np.asarray(expert_actions, np.float64).reshape(len(actions), -1)
         )
-        return (gap / width > tolerance).any(axis=1)
+        return np.asarray((gap / width > tolerance).any(axis=1))
 
     def disagreement(self, outputs: torch.Tensor, rule: str) -> torch.Tensor:
         pred = self.split(outputs)

@@ -29,7 +29,7 @@ from dadagger.learner import Learner
 from dadagger.metric_sinks import open_sinks
 from dadagger.remote.expert import RemoteExpert, is_remote
 from dadagger.remote.initial import load_initial
-from dadagger.rollout import Episodes, rollout_record, run_episodes
+from dadagger.rollout import Episodes, expert_driver, rollout_record, run_episodes
 from dadagger.rundir import RunDir
 from dadagger.training import fit
 
@@ -122,7 +122,7 @@ class Loop:
                 trust_pickle=cfg.trust_pickle,
             )
         )
-        if hasattr(expert, "close"):
+        if expert is not None and hasattr(expert, "close"):
             self._opened.callback(expert.close)
         self.envs = [make_env(cfg.env, **_env_kwargs(cfg)) for _ in range(cfg.num_envs)]
         space = self.envs[0].action_space
@@ -139,7 +139,9 @@ class Loop:
         )  # a person labels, via dadagger serve
         if self.remote:
             self._opened.callback(self.remote.close)
-        self.expert = CheckedExpert(self.remote or expert, space, spec=cfg.expert)
+        labeller = self.remote or expert
+        assert labeller is not None  # the remote expert, else the one opened above
+        self.expert = CheckedExpert(labeller, space, spec=cfg.expert)
         self.rule = rules.get(cfg.method)
         # torch's default seed differs per process: seed the first net (an empty start acts with it)
         _seed_torch(cfg.seed, 0, "init")
@@ -155,7 +157,7 @@ class Loop:
         self._opened.callback(self.sinks.close)
 
     def iteration(self, i: int, bar) -> None:
-        cfg, seconds = self.cfg, {}
+        cfg, seconds = self.cfg, dict[str, float]()
         phase = _phases(seconds, bar, i, cfg.seed)
         paid = self._labels_of(i)  # labels bought before a crash in this iteration
         with phase("rollout"):
@@ -175,10 +177,13 @@ class Loop:
             picked = self._select(scores, eps, i) if i > 0 else np.arange(len(eps.obs))
         with phase("query"):
             if paid is None and len(picked):
-                inputs = eps.expert_input if self.expert.uses_privileged else eps.obs
                 if self.remote and i > 0:  # what a person sees: the state, the frames before it
                     self.remote.describe(i, eps, picked, self._rollout_seeds(i))
-                labels = eps.actions if i == 0 else self.expert(inputs[picked])
+                labels = (
+                    eps.actions  # the start set was labelled as it was driven (or loaded)
+                    if i == 0
+                    else self.expert(eps.expert_inputs(self.expert.uses_privileged)[picked])
+                )
                 self._record_rollouts(
                     i, eps, picked, labels, scores
                 )  # before the labels: a resumed
@@ -235,7 +240,7 @@ class Loop:
         and are counted apart (``diagnostic_queries``)."""
         if not self.cfg.diagnose_missed or i == 0 or not len(eps.obs):
             return {}
-        inputs = eps.expert_input if self.expert.uses_privileged else eps.obs
+        inputs = eps.expert_inputs(self.expert.uses_privileged)
         wrong = self.learner.coding.wrong(
             eps.actions, self.expert(inputs), self.cfg.wrong_tolerance
         )
@@ -373,9 +378,7 @@ class Loop:
         if paid is not None or steps == 0:
             return _no_episodes(self.envs[0])  # resumed, or empty start
 
-        def expert_drives(obs: np.ndarray, inp: np.ndarray | None) -> np.ndarray:
-            return self.expert(inp if self.expert.uses_privileged else obs)
-
+        expert_drives = expert_driver(self.expert, self.expert.uses_privileged)
         if steps is None:
             return self._episodes(
                 self._rollout_seeds(0, cfg.initial_episodes),

@@ -12,6 +12,7 @@ import math
 import numbers
 import os
 import uuid
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
@@ -148,7 +149,7 @@ class Sinks:
 
 
 def open_sinks(
-    names: list[str], run_dir: Path, config: dict[str, Any], history: list[dict[str, Any]]
+    names: Sequence[str], run_dir: Path, config: dict[str, Any], history: list[dict[str, Any]]
 ) -> Sinks:
     """The sinks ``names`` (``csv`` is metrics.csv, always written by the run directory) for the
     run in ``run_dir``, given its committed rows ``history``."""

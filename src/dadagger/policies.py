@@ -8,6 +8,7 @@ or M members are one batched pass, never M calls.
 from __future__ import annotations
 
 import math
+from collections.abc import Sequence
 
 import torch
 import torch.nn.functional as F
@@ -41,7 +42,8 @@ class EnsembleConv2d(nn.Module):
         self.members, self.stride = members, stride
         convs = [nn.Conv2d(in_ch, out_ch, kernel, stride) for _ in range(members)]
         self.weight = nn.Parameter(torch.cat([c.weight.detach() for c in convs]))
-        self.bias = nn.Parameter(torch.cat([c.bias.detach() for c in convs]))
+        # every conv has a bias (bias=True is Conv2d's default); the filter only narrows the type
+        self.bias = nn.Parameter(torch.cat([c.bias.detach() for c in convs if c.bias is not None]))
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         g, b, c, h, w = x.shape
@@ -71,6 +73,9 @@ class Policy(nn.Module):
         >>> net(torch.zeros(5, 3)).shape
         torch.Size([4, 5, 2])
     """
+
+    obs_mean: torch.Tensor  # buffers (registered in __init__; the fit sets them)
+    obs_std: torch.Tensor
 
     def __init__(
         self, layers: list[nn.Module], *, members: int, obs_shape: tuple[int, ...], image: bool
@@ -158,7 +163,7 @@ def cnn(
     hidden: list[int],
     members: int = 1,
     dropout: float = 0.0,
-    channels: list[int] = (24, 36, 48, 64),
+    channels: Sequence[int] = (24, 36, 48, 64),
 ) -> Policy:
     """The paper's Car Racing learner: 4x4 stride-2 convolutions, dropout only in the FC head."""
     h, w, c = obs_shape

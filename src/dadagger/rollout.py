@@ -16,6 +16,20 @@ import numpy as np
 Driver = Callable[[np.ndarray, np.ndarray | None], np.ndarray]
 
 
+def expert_driver(expert: Callable[[np.ndarray], np.ndarray], privileged: bool) -> Driver:
+    """A driver that acts as ``expert`` answers for the observations, or for the expert inputs
+    if it is ``privileged`` (then the roll-out must record them)."""
+
+    def drive(obs: np.ndarray, expert_input: np.ndarray | None) -> np.ndarray:
+        if not privileged:
+            return expert(obs)
+        if expert_input is None:
+            raise ValueError("a privileged expert drives only with record_expert_input=True")
+        return expert(expert_input)
+
+    return drive
+
+
 @dataclass(frozen=True)
 class Steps:
     """What a recorded roll-out keeps beyond ``Episodes``: ``rewards (N,)``, ``terminated (N,)``,
@@ -48,11 +62,20 @@ class Episodes:
         known = [s for s in self.successes if s is not None]
         return float(np.mean(known)) if known else None
 
+    def expert_inputs(self, privileged: bool) -> np.ndarray:
+        """What an expert reads: ``expert_input`` for a privileged one (it must have been
+        recorded), else ``obs``."""
+        if not privileged:
+            return self.obs
+        if self.expert_input is None:
+            raise ValueError("a privileged expert needs roll-outs recorded with expert_input")
+        return self.expert_input
+
 
 def run_episodes(
     envs: Sequence[gym.Env],
     driver: Driver,
-    seeds: Sequence[int],
+    seeds: Sequence[int] | np.ndarray,
     *,
     record_expert_input: bool,
     record_steps: bool = False,

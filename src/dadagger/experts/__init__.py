@@ -121,7 +121,7 @@ def _as_expert(obj: object, spec: str) -> Expert:
     if isinstance(obj, type):
         obj = obj()
     if hasattr(obj, "uses_privileged") and callable(obj) and not _is_function(obj):
-        return obj  # type: ignore[return-value]
+        return obj
     if callable(obj):
         return FunctionExpert(obj, uses_privileged=bool(getattr(obj, "uses_privileged", False)))
     raise UserError(f"--expert {spec!r}: {type(obj).__name__} is not callable")
@@ -155,12 +155,15 @@ class CheckedExpert:
                 "CheckedExpert cannot stop an expert in this process: give it "
                 "open_expert(spec, timeout=...), which runs the expert in a child process"
             )
+        if action_space.shape is None:
+            raise ValueError(f"CheckedExpert needs an action space with a shape: {action_space}")
         self.expert, self.space, self.spec = expert, action_space, spec
+        self.shape: tuple[int, ...] = action_space.shape
         self.uses_privileged = bool(getattr(expert, "uses_privileged", False))
 
     def __call__(self, inputs: np.ndarray) -> np.ndarray:
         if len(inputs) == 0:
-            return np.empty((0, *self.space.shape), dtype=self.space.dtype)
+            return np.empty((0, *self.shape), dtype=self.space.dtype)
         return self._ask(inputs)
 
     def close(self) -> None:
@@ -179,7 +182,7 @@ class CheckedExpert:
         return self._check(np.asarray(answer), len(inputs))
 
     def _check(self, actions: np.ndarray, n: int) -> np.ndarray:
-        shape = self.space.shape
+        shape = self.shape
         if actions.size != n * int(np.prod(shape)):
             raise UserError(
                 f"--expert {self.spec}: returned actions of shape {actions.shape} for {n} "
