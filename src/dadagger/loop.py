@@ -78,12 +78,13 @@ def run(
     finally:
         if loop is not None:
             loop.close()
-        # a run that failed before recording anything leaves nothing behind (no empty directory)
+        # a run that failed before recording anything (it never paid for labels) leaves nothing
+        # behind (no empty directory)
         run_dir.close(
             remove_created=failed
             and not run_dir.config_path.exists()
             and not DatasetStore.exists(run_dir.dataset_path)
-        )  # never paid labels
+        )
 
 
 class Loop:
@@ -102,9 +103,8 @@ class Loop:
         self._opened.close()
 
     def _open(self, cfg: RunConfig, run_dir: RunDir) -> None:
-        remote = is_remote(
-            cfg.expert
-        )  # remote:SPEC: SPEC is loaded (never called) for its env and inputs
+        # remote:SPEC: SPEC is loaded (never called) for its env and inputs
+        remote = is_remote(cfg.expert)
         template = (
             load_expert(cfg.expert.removeprefix("remote:"), trust_pickle=cfg.trust_pickle)
             if remote and cfg.expert != "remote"
@@ -126,6 +126,7 @@ class Loop:
             self._opened.callback(expert.close)
         self.envs = [make_env(cfg.env, **_env_kwargs(cfg)) for _ in range(cfg.num_envs)]
         space = self.envs[0].action_space
+        # a person labels, via dadagger serve
         self.remote = (
             RemoteExpert.open(
                 run_dir.path,
@@ -136,7 +137,7 @@ class Loop:
             )
             if remote
             else None
-        )  # a person labels, via dadagger serve
+        )
         if self.remote:
             self._opened.callback(self.remote.close)
         labeller = self.remote or expert
@@ -184,10 +185,9 @@ class Loop:
                     if i == 0
                     else self.expert(eps.expert_inputs(self.expert.uses_privileged)[picked])
                 )
-                self._record_rollouts(
-                    i, eps, picked, labels, scores
-                )  # before the labels: a resumed
-                self._aggregate(eps, picked, labels, scores, i)  # iteration 0 rolls out nothing
+                # the roll-outs before the labels: a resumed iteration 0 rolls out nothing
+                self._record_rollouts(i, eps, picked, labels, scores)
+                self._aggregate(eps, picked, labels, scores, i)
             elif len(eps.obs):
                 self._record_rollouts(
                     i, eps, picked, None if paid is None else paid["action"], scores
