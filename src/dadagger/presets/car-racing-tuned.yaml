@@ -30,16 +30,6 @@ base:
   lr: 0.001
   batch_size: 64
   epochs: 25
-  # Compute recipe (issue #12; network, loss and optimiser as above): the first fit of a run trains a
-  # fresh net for up to `epochs`, every later one fine-tunes the last weights for 3 epochs over
-  # the whole aggregated dataset (instead of refitting from scratch: quadratic in iterations),
-  # each fit stops after 3 epochs without a better validation loss (best epoch kept), the CNN
-  # trains under bf16 autocast, and the policy is evaluated at iterations 0, 5 and 10 only.
-  fit: finetune
-  finetune_epochs: 3
-  patience: 3
-  precision: bf16
-  eval_every: 5
   act: sample
   uncertainty: dropout
   disagreement: auto
