@@ -233,7 +233,7 @@ def test_existing_run_needs_resume_and_resume_of_finished_run_does_nothing(tmp_p
     run(tiny(), tmp_path, resume=True, progress=False)
     assert len(spy.batches) == n_batches
     assert before == ((tmp_path / "metrics.csv").read_bytes(), segments())
-    with pytest.raises(UserError, match="differs"):
+    with pytest.raises(UserError, match="differ from the saved config"):
         run(tiny(alpha=0.5), tmp_path, resume=True, progress=False)
 
 

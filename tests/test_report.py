@@ -219,7 +219,10 @@ def test_report_of_a_small_sweep_matches_its_metrics(tmp_path, monkeypatch):
     finals = {n: m[-1] for n, m in metrics.items()}
     ours = [f for n, f in finals.items() if n.startswith("dadagger")]
     daggers = [f for n, f in finals.items() if n.startswith("dagger")]
-    mean = lambda rows, key: sum(r[key] for r in rows) / len(rows)  # noqa: E731
+
+    def mean(rows, key):
+        return sum(r[key] for r in rows) / len(rows)
+
     row = summary["dadagger"]
     assert float(row["final_return_mean"]) == pytest.approx(
         mean(ours, "eval_return_mean"), rel=1e-5
@@ -266,7 +269,8 @@ def test_report_of_a_small_sweep_matches_its_metrics(tmp_path, monkeypatch):
     assert f"Total compute of the sweep: {seconds / 3600:.3g} h" in md and "over all 5 runs" in md
     assert seconds == pytest.approx(
         sum(sum(x[k] for x in m for k in x if k.endswith("_seconds")) for m in metrics.values())
-        + sum(s["seconds"] for s in shots)
+        + sum(s["seconds"] for s in shots),
+        rel=1e-5,  # each run's total_seconds is written to 6 significant digits
     )
     assert "## One-shot" in md and "Steering labels" not in md  # PointMass actions are 2-D
     assert "Produced by `dadagger sweep mini.yaml --out sw` then `dadagger report sw`" in md
