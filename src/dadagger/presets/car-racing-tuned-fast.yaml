@@ -5,7 +5,9 @@ description: "car-racing-tuned with the fine-tuning fit (issue #12): a fresh fir
 # querying at alpha=0.1 gained in seeds 0 and 1 (20 against 15 and 14): it changes the comparison
 # of the rules that car-racing-tuned exists to make, so car-racing-tuned keeps the old recipe.
 # We think a 3-epoch fine-tune gives the last iterations' labels too few passes (a label added at
-# iteration 10 is trained on 3 times, against 25 in a refit); more fine-tuning epochs are untried.
+# iteration 10 is trained on 3 times, against 25 in a refit). With finetune_epochs: 10, seed 2
+# gave DAgger 19, DADAgger M=25 alpha=0.1 16 and random alpha=0.1 12 test tracks (this recipe: 10,
+# 5, 3; car-racing-tuned: 20, 17, 2): random querying gains from fine-tuning either way.
 # Why this preset exists (results/car-racing-paper/README.md): with the authors' learner recipe
 # (1/(count+1) class weights, batch 256) no querying rule laps, so car-racing-paper cannot tell
 # the rules apart; and with a sanely trained learner at 30 units/s behaviour cloning of the start
