@@ -536,7 +536,10 @@ def test_an_env_and_expert_from_outside_the_package_labelled_through_the_api(tmp
     args = [*BASE, "--env", "outside/Drift-v0", "--initial-episodes", "0", "--method", "dagger"]
     direct = cli_run([*args, "--expert", f"{tmp_path / 'outside.py'}:Expert"], tmp_path / "direct")
     assert direct.returncode == 0, direct.stderr
-    program = lambda q: module.answer(np.asarray(q["expert_input"], np.float32)).tolist()  # noqa: E731
+
+    def program(q):
+        return module.answer(np.asarray(q["expert_input"], np.float32)).tolist()
+
     with serving(tmp_path / "remote") as (base, token), Labeller(base, token, program) as labeller:
         done = cli_run(
             [*args, "--expert", f"remote:{tmp_path / 'outside.py'}:Expert"], tmp_path / "remote"
