@@ -32,7 +32,7 @@ grid:
     method: [random, dadagger, sliced, kcenter, calibrated, novelty, novel-disagreement]
     alpha: [0.05, 0.1, 0.2]
   - {<<: *cheetah, method: [dagger], alpha: [1.0]}
-  # Hopper-v5 (episodes end when it falls), the SAC expert of results/hopper-expert
+  # Hopper-v5 (episodes end when it falls), the SAC expert of results/hopper-expert (3,261 over 10 episodes)
   - &hopper
     env: Hopper-v5
     expert: hopper-sac
@@ -71,5 +71,5 @@ report:
   # each expert's mean return over its seeded evaluation episodes (results/*-expert/)
   expert_return:
     HalfCheetah-v5: 6204.2
-    Hopper-v5: null
+    Hopper-v5: 3260.5
     dadagger/CarRacing-v0: 878.4
