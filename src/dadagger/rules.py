@@ -175,8 +175,7 @@ class Novelty:
     needs_scores: bool = False
 
     def select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> np.ndarray:
-        distance = selection.nearest_distance(context.features(), context.labelled_features())
-        distance = np.where(np.isinf(distance), 0.0, distance)  # empty dataset: all equal
+        distance = _novelty(context)
         return selection.top_alpha(distance, context.alpha, rng)
 
 
@@ -191,10 +190,16 @@ class NovelDisagreement:
     needs_scores: bool = True
 
     def select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> np.ndarray:
-        distance = selection.nearest_distance(context.features(), context.labelled_features())
-        distance = np.where(np.isinf(distance), 0.0, distance)
+        distance = _novelty(context)
         combined = selection.rank_fraction(scores) * selection.rank_fraction(distance)
         return selection.top_alpha(combined, context.alpha, rng)
+
+
+def _novelty(context: Context) -> np.ndarray:
+    """Each visited state's distance to its nearest labelled state, in feature space (0 for all
+    when nothing is labelled yet, so no state is preferred)."""
+    distance = selection.nearest_distance(context.features(), context.labelled_features())
+    return np.where(np.isinf(distance), 0.0, distance)
 
 
 RULES: dict[str, Rule] = {
