@@ -277,3 +277,89 @@ def test_append_refuses_mismatched_columns(tmp_path):
     with pytest.raises(ValueError, match="column obs"):
         store.append(**_batch(3, 2) | {"obs": np.zeros((2, 3), np.float32)})
     assert len(DatasetStore(tmp_path / "d")) == 3
+
+
+def test_small_appends_are_compacted_keeping_every_checksum_and_prefix(tmp_path):
+    path = tmp_path / "dataset"
+    store, sums, ends = DatasetStore(path), [], []
+    for k in range(40):
+        store.append(**_batch(3 * k, 3))
+        sums.append(store.checksum())
+        ends.append(3 * k + 3)
+        assert len(list(path.glob("part-*.h5"))) < data._MERGE_COUNT + 1
+    # 40 appends: 0-15 and 15-30 merged (the first merged file takes part of the second merge)
+    assert sorted(p.name for p in path.iterdir()) == [
+        "part-000000.h5",
+        *(f"part-{k:06d}.h5" for k in range(31, 40)),
+    ]
+    for reader in (store, DatasetStore(path)):
+        _assert_holds(reader, 120)
+        assert reader.checksum() == sums[-1]
+        assert all(reader.verify_prefix(e, s) for e, s in zip(ends, sums, strict=True))
+        assert not reader.verify_prefix(4, sums[0]) and not reader.verify_prefix(6, sums[0])
+    uncompacted = tmp_path / "uncompacted"
+    other = DatasetStore(uncompacted)
+    for k in range(10):
+        other.append(**_batch(3 * k, 3))
+    assert other.checksum() == sums[9]  # the same appends, not compacted: the same checksum
+    raw = bytearray((path / "part-000000.h5").read_bytes())
+    raw[bytes(raw).find(_batch(0, 120)["obs"][40].tobytes())] ^= 0xFF
+    (path / "part-000000.h5").write_bytes(bytes(raw))
+    with pytest.raises(UserError, match=r"part-000000\.h5: .*checksum"):
+        DatasetStore(path)
+
+
+def test_a_large_append_is_never_rewritten(tmp_path, monkeypatch):
+    monkeypatch.setattr(data, "_SMALL_BYTES", 100)  # each 10-row batch is 250 bytes
+    store = DatasetStore(tmp_path / "dataset")
+    for k in range(20):
+        store.append(**_batch(10 * k, 10))
+    assert len(list((tmp_path / "dataset").glob("part-*.h5"))) == 20
+
+
+COMPACTOR = """
+import sys
+import numpy as np
+from dadagger.data import DatasetStore
+store = DatasetStore(sys.argv[1])
+for k in range(20):
+    ids = np.arange(3 * k, 3 * k + 3)
+    store.append(obs=np.stack([ids, -ids], axis=1).astype(np.float32), action=ids[:, None] * 0.5,
+                 iteration=ids.astype(np.int32), score=ids * 0.1, source=(ids % 2).astype(np.uint8))
+    print(len(store), flush=True)
+"""
+
+
+def test_a_crash_inside_compaction_loses_nothing(tmp_path):
+    path = tmp_path / "dataset"
+    env = os.environ | {"DADAGGER_CRASH_AT": "compact:1"}
+    killed = subprocess.run(
+        [sys.executable, "-c", COMPACTOR, str(path)], env=env, capture_output=True, text=True
+    )
+    assert killed.returncode == -signal.SIGKILL, killed.stderr
+    assert killed.stdout.split() == [str(3 * k) for k in range(1, 16)]  # the 16th not returned
+    assert len(list(path.glob("part-*.h5"))) == 16 and (path / "part-000000.h5.tmp").exists()
+    store = DatasetStore(path)
+    _assert_holds(store, 48)  # the interrupted append's segment was whole: it stays
+    store.append(**_batch(48, 3))
+    # the last 16 merged into part-000001 (part-000000 stays alone), the torn file removed
+    assert sorted(p.name for p in path.iterdir()) == ["part-000000.h5", "part-000001.h5"]
+    _assert_holds(DatasetStore(path), 51)
+
+
+def test_files_a_crashed_compaction_left_behind_are_ignored_then_removed(tmp_path):
+    path, backup = tmp_path / "dataset", tmp_path / "backup"
+    store = DatasetStore(path)
+    for k in range(15):
+        store.append(**_batch(3 * k, 3))
+    shutil.copytree(path, backup)
+    store.append(**_batch(45, 3))  # the 16th: compacted into part-000000
+    sums = store.checksum()
+    for old in sorted(backup.iterdir())[1:]:  # as if killed before removing the merged files
+        shutil.copy(old, path / old.name)
+    reopened = DatasetStore(path)
+    _assert_holds(reopened, 48)
+    assert reopened.checksum() == sums
+    reopened.append(**_batch(48, 3))
+    assert sorted(p.name for p in path.iterdir()) == ["part-000000.h5", "part-000016.h5"]
+    _assert_holds(DatasetStore(path), 51)

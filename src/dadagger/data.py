@@ -2,11 +2,18 @@
 
 ``dataset/part-000000.h5``, ``part-000001.h5``, ...: each append writes one new segment under a
 temporary name, fsyncs it, renames it into place and fsyncs the directory, so an append costs the
-same at any dataset size and a crash leaves only whole segments. Each segment records the SHA-256
-of its contents and the store's chained checksum up to it (``h_k = sha256(h_{k-1} || segment
-sha)``), so state.json pins a prefix of the dataset in O(1); opening a store checks every segment
-against both. Columns are read from disk on demand (``store.columns[name].take(rows)``), so a
-dataset larger than memory can be fitted. A run of older versions holds one ``dataset.h5``: it is
+same at any dataset size and a crash leaves only whole segments. Each append records the SHA-256
+of its rows and the store's chained checksum up to it (``h_k = sha256(h_{k-1} || append sha)``),
+so state.json pins a prefix of the dataset in O(1); opening a store checks every segment against
+both. Small appends (one per iteration of a long run) are compacted: once the last
+``_MERGE_COUNT`` segments are each under ``_SMALL_BYTES``, they are rewritten as one file named
+after the first of them, which keeps each append's row count and SHA-256, so checksums and
+prefixes are the same as before; the files it replaced are removed after it is in place (a crash
+in between leaves them, covered by the compacted file's numbers, and they are ignored). The
+number of files, which every read walks, stays bounded by the dataset's bytes.
+
+Columns are read from disk on demand (``store.columns[name].take(rows)``), so a dataset larger
+than memory can be fitted. A run of older versions holds one ``dataset.h5``: it is
 read as a first, legacy segment (its checksum as before), so such runs resume as they are.
 
 Columns: ``obs``, ``action`` (expert labels), ``iteration`` (0 = initial data), ``score``
@@ -38,21 +45,42 @@ EMPTY_SHA256 = hashlib.sha256().hexdigest()  # the checksum of an empty store, b
 _PART = re.compile(r"part-(\d+)\.h5")
 _CHUNK_BYTES = 32 << 10  # about one 96x96x3 frame per HDF5 chunk: a random minibatch reads little
 _READ_BYTES = 64 << 20  # rows hashed at a time, so opening a large store needs little memory
+_SMALL_BYTES = 8 << 20  # segments under this are compacted ...
+_MERGE_COUNT = 16  # ... once this many of them end the store
 _T = TypeVar("_T")
 
 
 @dataclass(frozen=True)
-class Segment:
-    """One file of a store: rows ``start .. start + rows - 1``, the SHA-256 of its contents, and
-    ``chain``, the store's checksum up to and including it."""
+class Part:
+    """One append held in a segment: its rows end at ``end`` (of the store), ``sha256`` of its
+    rows, ``chain`` the store's checksum up to and including it."""
 
-    path: Path
-    start: int
-    rows: int
+    end: int
     sha256: str
     chain: str
+
+
+@dataclass(frozen=True)
+class Segment:
+    """One file of a store, ``part-{number}.h5``: rows ``start .. start + rows - 1``, the appends
+    it holds (one, or several after compaction), and ``chain``, the store's checksum up to and
+    including it. A compacted segment takes the numbers of the appends it holds."""
+
+    path: Path
+    number: int
+    start: int
+    rows: int
+    parts: tuple[Part, ...]
     legacy: bool
     schema: dict[str, tuple[np.dtype, tuple[int, ...]]]
+
+    @property
+    def chain(self) -> str:
+        return self.parts[-1].chain
+
+    @property
+    def nbytes(self) -> int:
+        return sum(self.rows * math.prod(shape) * dt.itemsize for dt, shape in self.schema.values())
 
 
 class DatasetStore:
@@ -72,7 +100,7 @@ class DatasetStore:
 
     def __init__(self, path: str | Path) -> None:
         self.path, self.legacy_path = _paths(path)
-        self.segments = _open_segments(self.path, self.legacy_path)
+        self.segments, self._stale = _open_segments(self.path, self.legacy_path)
 
     @staticmethod
     def exists(path: str | Path) -> bool:
@@ -120,13 +148,13 @@ class DatasetStore:
         if rows == 0 and sha256 == EMPTY_SHA256:
             return True
         for seg in self.segments:
-            end = seg.start + seg.rows
-            if end == rows:
-                return seg.chain == sha256
-            if end > rows:  # only an old run commits part of a segment
-                return seg.legacy and sha256 == _read_verified(
-                    seg.path, lambda f: _content_sha256(f, rows)
-                )
+            for part in seg.parts:
+                if part.end == rows:
+                    return part.chain == sha256
+                if part.end > rows:  # only an old run commits part of a segment
+                    return seg.legacy and sha256 == _read_verified(
+                        seg.path, lambda f: _content_sha256(f, 0, rows)
+                    )
         return False
 
     def append(self, **batch: np.ndarray) -> None:
@@ -149,14 +177,47 @@ class DatasetStore:
         if n == 0:
             return
         sha = content_sha256(batch)
-        chain = _chain(self.checksum(), sha)
-        path = self.path / f"part-{len(self.segments):06d}.h5"  # a legacy file is segment 0
+        part = Part(len(self) + n, sha, _chain(self.checksum(), sha))
+        last = self.segments[-1] if self.segments else None
+        number = last.number + len(last.parts) if last else 0  # a legacy file is segment 0
+        path = self.path / f"part-{number:06d}.h5"
         if not self.path.is_dir():
             self.path.mkdir(parents=True, exist_ok=True)
             fsync(self.path.parent)
-        _write_segment(path, batch, sha, chain)
+        _write_segment(path, batch, (part,), len(self))
         schema = {k: (v.dtype, v.shape[1:]) for k, v in batch.items()}
-        self.segments.append(Segment(path, len(self), n, sha, chain, False, schema))
+        self.segments.append(Segment(path, number, len(self), n, (part,), False, schema))
+        self._compact()
+
+    def _compact(self) -> None:
+        """Rewrite the last ``_MERGE_COUNT`` segments as one, where each is small (see above)."""
+        for stale in self._stale:  # torn writes, and files a crashed compaction had not removed
+            stale.unlink(missing_ok=True)
+        self._stale = []
+        tail = self.segments[-_MERGE_COUNT:]
+        if len(tail) < _MERGE_COUNT or any(
+            s.legacy or s.nbytes >= _SMALL_BYTES or s.schema != tail[0].schema for s in tail
+        ):
+            return
+        batch = {}
+        for name in tail[0].schema:
+            with Column(tail, name) as column:
+                batch[name] = column.take(np.arange(tail[0].start, tail[-1].start + tail[-1].rows))
+        parts = tuple(p for s in tail for p in s.parts)
+        _write_segment(tail[0].path, batch, parts, tail[0].start, crash="compact")
+        merged = Segment(
+            tail[0].path,
+            tail[0].number,
+            tail[0].start,
+            len(batch["obs"]),
+            parts,
+            False,
+            tail[0].schema,
+        )
+        self.segments[-_MERGE_COUNT:] = [merged]
+        for s in tail[1:]:
+            s.path.unlink()
+        fsync(self.path)
 
 
 class Column:
@@ -246,15 +307,15 @@ def content_sha256(columns: dict[str, np.ndarray]) -> str:
     return h.hexdigest()
 
 
-def _content_sha256(f: h5py.File, rows: int) -> str:
-    """``content_sha256`` of the first ``rows`` rows of every column of ``f``, read in slices."""
+def _content_sha256(f: h5py.File, lo: int, hi: int) -> str:
+    """``content_sha256`` of rows ``lo .. hi - 1`` of every column of ``f``, read in slices."""
     h = hashlib.sha256()
     for name in sorted(f):
         data = f[name]
-        h.update(f"{name}:{data.dtype.str}:{(rows, *data.shape[1:])}".encode())
+        h.update(f"{name}:{data.dtype.str}:{(hi - lo, *data.shape[1:])}".encode())
         step = max(1, _READ_BYTES // max(1, math.prod(data.shape[1:]) * data.dtype.itemsize))
-        for start in range(0, rows, step):
-            h.update(np.ascontiguousarray(data[start : min(start + step, rows)]).tobytes())
+        for start in range(lo, hi, step):
+            h.update(np.ascontiguousarray(data[start : min(start + step, hi)]).tobytes())
     return h.hexdigest()
 
 
@@ -270,8 +331,15 @@ def _chain(previous: str, segment_sha256: str) -> str:
     return hashlib.sha256(bytes.fromhex(previous) + bytes.fromhex(segment_sha256)).hexdigest()
 
 
-def _write_segment(path: Path, batch: dict[str, np.ndarray], sha: str, chain: str) -> None:
-    with replacing(path, crash="write") as tmp, h5py.File(tmp, "w") as f:
+def _write_segment(
+    path: Path,
+    batch: dict[str, np.ndarray],
+    parts: tuple[Part, ...],
+    start: int,
+    crash: str = "write",
+) -> None:
+    """``batch``, rows ``start ..`` of the store, holding the appends ``parts``, as ``path``."""
+    with replacing(path, crash=crash) as tmp, h5py.File(tmp, "w") as f:
         for name, arr in batch.items():
             if arr.size == 0:
                 f.create_dataset(name, data=arr)
@@ -288,61 +356,82 @@ def _write_segment(path: Path, batch: dict[str, np.ndarray], sha: str, chain: st
         f.attrs.update(
             format=FORMAT,
             rows=len(batch["obs"]),
-            sha256=sha,
-            chain=chain,
+            sha256=parts[0].sha256 if len(parts) == 1 else content_sha256(batch),
+            chain=parts[-1].chain,
             sources="initial=0,queried=1",
         )
+        if len(parts) > 1:  # a compacted segment: each append's rows and SHA-256
+            f.attrs["part_rows"] = np.diff([start] + [p.end for p in parts])
+            f.attrs["part_sha256"] = ",".join(p.sha256 for p in parts)
 
 
-def _open_segments(directory: Path, legacy: Path) -> list[Segment]:
-    """Every segment, each checked against its checksum and its predecessor's chain."""
+def _open_segments(directory: Path, legacy: Path) -> tuple[list[Segment], list[Path]]:
+    """Every segment, each checked against its checksums and its predecessor's chain; and the
+    files a crashed compaction left, which the compacted segment before them covers."""
     segments = [_read_verified(legacy, _legacy)] if legacy.exists() else []
-    parts = sorted(
+    files = sorted(
         (int(m.group(1)), p)
         for p in (directory.iterdir() if directory.is_dir() else [])
         if (m := _PART.fullmatch(p.name))
     )
-    for k, (number, path) in enumerate(parts, len(segments)):
-        if number != k:
+    stale = sorted(directory.glob("part-*.h5.tmp")) if directory.is_dir() else []  # torn writes
+    expected = len(segments)
+    for number, path in files:
+        if number < expected:  # held by the compacted segment before it
+            stale.append(path)
+            continue
+        if number != expected:
             raise UserError(
-                f"{directory / f'part-{k:06d}.h5'}: segment missing (the next is {path.name})"
+                f"{directory / f'part-{expected:06d}.h5'}: segment missing "
+                f"(the next is {path.name})"
             )
         start, previous = (
             (segments[-1].start + segments[-1].rows, segments[-1].chain)
             if segments
             else (0, EMPTY_SHA256)
         )
-        seg = _read_verified(path, functools.partial(_segment, start=start, previous=previous))
+        seg = _read_verified(
+            path, functools.partial(_segment, number=number, start=start, previous=previous)
+        )
         if segments and _row_shapes(seg) != _row_shapes(segments[0]):
             raise UserError(f"{path}: its columns differ from those of {segments[0].path.name}")
         segments.append(seg)
-    return segments
+        expected = number + len(seg.parts)
+    return segments, stale
 
 
-def _segment(f: h5py.File, start: int, previous: str) -> Segment:
+def _segment(f: h5py.File, number: int, start: int, previous: str) -> Segment:
     path = Path(f.filename)
     if f.attrs.get("format") != FORMAT:
         raise UserError(f"{path}: not a dadagger dataset segment (no {FORMAT} mark)")
-    rows, sha, chain = int(f.attrs["rows"]), str(f.attrs["sha256"]), str(f.attrs["chain"])
-    if _content_sha256(f, rows) != sha:
-        raise UserError(
-            f"{path}: contents do not match their checksum (the file was altered or damaged)"
-        )
-    if _chain(previous, sha) != chain:
+    rows = int(f.attrs["rows"])
+    sizes = [int(r) for r in f.attrs.get("part_rows", [rows])]
+    shas = str(f.attrs.get("part_sha256", f.attrs["sha256"])).split(",")
+    if sum(sizes) != rows or len(shas) != len(sizes):
+        raise UserError(f"{path}: damaged or not a dadagger dataset (its appends do not add up)")
+    parts, lo, chain = [], 0, previous
+    for size, sha in zip(sizes, shas, strict=True):
+        if _content_sha256(f, lo, lo + size) != sha:
+            raise UserError(
+                f"{path}: contents do not match their checksum (the file was altered or damaged)"
+            )
+        lo, chain = lo + size, _chain(chain, sha)
+        parts.append(Part(start + lo, sha, chain))
+    if chain != str(f.attrs["chain"]):
         raise UserError(
             f"{path}: does not follow the segment before it (from another run, or renumbered)"
         )
-    return Segment(path, start, rows, sha, chain, False, _schema(f))
+    return Segment(path, number, start, rows, tuple(parts), False, _schema(f))
 
 
 def _legacy(f: h5py.File) -> Segment:
     """The single ``dataset.h5`` of older versions: its checksum stays the store's, as it was."""
     rows, sha, path = int(f.attrs["rows"]), str(f.attrs["sha256"]), Path(f.filename)
-    if _content_sha256(f, rows) != sha:
+    if _content_sha256(f, 0, rows) != sha:
         raise UserError(
             f"{path}: contents do not match their checksum (the file was altered or damaged)"
         )
-    return Segment(path, 0, rows, sha, sha, True, _schema(f))
+    return Segment(path, 0, 0, rows, (Part(rows, sha, sha),), True, _schema(f))
 
 
 def _read_verified(path: Path, read: Callable[[h5py.File], _T]) -> _T:
