@@ -25,6 +25,7 @@ import json
 import math
 import os
 import re
+import secrets
 import sys
 import time
 import traceback
@@ -37,6 +38,7 @@ from typing import Any
 
 import yaml
 
+from dadagger.atomic import atomic_write_bytes
 from dadagger.config import RunConfig, parse_mapping, read_mapping_file, resume_refusals
 from dadagger.errors import UserError
 from dadagger.rules import get, neutral
@@ -247,7 +249,6 @@ def write_sweep_file(sweep: Sweep, out: Path) -> None:
     """``out/sweep.yaml``: the sweep as given plus every resolved run config. Refuses a
     directory whose runs of the same name have configs they could not resume with
     (``config.resume_refusals``: more iterations, test episodes, ... are fine)."""
-    from dadagger.atomic import atomic_write_bytes
     from dadagger.rundir import check_dir_path
 
     check_dir_path(out, "--out")
@@ -364,6 +365,7 @@ def run_sweep(
     if todo:
         engine = (_LocalBackend if backend == "local" else _RayBackend)(workers, ray_address)
         try:
+            engine.check_sees(out)
             _drive(engine, todo, out, outcome, say, bar)
         except KeyboardInterrupt:
             raise UserError(
@@ -450,6 +452,20 @@ def _die_with_parent(parent: int) -> None:
         os._exit(1)
 
 
+def _sees(probe: str, token: str) -> str:
+    """Empty if this process reads ``probe`` holding ``token`` and may write beside it; else why."""
+    path = Path(probe)
+    try:
+        if path.read_text() != token:
+            return f"{path} holds something else there"
+        check = path.with_name(path.name + f".{os.getpid()}")
+        check.write_text(token)
+        check.unlink()
+    except OSError as exc:
+        return f"{type(exc).__name__}: {exc.strerror or exc}"
+    return ""
+
+
 class _LocalBackend:
     def __init__(self, workers: int | None, ray_address: str | None) -> None:
         self.slots = workers or os.cpu_count() or 1
@@ -499,6 +515,9 @@ class _LocalBackend:
                 "memory?); run the sweep again to resume this run",
             }
 
+    def check_sees(self, out: Path) -> None:
+        """Local workers share this machine's filesystem."""
+
     def close(self) -> None:
         self.pool.shutdown(wait=True, cancel_futures=True)
 
@@ -518,6 +537,42 @@ class _RayBackend:
         self.slots = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
         # a crashed worker is reported like any failure; rerunning the sweep resumes the run
         self._task = ray.remote(num_cpus=1, max_retries=0)(run_one)
+
+    def check_sees(self, out: Path) -> None:
+        """Refuse to start unless every node with CPUs reads and writes ``out`` as this process
+        does: each run writes its directory where its task lands, and the report reads them here.
+        A probe file with a fresh token is read back by one task pinned to each node."""
+        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
+
+        probe = out.resolve() / f".ray-probe-{secrets.token_hex(8)}"
+        token = secrets.token_hex(16)
+        atomic_write_bytes(probe, token.encode())
+        nodes = [
+            n for n in self.ray.nodes() if n.get("Alive") and n.get("Resources", {}).get("CPU")
+        ]
+        task = self.ray.remote(num_cpus=0, max_retries=0)(_sees)
+        try:
+            answers = self.ray.get(
+                [
+                    task.options(
+                        scheduling_strategy=NodeAffinitySchedulingStrategy(n["NodeID"], soft=False)
+                    ).remote(str(probe), token)
+                    for n in nodes
+                ]
+            )
+        finally:
+            probe.unlink(missing_ok=True)
+        blind = [
+            f"node {n['NodeManagerAddress']} ({n['NodeID'][:8]}): {why}"
+            for n, why in zip(nodes, answers, strict=True)
+            if why
+        ]
+        if blind:
+            raise UserError(
+                f"--backend ray: the sweep directory {out} must be on a filesystem every node "
+                "sees at the same path (each run writes its directory where it runs, and the "
+                "report reads them here); not so on " + "; ".join(blind)
+            )
 
     def submit(self, cfg_dict: dict, path: str):
         return self._task.remote(cfg_dict, path)
