@@ -161,3 +161,21 @@ def test_off_track_termination_reads_the_cross_track_distance():
             break
     assert terminated and info["termination"] == "off_track" and info["is_success"] is False
     assert 10.0 < abs(info["expert_input"][0]) < 11.0  # ends on the first step past the line
+
+
+def test_a_random_start_moves_the_car_along_the_track_reproducibly():
+    env = make_env("dadagger/CarRacing-v0", action_repeat=3, obs_size=48)
+    env.reset(seed=3)
+    physics = env.unwrapped
+    line = tuple(physics.car.hull.position)
+    assert np.allclose(line, physics.track[0][2:4])
+    starts = []
+    for _ in range(2):
+        env.reset(seed=3, options={"start": "random"})
+        starts.append(tuple(physics.car.hull.position))
+        assert min(np.hypot(*(np.array(t[2:4]) - starts[-1])) for t in physics.track) < 1e-3
+    assert starts[0] == starts[1] and not np.allclose(starts[0], line)
+    env.reset(seed=3)  # the default start again
+    assert tuple(physics.car.hull.position) == line
+    with pytest.raises(ValueError, match="start must be"):
+        env.reset(seed=3, options={"start": "middle"})

@@ -346,3 +346,27 @@ def test_reported_queries_survive_a_sigkill_and_resume(tmp_path, spy, crash, los
     assert asked_by_killed == on_disk + asked_again
     asked_by_resumed = sum(len(b) for b in spy.batches)
     assert asked_by_resumed == metrics[-1]["cumulative_queries"] - on_disk + sum(diagnostic[1:])
+
+
+def test_rollout_reset_options_reach_the_rollouts_only(tmp_path, monkeypatch):
+    import dadagger.loop as loop
+
+    calls = []
+    real = loop.run_episodes
+    monkeypatch.setattr(
+        loop,
+        "run_episodes",
+        lambda envs, driver, s, **kw: (
+            calls.append((list(s), kw.get("reset_options"))),
+            real(envs, driver, s, **{k: v for k, v in kw.items() if k != "reset_options"}),
+        )[1],
+    )
+    cfg = tiny(iterations=2, test_episodes=2, rollout_reset_options={"start": "random"})
+    run(cfg, tmp_path, progress=False)
+    rollouts = {tuple(s) for s, opts in calls if opts == {"start": "random"}}
+    others = [s for s, opts in calls if opts is None]
+    assert len(rollouts) == 2 and len(others) >= 4  # 2 roll-outs; start set, evaluations, test
+    assert not rollouts & {tuple(s) for s in others}
+    calls.clear()
+    run(tiny(iterations=1), tmp_path / "plain", progress=False)
+    assert all(opts is None for _, opts in calls)  # the default passes no options at all

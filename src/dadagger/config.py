@@ -118,6 +118,12 @@ class RunConfig:
         "spent (None: no limit).",
     )
     rollout_episodes: int = _f(2, "Learner episodes rolled out per iteration.")
+    rollout_reset_options: dict[str, Any] = _f(
+        {},
+        "Gymnasium reset options of the roll-out episodes only (not the start set, evaluation "
+        "or test episodes), e.g. {start: random} for dadagger/CarRacing-v0: each roll-out starts "
+        "at a random point of its track.",
+    )
     eval_episodes: int = _f(
         5, "Evaluation episodes per iteration (fixed seeds, separate from roll-outs)."
     )

@@ -166,7 +166,10 @@ class Loop:
                 self._initial_episodes(paid)
                 if i == 0
                 else self._episodes(
-                    self._rollout_seeds(i), self._learner_drives, record=cfg.record_rollouts
+                    self._rollout_seeds(i),
+                    self._learner_drives,
+                    record=cfg.record_rollouts,
+                    options=cfg.rollout_reset_options or None,
                 )
             )
         with phase("score"):
@@ -401,7 +404,9 @@ class Loop:
         crash_point("drive")
         return self.learner.act(obs)
 
-    def _episodes(self, seeds, driver, *, record: bool = False) -> Episodes:
+    def _episodes(
+        self, seeds, driver, *, record: bool = False, options: dict | None = None
+    ) -> Episodes:
         seeds = list(seeds)
         if not seeds:
             return _no_episodes(self.envs[0])
@@ -411,6 +416,7 @@ class Loop:
             seeds,
             record_expert_input=self.expert.uses_privileged,
             record_steps=record,
+            reset_options=options,
         )
 
     def _record_rollouts(

@@ -80,12 +80,14 @@ def run_episodes(
     record_expert_input: bool,
     record_steps: bool = False,
     max_steps: int | None = None,
+    reset_options: dict | None = None,
 ) -> Episodes:
     """Play one episode per seed on ``envs`` (len(envs) at a time); ``driver(obs, expert_input)``
     gets the stacked inputs of the active envs and returns their actions. ``record_steps`` adds
     the per-step ``Steps`` (for ``record_rollouts``); nothing else changes with it. With
     ``max_steps`` (one env only, so "the first N steps" is well defined) play stops, mid-episode
-    if need be, once that many states are recorded: the driver is never asked beyond them."""
+    if need be, once that many states are recorded: the driver is never asked beyond them.
+    ``reset_options`` go to every ``env.reset`` (Gymnasium's ``options``)."""
     if max_steps is not None and len(envs) != 1:
         raise ValueError("max_steps needs exactly one env")
     pending = list(enumerate(seeds))[::-1]
@@ -97,7 +99,7 @@ def run_episodes(
             slots[i] = None
             return
         ep, seed = pending.pop()
-        obs, info = envs[i].reset(seed=int(seed))
+        obs, info = envs[i].reset(seed=int(seed), options=reset_options)
         slots[i] = {
             "ep": ep,
             "obs": obs,

@@ -37,6 +37,11 @@ class CarRacingPhysics(gym.Env):
     ``lap_complete`` (Gymnasium's rule: back on tile 0 after visiting ``lap_complete_percent``
     of the tiles; the only success) or ``off_playfield`` (Gymnasium's -100 reward).
 
+    Reset options: ``start``: ``"line"`` (default: Gymnasium's start, tile 0) or ``"random"``
+    (a tile drawn from the env's seeded generator, heading along the track: for roll-outs that
+    should see the whole track; such an episode succeeds once every tile is visited, a full loop
+    back to where it started).
+
     Examples:
         >>> env = CarRacingPhysics()
         >>> record, info = env.reset(seed=0)
@@ -76,7 +81,15 @@ class CarRacingPhysics(gym.Env):
         self, *, seed: int | None = None, options: dict | None = None
     ) -> tuple[np.ndarray, dict]:
         super().reset(seed=seed)
+        options = dict(options or {})
+        start = options.pop("start", "line")
+        if start not in ("line", "random"):
+            raise ValueError(f"reset option start must be 'line' or 'random', got {start!r}")
         self.sim.reset(seed=seed, options=options)
+        if start == "random":  # the car Gymnasium placed on tile 0, moved to tile k
+            k = int(self.np_random.integers(len(self.sim.track)))
+            self.car.destroy()
+            self.sim.car = cd.Car(self.sim.world, *self.sim.track[k][1:4])
         self.centre = CentreLine(np.array(self.sim.track)[:, 2:4])
         record = self._record()
         return record.copy(), {"expert_input": record}
