@@ -1,5 +1,8 @@
 """Soak check: a long small run killed (SIGKILL) every ``--crash-every`` iterations and resumed
-ends identical to the uninterrupted run, with memory and per-iteration time flat.
+ends identical to the uninterrupted run, with memory and per-iteration time flat. The time is
+reported whole and without the fit: each fit passes over the whole dataset, which grows ~20x
+over the run by design (``dataset_rows_first`` / ``_last``, means of the first and last 20
+iterations).
 
     python -m dadagger.soak --iterations 200 --crash-every 10 --json > results/soak.json
 
@@ -71,9 +74,16 @@ def _metrics(out: Path) -> list[dict]:
     ]
 
 
-def _iteration_seconds(out: Path) -> np.ndarray:
+def _iteration_seconds(out: Path, *, fit: bool = True) -> np.ndarray:
+    """Each iteration's seconds (after iteration 0), summed over its phases; ``fit=False``
+    leaves the fit out, whose passes over the whole dataset grow with it by design."""
     rows = json.loads((out / "state.json").read_text())["metrics"][1:]
-    return np.array([sum(v for k, v in r.items() if k.endswith("_seconds")) for r in rows])
+    return np.array(
+        [
+            sum(v for k, v in r.items() if k.endswith("_seconds") and (fit or k != "fit_seconds"))
+            for r in rows
+        ]
+    )
 
 
 def soak(iterations: int, crash_every: int, root: Path) -> dict:
@@ -96,6 +106,7 @@ def soak(iterations: int, crash_every: int, root: Path) -> dict:
     a, b = DatasetStore(root / "straight" / "dataset"), DatasetStore(crashed / "dataset")
     same = a.checksum() == b.checksum() and _metrics(root / "straight") == _metrics(crashed)
     per_iteration = _iteration_seconds(crashed)
+    but_fit = _iteration_seconds(crashed, fit=False)
     k = max(1, min(20, len(per_iteration) // 4))
     return {
         "iterations": iterations,
@@ -113,7 +124,18 @@ def soak(iterations: int, crash_every: int, root: Path) -> dict:
         "iteration_seconds_last_over_first": round(
             float(per_iteration[-k:].mean() / per_iteration[:k].mean()), 3
         ),
+        "iteration_seconds_but_fit_last_over_first": round(
+            float(but_fit[-k:].mean() / but_fit[:k].mean()), 3
+        ),
+        "dataset_rows_first": int(np.mean(_rows(crashed)[:k])),
+        "dataset_rows_last": int(np.mean(_rows(crashed)[-k:])),
     }
+
+
+def _rows(out: Path) -> np.ndarray:
+    """The dataset's rows after each iteration (after iteration 0)."""
+    metrics = json.loads((out / "state.json").read_text())["metrics"][1:]
+    return np.array([r["dataset_size"] for r in metrics])
 
 
 def main() -> None:
