@@ -45,6 +45,8 @@ def test_demo_runs_end_to_end_and_resumes(tmp_path, capsys, monkeypatch):
     for name in ("report.md", "label_efficiency.png", "return.png", "summary.csv"):
         assert (out / name).is_file(), name
     assert "label_efficiency.png" in lines[-1] and "report.md" in lines[-1]
+    md = (out / "report.md").read_text()  # the command the user ran, not a sweep of that name
+    assert f"Produced by `dadagger demo --seeds 2 --out {out}` then `dadagger report {out}`" in md
     # DAgger labels every state it visits, the others alpha of them: it bought the most
     labels = {name: int(row[1].replace(",", "")) for name, row in rows.items()}
     assert labels["dagger"] > max(labels[rules.RECOMMENDED], labels["random"]), labels

@@ -7,6 +7,7 @@ The demo is a sweep (rerunning it resumes); its settings and the numbers that ch
 
 from __future__ import annotations
 
+import dataclasses
 from collections.abc import Callable
 from pathlib import Path
 
@@ -52,7 +53,7 @@ SETTINGS: dict = {
 def demo_sweep(seeds: list[int]) -> Sweep:
     """The recommended rule, random querying and DAgger on ``SETTINGS``, once per seed."""
     methods = list(dict.fromkeys([rules.RECOMMENDED, "random", "dagger"]))
-    return parse_sweep(
+    sweep = parse_sweep(
         {
             "description": (
                 f"dadagger demo: {', '.join(methods)} on {SETTINGS['env']} from a "
@@ -65,6 +66,8 @@ def demo_sweep(seeds: list[int]) -> Sweep:
         },
         source="demo",
     )
+    command = "dadagger demo" + ("" if len(seeds) == 3 else f" --seeds {len(seeds)}")
+    return dataclasses.replace(sweep, command=command)
 
 
 def summary_lines(out: Path) -> list[str]:

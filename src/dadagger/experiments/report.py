@@ -553,8 +553,8 @@ def timing_markdown(times: dict) -> list[str]:
 
 
 def _header(meta: dict, runs: list[dict], sweep_dir: Path, experts: dict[str, float]) -> list[str]:
-    command = meta.get("command", "")
-    source = command.removeprefix("dadagger sweep ").split(" --out")[0] or "<preset-or-file>"
+    command = meta.get("command", "") or f"dadagger sweep <preset-or-file> --out {sweep_dir}"
+    source = command.removeprefix("dadagger sweep ").split(" --out")[0]
     finished = [r for r in runs if r["status"] == "finished"]
     lines = [f"# Sweep report: {source}", ""]
     if meta.get("description"):
@@ -565,7 +565,7 @@ def _header(meta: dict, runs: list[dict], sweep_dir: Path, experts: dict[str, fl
         else "".join(f"{v:g}" for v in experts.values())
     )
     lines += [
-        f"Produced by `dadagger sweep {source} --out {sweep_dir}` then "
+        f"Produced by `{command.split(' --out')[0]} --out {sweep_dir}` then "
         f"`dadagger report {sweep_dir}`" + (f" (expert return {given})" if experts else "") + ".",
         "",
         f"Runs: {len(finished)} of {len(runs)} finished; tables and plots use finished runs "

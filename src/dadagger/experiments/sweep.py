@@ -59,6 +59,7 @@ class Sweep:
     seeds: list
     report: dict
     runs: list[tuple[str, RunConfig]] = field(repr=False)
+    command: str = ""  # what runs it, before --out (default: dadagger sweep SOURCE)
 
 
 # --- presets and files ----------------------------------------------------------------------
@@ -270,7 +271,7 @@ def write_sweep_file(sweep: Sweep, out: Path) -> None:
     runs = {**{k: v for k, v in old.items() if k not in runs}, **runs}  # keep earlier runs listed
     data = {
         "description": sweep.description,
-        "command": f"dadagger sweep {sweep.source} --out {out}",
+        "command": f"{sweep.command or f'dadagger sweep {sweep.source}'} --out {out}",
         "base": sweep.base,
         "grid": sweep.grid,
         "seeds": sweep.seeds,
