@@ -244,16 +244,3 @@ def test_a_member_fits_only_the_samples_its_resample_holds():
     grad = outputs.grad
     assert grad is not None and torch.equal(grad[0, 1], torch.zeros(2))
     assert torch.equal(grad[1, 0], torch.zeros(2)) and grad[1, 1].abs().sum() > 0
-
-
-def test_the_fast_car_racing_preset_differs_from_its_base_only_in_the_fit_recipe():
-    from dadagger.experiments.sweep import load_sweep
-
-    cost_keys = {"fit", "finetune_epochs", "patience", "precision", "eval_every"}
-    names = ("car-racing-tuned", "car-racing-tuned-fast")
-    base, fast = (dict(load_sweep(name).runs) for name in names)
-    assert set(base) == set(fast)
-    for name, cfg in base.items():
-        a, b = cfg.to_dict(), fast[name].to_dict()
-        assert {k for k in a if a[k] != b[k]} == cost_keys
-    assert base["dagger-s0"].fit == "scratch" and fast["dagger-s0"].fit == "finetune"

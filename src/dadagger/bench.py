@@ -138,14 +138,14 @@ def car_racing_steps(steps: int) -> dict[str, float]:
 def fit_speed(samples: int, repeats: int) -> dict[str, float | str]:
     """CPU seconds of ``training.fit`` per 1,000 training samples per epoch (forward, backward
     and optimiser step, the validation pass included) for the Car Racing presets' CNN learner
-    (car-racing-tuned-fast: 48x48 frames, batch 64, 20 classes, bf16), in fp32 and bf16; the best
+    (car-racing-tuned: 48x48 frames, batch 64, 20 classes, bf16), in fp32 and bf16; the best
     of ``repeats`` one-epoch fits of each, interleaved. CPU time of this one-thread process, not
     wall time, so that other jobs on a shared machine inflate it less."""
     from dadagger.experiments.sweep import load_sweep
     from dadagger.learner import Learner
     from dadagger.training import fit
 
-    cfg = dict(load_sweep("car-racing-tuned-fast").runs)["dadagger-M25-a0.1-s0"].replace(
+    cfg = dict(load_sweep("car-racing-tuned").runs)["dadagger-M25-a0.1-s0"].replace(
         epochs=1, patience=None, fit="scratch", device="cpu"
     )
     rng = np.random.default_rng(0)

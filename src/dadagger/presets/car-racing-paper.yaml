@@ -15,6 +15,8 @@ base:
   # "lap success" (Table 1) = the final policy completes ALL evaluation laps; 3 fixed tracks
   # are stricter than the paper's one lap but make the per-iteration curves less noisy
   eval_episodes: 3
+  # the final policy on 20 further tracks (seeds 999,980-999,999), never seen in the run
+  test_episodes: 20
   num_envs: 3
   # the authors' learner: CNN (4x4 stride-2 convolutions 24/36/48/64), dropout in the fully
   # connected part, FC 64, steering as 20 classes, loss weighted by 1/(class count + 1),

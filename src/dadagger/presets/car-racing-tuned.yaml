@@ -1,4 +1,7 @@
 description: "Table 1 with a learner that learns: CarRacing at 45 units/s, unweighted loss, batch 64; DADAgger M in {10,25} x alpha in {0.1,0.2,0.4}, random, DAgger; 10 iterations x 5 seeds (50 runs), each final policy also tested on 20 unseen tracks."
+# Until issue #12 this preset refitted a fresh CNN for 25 epochs every iteration (3.31 h for the
+# sweep); it now fine-tunes (below), which changed how random querying compares: see
+# results/car-racing-tuned/README.md for both recipes' numbers.
 # Why this preset exists (results/car-racing-paper/README.md): with the authors' learner recipe
 # (1/(count+1) class weights, batch 256) no querying rule laps, so car-racing-paper cannot tell
 # the rules apart; and with a sanely trained learner at 30 units/s behaviour cloning of the start
@@ -30,6 +33,16 @@ base:
   lr: 0.001
   batch_size: 64
   epochs: 25
+  # Compute recipe (issue #12; network, loss and optimiser as above): the first fit of a run trains a
+  # fresh net for up to `epochs`, every later one fine-tunes the last weights for 3 epochs over
+  # the whole aggregated dataset (instead of refitting from scratch: quadratic in iterations),
+  # each fit stops after 3 epochs without a better validation loss (best epoch kept), the CNN
+  # trains under bf16 autocast, and the policy is evaluated at iterations 0, 5 and 10 only.
+  fit: finetune
+  finetune_epochs: 3
+  patience: 3
+  precision: bf16
+  eval_every: 5
   act: sample
   uncertainty: dropout
   disagreement: auto
