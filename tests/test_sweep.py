@@ -91,6 +91,11 @@ def test_names_carry_every_varying_key_and_stay_filesystem_safe():
     ]
     assert env_names == ["dadagger-PointMass-v0-s0", "dadagger-Chain-v0-s0"]
     assert all("/" not in n and " " not in n for n in env_names)
+    starts = [{"start": "line"}, {"start": "random"}]
+    reset = [
+        n for n, _ in expand({}, [{"method": ["dagger"], "rollout_reset_options": starts}], [0])
+    ]
+    assert reset == ["dagger-startline-s0", "dagger-startrandom-s0"]
 
 
 def test_ensemble_members_matter_to_every_method():

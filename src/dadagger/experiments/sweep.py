@@ -44,7 +44,13 @@ from dadagger.errors import UserError
 from dadagger.rules import get, neutral
 
 SWEEP_KEYS = ("description", "base", "grid", "seeds", "report")
-ABBREVIATIONS = {"members": "M", "alpha": "a", "threshold": "t", "seed": "s"}
+ABBREVIATIONS = {
+    "members": "M",
+    "alpha": "a",
+    "threshold": "t",
+    "seed": "s",
+    "rollout_reset_options": "",  # {start: random} -> startrandom
+}
 BUSY = "another dadagger process"  # RunDir's message when a run directory is locked
 
 
