@@ -855,3 +855,30 @@ def test_the_missed_states_diagnostic_is_drawn_where_runs_measured_it(tmp_path):
     plain = tmp_path / "plain"
     run(base.replace(method="dagger"), plain / "runs" / "dagger", progress=False)
     assert plain / "missed.png" not in write_report(plain)
+
+
+def test_against_an_earlier_summary_applies_the_seed_noise_test(tmp_path):
+    from dadagger.experiments.report import against_markdown, read_summary, summary_csv
+
+    def runs(offset: float) -> list[dict]:
+        return [
+            _run(f"{m}-s{s}", m, 0.5, 1, [(0.0, None, 10), (r + offset, None, 30)])
+            for m, rets in (("dagger", [10.0, 12.0, 14.0]), ("random", [1.0, 2.0, 3.0]))
+            for s, r in enumerate(rets)
+        ]
+
+    before = tmp_path / "summary.csv"
+    before.write_text(summary_csv(summarise(runs(0.0))))
+    old = read_summary(before)
+    assert old[0]["configuration"] == "random"
+    old[0].pop("final_return_se")  # an older summary.csv: only the population std
+    now = summarise(runs(0.0))
+    now[1] = summarise(runs(10.0))[1]  # dagger: 10 higher, far beyond its se of 1.15
+    md = "\n".join(against_markdown(now, old, "summary.csv"))
+    assert "| random | 2.0 ± 0.6 | 2.0 ± 0.6 | within the noise |" in md  # se from the std
+    assert "| dagger | 12.0 ± 1.2 | 22.0 ± 1.2 | above |" in md
+    assert "final return, now against before: 1 within the noise, 1 above (of 2" in md
+    assert "test success" not in md  # no run was tested
+    with pytest.raises(UserError, match=r"not a summary\.csv"):
+        (tmp_path / "x.csv").write_text("a,b\n1,2\n")
+        read_summary(tmp_path / "x.csv")

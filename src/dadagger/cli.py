@@ -442,12 +442,22 @@ def report_cmd(
             show_default=False,
         ),
     ] = None,
+    against: Annotated[
+        Path | None,
+        typer.Option(
+            help=(
+                "An earlier sweep's summary.csv: report.md gains a section comparing each "
+                "configuration with it (final return, test success, labels) by the report's test."
+            ),
+            show_default=False,
+        ),
+    ] = None,
 ) -> None:
     """Write report.md, summary.csv and plots (return and success vs iteration and vs expert
     queries)."""
     from dadagger.experiments.report import write_report
 
-    written = write_report(sweep_dir, expert_return=expert_return)
+    written = write_report(sweep_dir, expert_return=expert_return, against=against)
     typer.echo("wrote " + ", ".join(str(p) for p in written))
 
 

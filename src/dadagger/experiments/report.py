@@ -12,6 +12,7 @@ from __future__ import annotations
 import csv
 import io
 import json
+import math
 from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
@@ -20,6 +21,7 @@ import numpy as np
 
 from dadagger import rules
 from dadagger.atomic import atomic_write_bytes
+from dadagger.errors import UserError
 from dadagger.experiments import efficiency
 from dadagger.experiments.figures import (
     plot_curves,
@@ -48,7 +50,7 @@ from dadagger.experiments.records import (  # noqa: F401  (parse_metrics, per_en
     per_env,
     read_sweep_dir,
 )
-from dadagger.experiments.stats import TEST_RULE, binomial_pct, se
+from dadagger.experiments.stats import TEST_RULE, binomial_pct, se, versus
 from dadagger.experiments.text import md_table as _md_table
 from dadagger.experiments.text import num as _f
 from dadagger.experiments.text import pm as _pm
@@ -640,11 +642,14 @@ def render_markdown(
     return "\n".join(lines)
 
 
-def write_report(sweep_dir: str | Path, *, expert_return: Any = None) -> list[Path]:
+def write_report(
+    sweep_dir: str | Path, *, expert_return: Any = None, against: str | Path | None = None
+) -> list[Path]:
     """Write report.md, summary.csv, runs.csv, return.png (and success.png where success is
     defined, test_success.png where runs have test episodes, label_efficiency.png where the
     expert's return is known, label_histograms.png where the action is 1-D steering).
-    ``expert_return`` overrides sweep.yaml's ``report.expert_return``."""
+    ``expert_return`` overrides sweep.yaml's ``report.expert_return``; ``against``, an earlier
+    sweep's summary.csv, adds a section comparing each configuration with its figures there."""
     root = Path(sweep_dir)
     meta, runs = read_sweep_dir(root)
     settings = meta.get("report") or {}
@@ -681,5 +686,83 @@ def write_report(sweep_dir: str | Path, *, expert_return: Any = None) -> list[Pa
     markdown = render_markdown(
         meta, runs, summary, root, experts, plots, histograms, horizon, figure
     )
+    if against is not None:
+        markdown += "\n" + "\n".join(against_markdown(summary, read_summary(against), against))
     atomic_write_bytes(root / "report.md", markdown.encode())
     return [root / "report.md", *written, *(root / p for p in plots), *extra]
+
+
+# --- against an earlier sweep -------------------------------------------------------------
+
+
+def read_summary(path: str | Path) -> list[dict]:
+    """An earlier sweep's summary.csv: numbers as floats, empty cells as None."""
+    try:
+        with Path(path).open(newline="") as f:
+            rows = list(csv.DictReader(f))
+    except OSError as exc:
+        raise UserError(f"--against {path}: cannot read it ({exc.strerror})") from None
+    if not rows or "configuration" not in rows[0]:
+        raise UserError(f"--against {path}: not a summary.csv (no configuration column)")
+    return [{k: _cell(v) for k, v in r.items()} for r in rows]
+
+
+def _cell(text: str | None) -> Any:
+    if text in (None, ""):
+        return None
+    try:
+        return float(text)
+    except ValueError:
+        return text
+
+
+def _return_se(row: dict) -> float | None:
+    """The final return's standard error over seeds; older summaries hold only the population
+    std, from which it follows: std * sqrt(n / (n - 1)) / sqrt(n)."""
+    if row.get("final_return_se") is not None:
+        return row["final_return_se"]
+    n, std = row.get("seeds"), row.get("final_return_std")
+    return None if n is None or std is None or n < 2 else std / math.sqrt(n - 1)
+
+
+AGAINST = [  # (what, its column, its standard error)
+    ("final return", "final_return_mean", _return_se),
+    ("test success %", "test_success_pct", lambda r: r.get("test_success_se_pct")),
+]
+
+
+def against_markdown(summary: list[dict], before: list[dict], source: str | Path) -> list[str]:
+    """Each configuration against the same one in ``before``: the final return and the test
+    success with the report's test (seed-level errors), and the labels bought in the loop."""
+    old = {r["configuration"]: r for r in before}
+    pairs = [(r, old[r["configuration"]]) for r in summary if r["configuration"] in old]
+    lines = [
+        f"## Against an earlier sweep: `{source}`",
+        "",
+        "Each configuration now against the same configuration there: mean ± standard error "
+        f"over seeds, and the verdict of the report's test ({TEST_RULE}); labels: mean "
+        "labels bought in the loop.",
+        "",
+    ]
+    if not pairs:
+        return [*lines, "No configuration of this sweep is in it.", ""]
+    shown = [m for m in AGAINST if any(r.get(m[1]) is not None for r, _ in pairs)]
+    header = ["configuration"]
+    for what, _, _ in shown:
+        header += [f"{what}: before", "now", "verdict"]
+    rows, verdicts = [], {m[0]: list[str]() for m in shown}
+    for now, then in pairs:
+        cells = [now["configuration"]]
+        for what, column, err in shown:
+            a, b, se_a, se_b = now.get(column), then.get(column), err(now), err(then)
+            verdict = versus(a, se_a, b, se_b).removesuffix(" of").removesuffix(" with")
+            verdicts[what].append(verdict)
+            cells += [_pm(b, se_b, 1), _pm(a, se_a, 1), verdict]
+        labels = [_f(then.get("loop_queries_mean"), 0), _f(now["loop_queries_mean"], 0)]
+        rows.append([*cells, *labels])
+    lines += _md_table([*header, "labels: before", "now"], rows)
+    lines.append("")
+    for what, said in verdicts.items():
+        counts = ", ".join(f"{said.count(v)} {v}" for v in dict.fromkeys(said))
+        lines.append(f"- {what}, now against before: {counts} (of {len(said)} configurations).")
+    return [*lines, ""]
