@@ -30,6 +30,11 @@ base:
   lr: 0.001
   batch_size: 64
   epochs: 25
+  fit: finetune
+  finetune_epochs: 3
+  patience: 3
+  precision: bf16
+  eval_every: 5
   act: sample
   uncertainty: dropout
   disagreement: auto
@@ -75,8 +80,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -94,18 +104,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dadagger-M10-a0.2-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -121,8 +140,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -140,18 +164,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dadagger-M10-a0.4-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -167,8 +200,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -186,18 +224,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dadagger-M25-a0.1-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -213,8 +260,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -232,18 +284,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dadagger-M25-a0.2-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -259,8 +320,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -278,18 +344,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dadagger-M25-a0.4-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -305,8 +380,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -324,18 +404,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   random-a0.1-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -351,8 +440,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -370,18 +464,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   random-a0.2-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -397,8 +500,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -416,18 +524,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   random-a0.4-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -443,8 +560,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -462,18 +584,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dagger-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -489,8 +620,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -508,18 +644,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dadagger-M10-a0.1-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -535,8 +680,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -554,18 +704,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dadagger-M10-a0.2-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -581,8 +740,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -600,18 +764,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dadagger-M10-a0.4-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -627,8 +800,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -646,18 +824,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dadagger-M25-a0.1-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -673,8 +860,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -692,18 +884,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dadagger-M25-a0.2-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -719,8 +920,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -738,18 +944,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dadagger-M25-a0.4-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -765,8 +980,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -784,18 +1004,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   random-a0.1-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -811,8 +1040,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -830,18 +1064,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   random-a0.2-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -857,8 +1100,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -876,18 +1124,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   random-a0.4-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -903,8 +1160,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -922,18 +1184,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dagger-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -949,8 +1220,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -968,18 +1244,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dadagger-M10-a0.1-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -995,8 +1280,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1014,18 +1304,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dadagger-M10-a0.2-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1041,8 +1340,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1060,18 +1364,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dadagger-M10-a0.4-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1087,8 +1400,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1106,18 +1424,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dadagger-M25-a0.1-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1133,8 +1460,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1152,18 +1484,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dadagger-M25-a0.2-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1179,8 +1520,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1198,18 +1544,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dadagger-M25-a0.4-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1225,8 +1580,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1244,18 +1604,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   random-a0.1-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1271,8 +1640,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1290,18 +1664,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   random-a0.2-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1317,8 +1700,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1336,18 +1724,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   random-a0.4-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1363,8 +1760,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1382,18 +1784,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dagger-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1409,8 +1820,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1428,18 +1844,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dadagger-M10-a0.1-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1455,8 +1880,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1474,18 +1904,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dadagger-M10-a0.2-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1501,8 +1940,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1520,18 +1964,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dadagger-M10-a0.4-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1547,8 +2000,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1566,18 +2024,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dadagger-M25-a0.1-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1593,8 +2060,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1612,18 +2084,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dadagger-M25-a0.2-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1639,8 +2120,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1658,18 +2144,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dadagger-M25-a0.4-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1685,8 +2180,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1704,18 +2204,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   random-a0.1-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1731,8 +2240,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1750,18 +2264,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   random-a0.2-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1777,8 +2300,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1796,18 +2324,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   random-a0.4-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1823,8 +2360,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1842,18 +2384,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dagger-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1869,8 +2420,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1888,18 +2444,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dadagger-M10-a0.1-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1915,8 +2480,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1934,18 +2504,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   dadagger-M10-a0.2-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1961,8 +2540,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -1980,18 +2564,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   dadagger-M10-a0.4-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -2007,8 +2600,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -2026,18 +2624,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   dadagger-M25-a0.1-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -2053,8 +2660,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -2072,18 +2684,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   dadagger-M25-a0.2-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -2099,8 +2720,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -2118,18 +2744,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   dadagger-M25-a0.4-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -2145,8 +2780,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -2164,18 +2804,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   random-a0.1-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -2191,8 +2840,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -2210,18 +2864,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   random-a0.2-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -2237,8 +2900,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -2256,18 +2924,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   random-a0.4-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -2283,8 +2960,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -2302,18 +2984,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   dagger-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -2329,8 +3020,13 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 3
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
     test_episodes: 20
     num_envs: 5
@@ -2348,15 +3044,24 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
