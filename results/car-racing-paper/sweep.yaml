@@ -11,6 +11,7 @@ base:
   initial_episodes: 2
   rollout_episodes: 1
   eval_episodes: 3
+  test_episodes: 20
   num_envs: 3
   head: classification
   bins: 20
@@ -27,6 +28,11 @@ base:
   lr: 0.001
   batch_size: 256
   epochs: 25
+  fit: finetune
+  finetune_epochs: 3
+  patience: 3
+  precision: bf16
+  eval_every: 5
   act: sample
   uncertainty: dropout
   disagreement: auto
@@ -71,9 +77,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -89,18 +101,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dadagger-M10-a0.2-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -115,9 +136,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -133,18 +160,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dadagger-M10-a0.4-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -159,9 +195,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -177,18 +219,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dadagger-M25-a0.1-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -203,9 +254,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -221,18 +278,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dadagger-M25-a0.2-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -247,9 +313,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -265,18 +337,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dadagger-M25-a0.4-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -291,9 +372,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -309,18 +396,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   random-a0.1-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -335,9 +431,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -353,18 +455,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   random-a0.2-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -379,9 +490,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -397,18 +514,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   random-a0.4-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -423,9 +549,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -441,18 +573,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dagger-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -467,9 +608,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -485,18 +632,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dadagger-M10-a0.1-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -511,9 +667,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -529,18 +691,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dadagger-M10-a0.2-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -555,9 +726,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -573,18 +750,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dadagger-M10-a0.4-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -599,9 +785,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -617,18 +809,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dadagger-M25-a0.1-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -643,9 +844,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -661,18 +868,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dadagger-M25-a0.2-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -687,9 +903,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -705,18 +927,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dadagger-M25-a0.4-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -731,9 +962,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -749,18 +986,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   random-a0.1-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -775,9 +1021,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -793,18 +1045,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   random-a0.2-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -819,9 +1080,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -837,18 +1104,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   random-a0.4-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -863,9 +1139,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -881,18 +1163,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dagger-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -907,9 +1198,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -925,18 +1222,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dadagger-M10-a0.1-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -951,9 +1257,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -969,18 +1281,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dadagger-M10-a0.2-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -995,9 +1316,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1013,18 +1340,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dadagger-M10-a0.4-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1039,9 +1375,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1057,18 +1399,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dadagger-M25-a0.1-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1083,9 +1434,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1101,18 +1458,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dadagger-M25-a0.2-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1127,9 +1493,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1145,18 +1517,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dadagger-M25-a0.4-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1171,9 +1552,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1189,18 +1576,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   random-a0.1-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1215,9 +1611,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1233,18 +1635,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   random-a0.2-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1259,9 +1670,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1277,18 +1694,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   random-a0.4-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1303,9 +1729,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1321,18 +1753,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dagger-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1347,9 +1788,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1365,18 +1812,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dadagger-M10-a0.1-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1391,9 +1847,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1409,18 +1871,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dadagger-M10-a0.2-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1435,9 +1906,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1453,18 +1930,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dadagger-M10-a0.4-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1479,9 +1965,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1497,18 +1989,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dadagger-M25-a0.1-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1523,9 +2024,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1541,18 +2048,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dadagger-M25-a0.2-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1567,9 +2083,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1585,18 +2107,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dadagger-M25-a0.4-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1611,9 +2142,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1629,18 +2166,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   random-a0.1-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1655,9 +2201,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1673,18 +2225,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   random-a0.2-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1699,9 +2260,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1717,18 +2284,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   random-a0.4-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1743,9 +2319,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1761,18 +2343,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dagger-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1787,9 +2378,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1805,18 +2402,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dadagger-M10-a0.1-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1831,9 +2437,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1849,18 +2461,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   dadagger-M10-a0.2-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1875,9 +2496,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1893,18 +2520,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   dadagger-M10-a0.4-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1919,9 +2555,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1937,18 +2579,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   dadagger-M25-a0.1-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -1963,9 +2614,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -1981,18 +2638,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   dadagger-M25-a0.2-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -2007,9 +2673,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -2025,18 +2697,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   dadagger-M25-a0.4-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -2051,9 +2732,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -2069,18 +2756,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   random-a0.1-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -2095,9 +2791,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -2113,18 +2815,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   random-a0.2-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -2139,9 +2850,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -2157,18 +2874,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   random-a0.4-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -2183,9 +2909,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -2201,18 +2933,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   dagger-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
@@ -2227,9 +2968,15 @@ runs:
     disagreement: auto
     iterations: 10
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
+    eval_every: 5
     eval_seed: 1000000
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -2245,15 +2992,24 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 25
+    finetune_epochs: 3
+    patience: 3
+    precision: bf16
     batch_size: 256
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
