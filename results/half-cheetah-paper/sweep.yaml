@@ -15,11 +15,14 @@ base:
   activation: tanh
   dropout: 0.1
   head: regression
-  fit: scratch
   optimizer: adam
   lr: 0.001
   batch_size: 64
   epochs: 30
+  fit: finetune
+  finetune_epochs: 3
+  patience: 3
+  eval_every: 2
   act: mean
   uncertainty: dropout
 grid:
@@ -61,9 +64,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -80,18 +89,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dadagger-M10-a0.1-s0:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -104,9 +122,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -123,18 +147,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dadagger-M10-a0.2-s0:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -147,9 +180,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -166,18 +205,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dadagger-M10-a0.4-s0:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -190,9 +238,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -209,18 +263,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dadagger-M25-a0.1-s0:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -233,9 +296,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -252,18 +321,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dadagger-M25-a0.2-s0:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -276,9 +354,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -295,18 +379,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dadagger-M25-a0.4-s0:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -319,9 +412,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -338,18 +437,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   random-a0.1-s0:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -362,9 +470,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -381,18 +495,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   random-a0.2-s0:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -405,9 +528,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -424,18 +553,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   random-a0.4-s0:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -448,9 +586,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -467,18 +611,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
+    device: auto
   dagger-s1:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -491,9 +644,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -510,18 +669,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dadagger-M10-a0.1-s1:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -534,9 +702,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -553,18 +727,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dadagger-M10-a0.2-s1:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -577,9 +760,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -596,18 +785,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dadagger-M10-a0.4-s1:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -620,9 +818,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -639,18 +843,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dadagger-M25-a0.1-s1:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -663,9 +876,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -682,18 +901,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dadagger-M25-a0.2-s1:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -706,9 +934,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -725,18 +959,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dadagger-M25-a0.4-s1:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -749,9 +992,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -768,18 +1017,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   random-a0.1-s1:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -792,9 +1050,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -811,18 +1075,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   random-a0.2-s1:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -835,9 +1108,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -854,18 +1133,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   random-a0.4-s1:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -878,9 +1166,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -897,18 +1191,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
+    device: auto
   dagger-s2:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -921,9 +1224,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -940,18 +1249,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dadagger-M10-a0.1-s2:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -964,9 +1282,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -983,18 +1307,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dadagger-M10-a0.2-s2:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1007,9 +1340,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1026,18 +1365,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dadagger-M10-a0.4-s2:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1050,9 +1398,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1069,18 +1423,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dadagger-M25-a0.1-s2:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1093,9 +1456,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1112,18 +1481,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dadagger-M25-a0.2-s2:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1136,9 +1514,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1155,18 +1539,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dadagger-M25-a0.4-s2:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1179,9 +1572,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1198,18 +1597,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   random-a0.1-s2:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1222,9 +1630,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1241,18 +1655,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   random-a0.2-s2:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1265,9 +1688,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1284,18 +1713,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   random-a0.4-s2:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1308,9 +1746,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1327,18 +1771,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
+    device: auto
   dagger-s3:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1351,9 +1804,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1370,18 +1829,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dadagger-M10-a0.1-s3:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1394,9 +1862,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1413,18 +1887,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dadagger-M10-a0.2-s3:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1437,9 +1920,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1456,18 +1945,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dadagger-M10-a0.4-s3:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1480,9 +1978,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1499,18 +2003,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dadagger-M25-a0.1-s3:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1523,9 +2036,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1542,18 +2061,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dadagger-M25-a0.2-s3:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1566,9 +2094,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1585,18 +2119,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dadagger-M25-a0.4-s3:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1609,9 +2152,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1628,18 +2177,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   random-a0.1-s3:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1652,9 +2210,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1671,18 +2235,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   random-a0.2-s3:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1695,9 +2268,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1714,18 +2293,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   random-a0.4-s3:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1738,9 +2326,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1757,18 +2351,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 3
     threads: 1
+    device: auto
   dagger-s4:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1781,9 +2384,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1800,18 +2409,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   dadagger-M10-a0.1-s4:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1824,9 +2442,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1843,18 +2467,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   dadagger-M10-a0.2-s4:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1867,9 +2500,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1886,18 +2525,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   dadagger-M10-a0.4-s4:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1910,9 +2558,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1929,18 +2583,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   dadagger-M25-a0.1-s4:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1953,9 +2616,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -1972,18 +2641,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   dadagger-M25-a0.2-s4:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -1996,9 +2674,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -2015,18 +2699,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   dadagger-M25-a0.4-s4:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -2039,9 +2732,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -2058,18 +2757,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   random-a0.1-s4:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -2082,9 +2790,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -2101,18 +2815,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   random-a0.2-s4:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -2125,9 +2848,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -2144,18 +2873,27 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto
   random-a0.4-s4:
     env: HalfCheetah-v5
     env_kwargs: {}
@@ -2168,9 +2906,15 @@ runs:
     disagreement: auto
     iterations: 20
     initial_episodes: 2
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 5
+    eval_every: 2
     eval_seed: 1000000
+    test_episodes: 0
     num_envs: 5
     max_episode_steps: null
     act: mean
@@ -2187,15 +2931,24 @@ runs:
     - 48
     - 64
     normalize_obs: true
-    fit: scratch
+    fit: finetune
     epochs: 30
+    finetune_epochs: 3
+    patience: 3
+    precision: fp32
     batch_size: 64
     lr: 0.001
     optimizer: adam
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: false
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 4
     threads: 1
+    device: auto

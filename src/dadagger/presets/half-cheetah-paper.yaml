@@ -4,8 +4,7 @@ base:
   expert: half-cheetah-sac
   # The authors ran 30 iterations of 1 learner rollout each (1,000 steps). Retraining from
   # scratch each iteration on a growing dataset made cost grow with the square of the iteration
-  # count. 20 is where DAgger has plateaued: its mean return over 5 seeds was 5,505 at
-  # iteration 10, 5,727 at 12, 5,743 at 15, 5,867 at 18 and 5,863 at 20 (results/half-cheetah-paper).
+  # count. 20 is where DAgger's mean return has flattened (return.png in results/half-cheetah-paper).
   iterations: 20
   # The authors started from 50 expert rollouts (50,000 samples); a small start (2 rollouts,
   # 2,000 samples) leaves room for the querying rules to differ.
