@@ -11,6 +11,7 @@ base:
   iterations: 50
   rollout_episodes: 1
   eval_episodes: 3
+  test_episodes: 20
   num_envs: 3
   head: classification
   bins: 20
@@ -61,11 +62,15 @@ runs:
     disagreement: auto
     iterations: 50
     initial_episodes: 0
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
     eval_every: 5
     eval_seed: 1000000
-    test_episodes: 0
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -92,8 +97,13 @@ runs:
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: true
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
     device: auto
@@ -111,11 +121,15 @@ runs:
     disagreement: auto
     iterations: 50
     initial_episodes: 0
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
     eval_every: 5
     eval_seed: 1000000
-    test_episodes: 0
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -142,8 +156,13 @@ runs:
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: true
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
     device: auto
@@ -161,11 +180,15 @@ runs:
     disagreement: auto
     iterations: 50
     initial_episodes: 0
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
     eval_every: 5
     eval_seed: 1000000
-    test_episodes: 0
+    test_episodes: 20
     num_envs: 3
     max_episode_steps: null
     act: sample
@@ -192,8 +215,13 @@ runs:
     weight_decay: 0.0
     class_weighting: true
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: true
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
     device: auto

@@ -65,7 +65,11 @@ runs:
     disagreement: auto
     iterations: 50
     initial_episodes: 0
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
     eval_every: 5
     eval_seed: 1000000
@@ -96,8 +100,13 @@ runs:
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: true
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 0
     threads: 1
     device: auto
@@ -116,7 +125,11 @@ runs:
     disagreement: auto
     iterations: 50
     initial_episodes: 0
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
     eval_every: 5
     eval_seed: 1000000
@@ -147,8 +160,13 @@ runs:
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: true
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 1
     threads: 1
     device: auto
@@ -167,7 +185,11 @@ runs:
     disagreement: auto
     iterations: 50
     initial_episodes: 0
+    initial_steps: null
+    initial_data: null
+    budget: null
     rollout_episodes: 1
+    rollout_reset_options: {}
     eval_episodes: 3
     eval_every: 5
     eval_seed: 1000000
@@ -198,8 +220,13 @@ runs:
     weight_decay: 0.0
     class_weighting: false
     val_fraction: 0.1
+    diagnose_missed: false
+    wrong_tolerance: 0.1
     oneshot: true
+    log: []
+    record_rollouts: false
     expert_timeout: 600.0
+    trust_pickle: false
     seed: 2
     threads: 1
     device: auto

@@ -9,6 +9,8 @@ base:
   iterations: 50
   rollout_episodes: 1
   eval_episodes: 3
+  # the final policy and the one-shot learner, each on 20 further unseen tracks
+  test_episodes: 20
   num_envs: 3
   # learner as in car-racing-paper.yaml
   head: classification
