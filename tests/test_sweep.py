@@ -15,6 +15,7 @@ from pathlib import Path
 import pytest
 import yaml
 
+from dadagger.config import RunConfig
 from dadagger.errors import UserError
 from dadagger.experiments.sweep import (
     completed_iteration,
@@ -360,3 +361,27 @@ def test_a_multi_env_sweep_names_runs_by_env_not_by_the_keys_that_follow_it():
         "dadagger-PointMass-v0-a0.2-s0",
         "dagger-Chain-v0-s0",
     ]
+
+
+def test_committed_results_are_of_the_presets_as_shipped():
+    """Each results folder made by a preset holds that preset's sweep: the same base, grid,
+    seeds and every run's config, so a reader's rerun is the run that made the report."""
+    folders = sorted(Path(__file__).parent.parent.glob("results/*/sweep.yaml"))
+    checked = 0
+    for path in folders:
+        saved = yaml.safe_load(path.read_text())
+        name = saved["command"].removeprefix("dadagger sweep ").split(" --out")[0]
+        try:
+            preset = load_sweep(name)
+        except UserError:
+            continue  # a sweep file of its own, not a preset
+        assert (saved["base"], saved["grid"], saved["seeds"]) == (
+            preset.base,
+            preset.grid,
+            preset.seeds,
+        ), path
+        assert {n: c.to_dict() for n, c in preset.runs} == {
+            n: RunConfig.from_dict(c).to_dict() for n, c in saved["runs"].items()
+        }, path
+        checked += 1
+    assert checked >= 5
