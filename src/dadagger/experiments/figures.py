@@ -186,6 +186,24 @@ def plot_label_efficiency(
     return True
 
 
+def _nan_mean_se(values: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Per column, the mean and standard error over the rows that are not NaN (NaN / 0 where
+    none / one is).
+
+    Examples:
+        >>> mean, err = _nan_mean_se(np.array([[1.0, np.nan, np.nan], [3.0, 2.0, np.nan]]))
+        >>> mean.tolist()[:2], err.tolist()
+        ([2.0, 2.0], [1.0, 0.0, 0.0])
+    """
+    known = ~np.isnan(values)
+    counts = known.sum(axis=0)
+    filled = np.where(known, values, 0.0)
+    mean = np.where(counts > 0, filled.sum(axis=0) / np.maximum(counts, 1), np.nan)
+    squares = np.where(known, (values - mean) ** 2, 0.0).sum(axis=0)
+    err = np.sqrt(squares / np.maximum(counts - 1, 1) / np.maximum(counts, 1))
+    return mean, np.where(counts > 1, err, 0.0)
+
+
 def plot_missed(confs: list[Configuration], path: Path) -> bool:
     """The authors' failure mode (runs with ``diagnose_missed``): per configuration, the share of
     the states the learner got wrong that the rule did not select, against the iteration (mean ±
@@ -213,12 +231,7 @@ def plot_missed(confs: list[Configuration], path: Path) -> bool:
                 for r in c.runs
             ]
         )
-        mean = np.nanmean(share, axis=0)
-        err = (
-            np.nanstd(share, axis=0, ddof=1) / np.sqrt(len(c.runs))
-            if len(c.runs) > 1
-            else np.zeros(n)
-        )
+        mean, err = _nan_mean_se(share)
         x = np.arange(n)
         ax.plot(x, mean, lw=1.6, label=f"{names[c.key]} (n={len(c.runs)})", **styles[c.key])
         ax.fill_between(x, mean - err, mean + err, color=styles[c.key]["color"], alpha=0.12, lw=0)
