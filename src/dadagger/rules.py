@@ -217,7 +217,8 @@ RULES: dict[str, Rule] = {
     )
 }
 # Chosen provisionally from a HalfCheetah pilot (results/label-efficiency/pilot/README.md: the
-# evidence and its limits); the full label-efficiency benchmark decides.
+# evidence and its limits); results/car-racing-empty-start/ counts against it on images. The
+# full label-efficiency benchmark decides.
 RECOMMENDED = "kcenter"
 
 
