@@ -121,7 +121,7 @@ class RunConfig:
     rollout_reset_options: dict[str, Any] = _f(
         {},
         "Gymnasium reset options of the roll-out episodes only (not the start set, evaluation "
-        "or test episodes), e.g. {start: random} for dadagger/CarRacing-v0: each roll-out starts "
+        "or test episodes), e.g. start=random for dadagger/CarRacing-v0: each roll-out starts "
         "at a random point of its track.",
     )
     eval_episodes: int = _f(
