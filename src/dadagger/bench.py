@@ -265,10 +265,12 @@ def iteration_over_floor(name: str, cfg) -> dict[str, float]:
 
 
 def _preset_run(preset: str, name: str, quick: bool):
-    """Iteration 1 of a preset's run, as the preset configures it (quick: shorter episodes)."""
+    """Iteration 1 of a preset's run, as the preset configures it (quick: shorter episodes);
+    no test episodes or one-shot refit after it, whose simulator time is no part of an
+    iteration."""
     from dadagger.experiments.sweep import load_sweep
 
-    cfg = dict(load_sweep(preset).runs)[name].replace(iterations=1)
+    cfg = dict(load_sweep(preset).runs)[name].replace(iterations=1, test_episodes=0, oneshot=False)
     if not quick:
         return cfg
     if cfg.env == "dadagger/CarRacing-v0":
