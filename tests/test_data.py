@@ -97,20 +97,20 @@ APPENDER = """
 import sys
 import numpy as np
 from dadagger.data import DatasetStore
-store = DatasetStore(sys.argv[1])
-for k in range(4):
-    ids = np.arange(10 * k, 10 * k + 10)
+store, batches, size = DatasetStore(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
+for k in range(batches):
+    ids = np.arange(size * k, size * k + size)
     store.append(obs=np.stack([ids, -ids], axis=1).astype(np.float32), action=ids[:, None] * 0.5,
                  iteration=ids.astype(np.int32), score=ids * 0.1, source=(ids % 2).astype(np.uint8))
     print(len(store), flush=True)
-"""
+"""  # argv: store path, number of appends, rows per append
 
 
 def test_sigkill_between_write_and_rename_keeps_the_acknowledged_segments(tmp_path):
     path = tmp_path / "dataset"
     env = os.environ | {"DADAGGER_CRASH_AT": "write:3"}
     killed = subprocess.run(
-        [sys.executable, "-c", APPENDER, str(path)],
+        [sys.executable, "-c", APPENDER, str(path), "4", "10"],
         env=env,
         capture_output=True,
         text=True,
@@ -317,24 +317,14 @@ def test_a_large_append_is_never_rewritten(tmp_path, monkeypatch):
     assert len(list((tmp_path / "dataset").glob("part-*.h5"))) == 20
 
 
-COMPACTOR = """
-import sys
-import numpy as np
-from dadagger.data import DatasetStore
-store = DatasetStore(sys.argv[1])
-for k in range(20):
-    ids = np.arange(3 * k, 3 * k + 3)
-    store.append(obs=np.stack([ids, -ids], axis=1).astype(np.float32), action=ids[:, None] * 0.5,
-                 iteration=ids.astype(np.int32), score=ids * 0.1, source=(ids % 2).astype(np.uint8))
-    print(len(store), flush=True)
-"""
-
-
 def test_a_crash_inside_compaction_loses_nothing(tmp_path):
     path = tmp_path / "dataset"
     env = os.environ | {"DADAGGER_CRASH_AT": "compact:1"}
     killed = subprocess.run(
-        [sys.executable, "-c", COMPACTOR, str(path)], env=env, capture_output=True, text=True
+        [sys.executable, "-c", APPENDER, str(path), "20", "3"],
+        env=env,
+        capture_output=True,
+        text=True,
     )
     assert killed.returncode == -signal.SIGKILL, killed.stderr
     assert killed.stdout.split() == [str(3 * k) for k in range(1, 16)]  # the 16th not returned

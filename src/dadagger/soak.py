@@ -74,10 +74,9 @@ def _metrics(out: Path) -> list[dict]:
     ]
 
 
-def _iteration_seconds(out: Path, *, fit: bool = True) -> np.ndarray:
-    """Each iteration's seconds (after iteration 0), summed over its phases; ``fit=False``
-    leaves the fit out, whose passes over the whole dataset grow with it by design."""
-    rows = json.loads((out / "state.json").read_text())["metrics"][1:]
+def _iteration_seconds(rows: list[dict], *, fit: bool = True) -> np.ndarray:
+    """Each iteration's seconds, summed over its phases; ``fit=False`` leaves the fit out, whose
+    passes over the whole dataset grow with it by design."""
     return np.array(
         [
             sum(v for k, v in r.items() if k.endswith("_seconds") and (fit or k != "fit_seconds"))
@@ -105,8 +104,9 @@ def soak(iterations: int, crash_every: int, root: Path) -> dict:
         rss.append(peak)
     a, b = DatasetStore(root / "straight" / "dataset"), DatasetStore(crashed / "dataset")
     same = a.checksum() == b.checksum() and _metrics(root / "straight") == _metrics(crashed)
-    per_iteration = _iteration_seconds(crashed)
-    but_fit = _iteration_seconds(crashed, fit=False)
+    rows = json.loads((crashed / "state.json").read_text())["metrics"][1:]  # after iteration 0
+    per_iteration, but_fit = _iteration_seconds(rows), _iteration_seconds(rows, fit=False)
+    sizes = np.array([r["dataset_size"] for r in rows])
     k = max(1, min(20, len(per_iteration) // 4))
     return {
         "iterations": iterations,
@@ -127,15 +127,9 @@ def soak(iterations: int, crash_every: int, root: Path) -> dict:
         "iteration_seconds_but_fit_last_over_first": round(
             float(but_fit[-k:].mean() / but_fit[:k].mean()), 3
         ),
-        "dataset_rows_first": int(np.mean(_rows(crashed)[:k])),
-        "dataset_rows_last": int(np.mean(_rows(crashed)[-k:])),
+        "dataset_rows_first": int(np.mean(sizes[:k])),
+        "dataset_rows_last": int(np.mean(sizes[-k:])),
     }
-
-
-def _rows(out: Path) -> np.ndarray:
-    """The dataset's rows after each iteration (after iteration 0)."""
-    metrics = json.loads((out / "state.json").read_text())["metrics"][1:]
-    return np.array([r["dataset_size"] for r in metrics])
 
 
 def main() -> None:
