@@ -664,6 +664,18 @@ def test_label_efficiency_per_env_with_seed_level_errors(monkeypatch):
     assert given["HalfCheetah-v5", "dagger"]["auc_norm"] is None  # no expert return for it
 
 
+def test_the_labels_goal_is_a_share_of_the_baselines_or_bounded_by_its_run():
+    def row(labels, queries=1000.0):
+        return {"labels_to_90pct_expert": labels, "queries_mean": queries}
+
+    assert efficiency._reach_goal(row(100.0), row(200.0), "random") == "met (0.50x random's 200)"
+    assert efficiency._reach_goal(row(100.0), row(400.0), "DAgger").startswith("missed (0.25x")
+    # the baseline never gets there in every seed: its final labels bound what it needs below
+    assert efficiency._reach_goal(row(700.0), row(None), "random").startswith("met (random does")
+    assert efficiency._reach_goal(row(800.0), row(None), "random").startswith("undecided")
+    assert efficiency._reach_goal(row(None), row(100.0), "random").startswith("missed (not")
+
+
 def test_expert_return_and_horizon_are_one_number_or_one_per_env():
     assert per_env(5.0, ["A"], "expert_return") == {"A": 5.0}
     assert per_env({"A": 1, "B": 2.5}, ["A", "B"], "expert_return") == {"A": 1.0, "B": 2.5}
@@ -710,6 +722,15 @@ def test_report_of_a_multi_env_sweep_has_the_label_efficiency_section(tmp_path, 
     assert equal.endswith(
         "| 850 ± 50 (random: within the noise; DAgger: above) |"
     )  # 200 < 2·sqrt(50² + 250²)
+    goals = hopper.split("Goals for the recommended rule")[1].splitlines()[2]
+    assert goals == (
+        "- **sliced M=10 α=0.1**: 90% of the expert in 1/2 seeds; labels <= 0.7x random's: "
+        "missed (not reached in every seed); labels <= 0.2x DAgger's: missed (not reached in "
+        "every seed); AUC beats random's: met (above); final return >= 95% of DAgger's with "
+        "<= 10% of its labels: missed (90% with 27.3%)."
+    )
+    cheetah = md.split("### HalfCheetah-v5")[1].split("\n#")[0]
+    assert "Goals for" not in cheetah  # no recommended rule ran there
     assert (
         "(expert return HalfCheetah-v5 100; Hopper-v5 1000)" in md
         or "(expert return Hopper-v5 1000; HalfCheetah-v5 100)" in md

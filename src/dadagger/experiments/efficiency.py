@@ -22,6 +22,12 @@ from dadagger.experiments.text import md_table, pm
 
 LEVELS = (80, 90, 95)  # % of the expert's return
 POINTS = 3  # label counts of the equal-labels table, evenly from the start sets to the horizon
+# The label-efficiency benchmark's goals for the recommended rule (issue #11), checked per env:
+# reach GOAL_LEVEL% of the expert with at most these shares of random's and DAgger's labels;
+# end at DAGGER_RETURN_SHARE of DAgger's final return with at most DAGGER_LABEL_SHARE of its labels.
+GOAL_LEVEL = 90
+GOAL_VS = {"random": 0.7, "DAgger": 0.2}
+DAGGER_RETURN_SHARE, DAGGER_LABEL_SHARE = 0.95, 0.10
 
 DEFINITION = f"""\
 - *labels*: cumulative expert labels (`cumulative_queries`, the start set included) at each
@@ -294,6 +300,70 @@ def _equal_labels_table(
     return md_table(["configuration", *[f"{x:,.0f} labels" for x in points]], body)
 
 
+def _reach_goal(r: dict, base: dict, name: str) -> str:
+    """Whether ``r`` reaches GOAL_LEVEL% with at most GOAL_VS[name] of ``base``'s labels. Where
+    ``base`` does not get there in every seed, its final label count bounds its need below."""
+    col, share = f"labels_to_{GOAL_LEVEL}pct_expert", GOAL_VS[name]
+    mine, theirs = r[col], base[col]
+    if mine is None:
+        return "missed (not reached in every seed)"
+    if theirs is not None:
+        verdict = "met" if mine <= share * theirs else "missed"
+        return f"{verdict} ({mine / theirs:.2f}x {name}'s {theirs:,.0f})"
+    bound = base["queries_mean"]
+    if mine <= share * bound:
+        return f"met ({name} does not get there in every seed within its {bound:,.0f} labels)"
+    return f"undecided ({name} does not get there in every seed within its {bound:,.0f} labels)"
+
+
+def _goal_lines(
+    mine: list[Configuration], rows: dict[str, dict], names: dict[str, str]
+) -> list[str]:
+    """The benchmark's goals, each recommended-rule configuration against its baselines."""
+    out = []
+    for c in mine:
+        if c.config["method"] != rules.RECOMMENDED:
+            continue
+        r, base = rows[c.key], dict(_baselines(c, set(rows)))
+        parts = [
+            f"{GOAL_LEVEL}% of the expert in {r[f'labels_to_{GOAL_LEVEL}pct_expert_seeds']}/"
+            f"{r['seeds']} seeds"
+        ]
+        parts += [
+            f"labels <= {GOAL_VS[name]}x {name}'s: {_reach_goal(r, rows[key], name)}"
+            for name, key in base.items()
+        ]
+        if "random" in base:
+            other = rows[base["random"]]
+            word = _word(r["auc_norm"], r["auc_norm_se"], (other["auc_norm"], other["auc_norm_se"]))
+            parts.append(f"AUC beats random's: {'met' if word == 'above' else 'missed'} ({word})")
+        d = rows.get(base.get("DAgger", ""), {})
+        figures = [
+            r["final_return_mean"],
+            r["queries_mean"],
+            d.get("final_return_mean"),
+            d.get("queries_mean"),
+        ]
+        if None not in figures and d["final_return_mean"] > 0:
+            ret = r["final_return_mean"] / d["final_return_mean"]
+            lab = r["queries_mean"] / d["queries_mean"]
+            ok = ret >= DAGGER_RETURN_SHARE and lab <= DAGGER_LABEL_SHARE
+            parts.append(
+                f"final return >= {DAGGER_RETURN_SHARE:.0%} of DAgger's with <= "
+                f"{DAGGER_LABEL_SHARE:.0%} of its labels: {'met' if ok else 'missed'} "
+                f"({ret:.0%} with {lab:.1%})"
+            )
+        out.append(f"- **{names[c.key]}**: " + "; ".join(parts) + ".")
+    if not out:
+        return []
+    return [
+        "Goals for the recommended rule (means over seeds; the AUC test is the one above):",
+        "",
+        *out,
+        "",
+    ]
+
+
 def markdown(
     confs: list[Configuration],
     rows: dict[str, dict],
@@ -328,4 +398,5 @@ def markdown(
             "",
         ]
         lines += [*_equal_labels_table(mine, horizon[env], names), ""]
+        lines += _goal_lines(mine, rows, names)
     return lines
