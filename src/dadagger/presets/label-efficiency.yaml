@@ -1,4 +1,4 @@
-description: "Label efficiency: every query rule against DAgger and random querying from a start set of a few hundred labels, on HalfCheetah-v5, Hopper-v5 and dadagger/CarRacing-v0 (tuned); alpha 0.05/0.1/0.2, 5 seeds."
+description: "Label efficiency: every query rule against DAgger and random querying from a start set of a few hundred labels, on HalfCheetah-v5, Hopper-v5 and dadagger/CarRacing-v0; alpha 0.05/0.1/0.2 (Car Racing 0.3), 5 seeds."
 # What it measures (`dadagger report DIR`): per rule, the expert labels needed to reach 80/90/95%
 # of the expert's return and the area under return-versus-labels, with seed-level errors.
 # The start sets are below one expert episode (`initial_steps`), so that the rule, not the start
@@ -29,6 +29,10 @@ grid:
     activation: tanh
     dropout: 0.1
     head: regression
+    # 12 epochs a warm-started fit, not the base's 3: with a few hundred labels 3 epochs are a
+    # few dozen gradient steps, and the return then follows the number of fits more than the
+    # labels (results/label-efficiency/explore/README.md)
+    finetune_epochs: 12
     method: [random, dadagger, sliced, kcenter, calibrated, novelty, novel-disagreement]
     alpha: [0.05, 0.1, 0.2]
   - {<<: *cheetah, method: [dagger], alpha: [1.0]}
@@ -41,19 +45,28 @@ grid:
     activation: tanh
     dropout: 0.1
     head: regression
+    # 12 epochs a warm-started fit, not the base's 3: with a few hundred labels 3 epochs are a
+    # few dozen gradient steps, and the return then follows the number of fits more than the
+    # labels (results/label-efficiency/explore/README.md)
+    finetune_epochs: 12
     method: [random, dadagger, sliced, kcenter, calibrated, novelty, novel-disagreement]
     alpha: [0.05, 0.1, 0.2]
   - {<<: *hopper, method: [dagger], alpha: [1.0]}
-  # dadagger/CarRacing-v0 at car-racing-tuned's settings; 300 steps is most of one lap
+  # dadagger/CarRacing-v0 at car-racing-empty-start's settings (30 units/s, 2 roll-outs an
+  # iteration, the learner acting with dropout off), where the rules were seen to build a
+  # driving dataset. One alpha, 0.3: while the learner is bad its roll-outs last ~35 states, so
+  # alpha <= 0.2 of one roll-out bought 3-10 labels an iteration and no rule drove (the first
+  # design of this block, at car-racing-tuned's 45 units/s: results/label-efficiency/README.md).
   - &car
     env: dadagger/CarRacing-v0
     expert: car-racing-pid
-    env_kwargs: {action_repeat: 3, obs_size: 48, target_speed: 45}
+    env_kwargs: {action_repeat: 3, obs_size: 48}
     initial_steps: 300
-    iterations: 10
-    rollout_episodes: 1
+    iterations: 20
+    rollout_episodes: 2
     eval_episodes: 3
-    test_episodes: 10
+    eval_every: 2
+    num_envs: 3
     head: classification
     bins: 20
     hidden: [[64]]
@@ -62,9 +75,8 @@ grid:
     class_weighting: false
     epochs: 25
     precision: bf16
-    act: sample
     method: [random, dadagger, sliced, kcenter, calibrated, novelty, novel-disagreement]
-    alpha: [0.05, 0.1, 0.2]
+    alpha: [0.3]
   - {<<: *car, method: [dagger], alpha: [1.0]}
 seeds: [0, 1, 2, 3, 4]
 report:
@@ -72,4 +84,4 @@ report:
   expert_return:
     HalfCheetah-v5: 6204.2
     Hopper-v5: 3260.5
-    dadagger/CarRacing-v0: 878.4
+    dadagger/CarRacing-v0: 823.4
