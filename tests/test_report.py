@@ -665,14 +665,21 @@ def test_label_efficiency_per_env_with_seed_level_errors(monkeypatch):
 
 
 def test_the_labels_goal_is_a_share_of_the_baselines_or_bounded_by_its_run():
-    def row(labels, queries=1000.0):
-        return {"labels_to_90pct_expert": labels, "queries_mean": queries}
+    def row(labels, queries=1000.0, seeds=5):
+        col = "labels_to_90pct_expert"
+        return {col: labels, f"{col}_seeds": seeds, "seeds": 5, "queries_mean": queries}
 
     assert efficiency._reach_goal(row(100.0), row(200.0), "random") == "met (0.50x random's 200)"
     assert efficiency._reach_goal(row(100.0), row(400.0), "DAgger").startswith("missed (0.25x")
-    # the baseline never gets there in every seed: its final labels bound what it needs below
-    assert efficiency._reach_goal(row(700.0), row(None), "random").startswith("met (random does")
-    assert efficiency._reach_goal(row(800.0), row(None), "random").startswith("undecided")
+    # the baseline gets there in no seed: each seed needs more than its final labels
+    never = row(None, seeds=0)
+    assert efficiency._reach_goal(row(700.0), never, "random").startswith("met (random gets")
+    assert efficiency._reach_goal(row(800.0), never, "random").startswith("undecided")
+    # in some seeds only: the mean is not bounded by the final labels
+    some = row(None, seeds=4)
+    assert efficiency._reach_goal(row(100.0), some, "random") == (
+        "undecided (random gets there in 4/5 seeds)"
+    )
     assert efficiency._reach_goal(row(None), row(100.0), "random").startswith("missed (not")
 
 

@@ -1,6 +1,6 @@
 description: 'Label efficiency: every query rule against DAgger and random querying
-  from a start set of a few hundred labels, on HalfCheetah-v5, Hopper-v5 and dadagger/CarRacing-v0
-  (tuned); alpha 0.05/0.1/0.2, 5 seeds.'
+  from a start set of a few hundred labels, on HalfCheetah-v5, Hopper-v5 and dadagger/CarRacing-v0;
+  alpha 0.05/0.1/0.2 (Car Racing 0.3), 5 seeds.'
 command: dadagger sweep label-efficiency --out runs/label-efficiency
 base:
   iterations: 20
@@ -27,6 +27,7 @@ grid:
   activation: tanh
   dropout: 0.1
   head: regression
+  finetune_epochs: 12
   method:
   - random
   - dadagger
@@ -46,6 +47,7 @@ grid:
   activation: tanh
   dropout: 0.1
   head: regression
+  finetune_epochs: 12
   method:
   - dagger
   alpha:
@@ -59,6 +61,7 @@ grid:
   activation: tanh
   dropout: 0.1
   head: regression
+  finetune_epochs: 12
   method:
   - random
   - dadagger
@@ -78,6 +81,7 @@ grid:
   activation: tanh
   dropout: 0.1
   head: regression
+  finetune_epochs: 12
   method:
   - dagger
   alpha:
@@ -87,12 +91,12 @@ grid:
   env_kwargs: &id003
     action_repeat: 3
     obs_size: 48
-    target_speed: 45
   initial_steps: 300
-  iterations: 10
-  rollout_episodes: 1
+  iterations: 20
+  rollout_episodes: 2
   eval_episodes: 3
-  test_episodes: 10
+  eval_every: 2
+  num_envs: 3
   head: classification
   bins: 20
   hidden: &id004
@@ -106,7 +110,6 @@ grid:
   class_weighting: false
   epochs: 25
   precision: bf16
-  act: sample
   method:
   - random
   - dadagger
@@ -116,17 +119,16 @@ grid:
   - novelty
   - novel-disagreement
   alpha:
-  - 0.05
-  - 0.1
-  - 0.2
+  - 0.3
 - env: dadagger/CarRacing-v0
   expert: car-racing-pid
   env_kwargs: *id003
   initial_steps: 300
-  iterations: 10
-  rollout_episodes: 1
+  iterations: 20
+  rollout_episodes: 2
   eval_episodes: 3
-  test_episodes: 10
+  eval_every: 2
+  num_envs: 3
   head: classification
   bins: 20
   hidden: *id004
@@ -135,7 +137,6 @@ grid:
   class_weighting: false
   epochs: 25
   precision: bf16
-  act: sample
   method:
   - dagger
   alpha:
@@ -150,7 +151,7 @@ report:
   expert_return:
     HalfCheetah-v5: 6204.2
     Hopper-v5: 3260.5
-    dadagger/CarRacing-v0: 878.4
+    dadagger/CarRacing-v0: 823.4
 runs:
   random-HalfCheetah-v5-a0.05-s0:
     env: HalfCheetah-v5
@@ -191,7 +192,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -249,7 +250,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -307,7 +308,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -365,7 +366,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -423,7 +424,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -481,7 +482,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -539,7 +540,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -597,7 +598,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -655,7 +656,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -713,7 +714,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -771,7 +772,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -829,7 +830,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -887,7 +888,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -945,7 +946,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -1003,7 +1004,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -1061,7 +1062,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -1119,7 +1120,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -1177,7 +1178,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -1235,7 +1236,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -1293,7 +1294,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -1351,7 +1352,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -1409,7 +1410,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -1467,7 +1468,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -1525,7 +1526,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -1583,7 +1584,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -1641,7 +1642,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -1699,7 +1700,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -1757,7 +1758,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -1815,7 +1816,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -1873,7 +1874,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -1931,7 +1932,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -1989,7 +1990,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -2047,7 +2048,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -2105,7 +2106,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -2163,7 +2164,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -2221,7 +2222,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -2279,7 +2280,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -2337,7 +2338,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -2395,7 +2396,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -2453,7 +2454,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -2511,7 +2512,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -2569,7 +2570,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -2627,7 +2628,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -2685,7 +2686,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -2704,33 +2705,32 @@ runs:
     seed: 0
     threads: 1
     device: auto
-  random-CarRacing-v0-a0.05-s0:
+  random-CarRacing-v0-a0.3-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: random
     uncertainty: dropout
     members: 1
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -2764,153 +2764,32 @@ runs:
     seed: 0
     threads: 1
     device: auto
-  random-CarRacing-v0-a0.1-s0:
+  dadagger-CarRacing-v0-a0.3-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: random
-    uncertainty: dropout
-    members: 1
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 0
-    threads: 1
-    device: auto
-  random-CarRacing-v0-a0.2-s0:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: random
-    uncertainty: dropout
-    members: 1
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 0
-    threads: 1
-    device: auto
-  dadagger-CarRacing-v0-a0.05-s0:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: dadagger
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -2944,153 +2823,32 @@ runs:
     seed: 0
     threads: 1
     device: auto
-  dadagger-CarRacing-v0-a0.1-s0:
+  sliced-CarRacing-v0-a0.3-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: dadagger
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 0
-    threads: 1
-    device: auto
-  dadagger-CarRacing-v0-a0.2-s0:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: dadagger
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 0
-    threads: 1
-    device: auto
-  sliced-CarRacing-v0-a0.05-s0:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: sliced
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -3124,153 +2882,32 @@ runs:
     seed: 0
     threads: 1
     device: auto
-  sliced-CarRacing-v0-a0.1-s0:
+  kcenter-CarRacing-v0-a0.3-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: sliced
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 0
-    threads: 1
-    device: auto
-  sliced-CarRacing-v0-a0.2-s0:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: sliced
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 0
-    threads: 1
-    device: auto
-  kcenter-CarRacing-v0-a0.05-s0:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: kcenter
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -3304,153 +2941,32 @@ runs:
     seed: 0
     threads: 1
     device: auto
-  kcenter-CarRacing-v0-a0.1-s0:
+  calibrated-CarRacing-v0-a0.3-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: kcenter
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 0
-    threads: 1
-    device: auto
-  kcenter-CarRacing-v0-a0.2-s0:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: kcenter
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 0
-    threads: 1
-    device: auto
-  calibrated-CarRacing-v0-a0.05-s0:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: calibrated
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -3484,153 +3000,32 @@ runs:
     seed: 0
     threads: 1
     device: auto
-  calibrated-CarRacing-v0-a0.1-s0:
+  novelty-CarRacing-v0-a0.3-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: calibrated
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 0
-    threads: 1
-    device: auto
-  calibrated-CarRacing-v0-a0.2-s0:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: calibrated
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 0
-    threads: 1
-    device: auto
-  novelty-CarRacing-v0-a0.05-s0:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: novelty
     uncertainty: dropout
     members: 1
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -3664,273 +3059,32 @@ runs:
     seed: 0
     threads: 1
     device: auto
-  novelty-CarRacing-v0-a0.1-s0:
+  novel-disagreement-CarRacing-v0-a0.3-s0:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novelty
-    uncertainty: dropout
-    members: 1
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 0
-    threads: 1
-    device: auto
-  novelty-CarRacing-v0-a0.2-s0:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novelty
-    uncertainty: dropout
-    members: 1
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 0
-    threads: 1
-    device: auto
-  novel-disagreement-CarRacing-v0-a0.05-s0:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: novel-disagreement
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 0
-    threads: 1
-    device: auto
-  novel-disagreement-CarRacing-v0-a0.1-s0:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novel-disagreement
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 0
-    threads: 1
-    device: auto
-  novel-disagreement-CarRacing-v0-a0.2-s0:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novel-disagreement
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -3969,7 +3123,6 @@ runs:
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: dagger
     uncertainty: dropout
@@ -3977,20 +3130,20 @@ runs:
     alpha: 1.0
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -4063,7 +3216,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -4121,7 +3274,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -4179,7 +3332,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -4237,7 +3390,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -4295,7 +3448,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -4353,7 +3506,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -4411,7 +3564,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -4469,7 +3622,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -4527,7 +3680,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -4585,7 +3738,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -4643,7 +3796,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -4701,7 +3854,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -4759,7 +3912,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -4817,7 +3970,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -4875,7 +4028,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -4933,7 +4086,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -4991,7 +4144,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -5049,7 +4202,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -5107,7 +4260,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -5165,7 +4318,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -5223,7 +4376,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -5281,7 +4434,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -5339,7 +4492,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -5397,7 +4550,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -5455,7 +4608,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -5513,7 +4666,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -5571,7 +4724,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -5629,7 +4782,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -5687,7 +4840,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -5745,7 +4898,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -5803,7 +4956,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -5861,7 +5014,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -5919,7 +5072,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -5977,7 +5130,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -6035,7 +5188,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -6093,7 +5246,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -6151,7 +5304,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -6209,7 +5362,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -6267,7 +5420,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -6325,7 +5478,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -6383,7 +5536,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -6441,7 +5594,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -6499,7 +5652,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -6557,7 +5710,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -6576,33 +5729,32 @@ runs:
     seed: 1
     threads: 1
     device: auto
-  random-CarRacing-v0-a0.05-s1:
+  random-CarRacing-v0-a0.3-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: random
     uncertainty: dropout
     members: 1
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -6636,153 +5788,32 @@ runs:
     seed: 1
     threads: 1
     device: auto
-  random-CarRacing-v0-a0.1-s1:
+  dadagger-CarRacing-v0-a0.3-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: random
-    uncertainty: dropout
-    members: 1
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 1
-    threads: 1
-    device: auto
-  random-CarRacing-v0-a0.2-s1:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: random
-    uncertainty: dropout
-    members: 1
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 1
-    threads: 1
-    device: auto
-  dadagger-CarRacing-v0-a0.05-s1:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: dadagger
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -6816,153 +5847,32 @@ runs:
     seed: 1
     threads: 1
     device: auto
-  dadagger-CarRacing-v0-a0.1-s1:
+  sliced-CarRacing-v0-a0.3-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: dadagger
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 1
-    threads: 1
-    device: auto
-  dadagger-CarRacing-v0-a0.2-s1:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: dadagger
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 1
-    threads: 1
-    device: auto
-  sliced-CarRacing-v0-a0.05-s1:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: sliced
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -6996,153 +5906,32 @@ runs:
     seed: 1
     threads: 1
     device: auto
-  sliced-CarRacing-v0-a0.1-s1:
+  kcenter-CarRacing-v0-a0.3-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: sliced
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 1
-    threads: 1
-    device: auto
-  sliced-CarRacing-v0-a0.2-s1:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: sliced
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 1
-    threads: 1
-    device: auto
-  kcenter-CarRacing-v0-a0.05-s1:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: kcenter
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -7176,153 +5965,32 @@ runs:
     seed: 1
     threads: 1
     device: auto
-  kcenter-CarRacing-v0-a0.1-s1:
+  calibrated-CarRacing-v0-a0.3-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: kcenter
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 1
-    threads: 1
-    device: auto
-  kcenter-CarRacing-v0-a0.2-s1:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: kcenter
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 1
-    threads: 1
-    device: auto
-  calibrated-CarRacing-v0-a0.05-s1:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: calibrated
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -7356,153 +6024,32 @@ runs:
     seed: 1
     threads: 1
     device: auto
-  calibrated-CarRacing-v0-a0.1-s1:
+  novelty-CarRacing-v0-a0.3-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: calibrated
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 1
-    threads: 1
-    device: auto
-  calibrated-CarRacing-v0-a0.2-s1:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: calibrated
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 1
-    threads: 1
-    device: auto
-  novelty-CarRacing-v0-a0.05-s1:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: novelty
     uncertainty: dropout
     members: 1
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -7536,273 +6083,32 @@ runs:
     seed: 1
     threads: 1
     device: auto
-  novelty-CarRacing-v0-a0.1-s1:
+  novel-disagreement-CarRacing-v0-a0.3-s1:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novelty
-    uncertainty: dropout
-    members: 1
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 1
-    threads: 1
-    device: auto
-  novelty-CarRacing-v0-a0.2-s1:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novelty
-    uncertainty: dropout
-    members: 1
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 1
-    threads: 1
-    device: auto
-  novel-disagreement-CarRacing-v0-a0.05-s1:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: novel-disagreement
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 1
-    threads: 1
-    device: auto
-  novel-disagreement-CarRacing-v0-a0.1-s1:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novel-disagreement
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 1
-    threads: 1
-    device: auto
-  novel-disagreement-CarRacing-v0-a0.2-s1:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novel-disagreement
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -7841,7 +6147,6 @@ runs:
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: dagger
     uncertainty: dropout
@@ -7849,20 +6154,20 @@ runs:
     alpha: 1.0
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -7935,7 +6240,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -7993,7 +6298,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -8051,7 +6356,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -8109,7 +6414,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -8167,7 +6472,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -8225,7 +6530,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -8283,7 +6588,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -8341,7 +6646,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -8399,7 +6704,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -8457,7 +6762,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -8515,7 +6820,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -8573,7 +6878,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -8631,7 +6936,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -8689,7 +6994,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -8747,7 +7052,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -8805,7 +7110,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -8863,7 +7168,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -8921,7 +7226,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -8979,7 +7284,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -9037,7 +7342,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -9095,7 +7400,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -9153,7 +7458,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -9211,7 +7516,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -9269,7 +7574,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -9327,7 +7632,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -9385,7 +7690,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -9443,7 +7748,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -9501,7 +7806,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -9559,7 +7864,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -9617,7 +7922,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -9675,7 +7980,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -9733,7 +8038,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -9791,7 +8096,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -9849,7 +8154,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -9907,7 +8212,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -9965,7 +8270,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -10023,7 +8328,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -10081,7 +8386,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -10139,7 +8444,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -10197,7 +8502,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -10255,7 +8560,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -10313,7 +8618,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -10371,7 +8676,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -10429,7 +8734,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -10448,33 +8753,32 @@ runs:
     seed: 2
     threads: 1
     device: auto
-  random-CarRacing-v0-a0.05-s2:
+  random-CarRacing-v0-a0.3-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: random
     uncertainty: dropout
     members: 1
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -10508,153 +8812,32 @@ runs:
     seed: 2
     threads: 1
     device: auto
-  random-CarRacing-v0-a0.1-s2:
+  dadagger-CarRacing-v0-a0.3-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: random
-    uncertainty: dropout
-    members: 1
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 2
-    threads: 1
-    device: auto
-  random-CarRacing-v0-a0.2-s2:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: random
-    uncertainty: dropout
-    members: 1
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 2
-    threads: 1
-    device: auto
-  dadagger-CarRacing-v0-a0.05-s2:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: dadagger
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -10688,153 +8871,32 @@ runs:
     seed: 2
     threads: 1
     device: auto
-  dadagger-CarRacing-v0-a0.1-s2:
+  sliced-CarRacing-v0-a0.3-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: dadagger
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 2
-    threads: 1
-    device: auto
-  dadagger-CarRacing-v0-a0.2-s2:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: dadagger
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 2
-    threads: 1
-    device: auto
-  sliced-CarRacing-v0-a0.05-s2:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: sliced
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -10868,153 +8930,32 @@ runs:
     seed: 2
     threads: 1
     device: auto
-  sliced-CarRacing-v0-a0.1-s2:
+  kcenter-CarRacing-v0-a0.3-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: sliced
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 2
-    threads: 1
-    device: auto
-  sliced-CarRacing-v0-a0.2-s2:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: sliced
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 2
-    threads: 1
-    device: auto
-  kcenter-CarRacing-v0-a0.05-s2:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: kcenter
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -11048,153 +8989,32 @@ runs:
     seed: 2
     threads: 1
     device: auto
-  kcenter-CarRacing-v0-a0.1-s2:
+  calibrated-CarRacing-v0-a0.3-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: kcenter
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 2
-    threads: 1
-    device: auto
-  kcenter-CarRacing-v0-a0.2-s2:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: kcenter
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 2
-    threads: 1
-    device: auto
-  calibrated-CarRacing-v0-a0.05-s2:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: calibrated
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -11228,153 +9048,32 @@ runs:
     seed: 2
     threads: 1
     device: auto
-  calibrated-CarRacing-v0-a0.1-s2:
+  novelty-CarRacing-v0-a0.3-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: calibrated
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 2
-    threads: 1
-    device: auto
-  calibrated-CarRacing-v0-a0.2-s2:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: calibrated
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 2
-    threads: 1
-    device: auto
-  novelty-CarRacing-v0-a0.05-s2:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: novelty
     uncertainty: dropout
     members: 1
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -11408,273 +9107,32 @@ runs:
     seed: 2
     threads: 1
     device: auto
-  novelty-CarRacing-v0-a0.1-s2:
+  novel-disagreement-CarRacing-v0-a0.3-s2:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novelty
-    uncertainty: dropout
-    members: 1
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 2
-    threads: 1
-    device: auto
-  novelty-CarRacing-v0-a0.2-s2:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novelty
-    uncertainty: dropout
-    members: 1
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 2
-    threads: 1
-    device: auto
-  novel-disagreement-CarRacing-v0-a0.05-s2:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: novel-disagreement
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 2
-    threads: 1
-    device: auto
-  novel-disagreement-CarRacing-v0-a0.1-s2:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novel-disagreement
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 2
-    threads: 1
-    device: auto
-  novel-disagreement-CarRacing-v0-a0.2-s2:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novel-disagreement
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -11713,7 +9171,6 @@ runs:
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: dagger
     uncertainty: dropout
@@ -11721,20 +9178,20 @@ runs:
     alpha: 1.0
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -11807,7 +9264,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -11865,7 +9322,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -11923,7 +9380,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -11981,7 +9438,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -12039,7 +9496,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -12097,7 +9554,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -12155,7 +9612,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -12213,7 +9670,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -12271,7 +9728,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -12329,7 +9786,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -12387,7 +9844,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -12445,7 +9902,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -12503,7 +9960,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -12561,7 +10018,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -12619,7 +10076,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -12677,7 +10134,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -12735,7 +10192,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -12793,7 +10250,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -12851,7 +10308,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -12909,7 +10366,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -12967,7 +10424,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -13025,7 +10482,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -13083,7 +10540,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -13141,7 +10598,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -13199,7 +10656,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -13257,7 +10714,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -13315,7 +10772,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -13373,7 +10830,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -13431,7 +10888,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -13489,7 +10946,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -13547,7 +11004,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -13605,7 +11062,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -13663,7 +11120,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -13721,7 +11178,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -13779,7 +11236,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -13837,7 +11294,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -13895,7 +11352,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -13953,7 +11410,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -14011,7 +11468,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -14069,7 +11526,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -14127,7 +11584,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -14185,7 +11642,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -14243,7 +11700,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -14301,7 +11758,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -14320,33 +11777,32 @@ runs:
     seed: 3
     threads: 1
     device: auto
-  random-CarRacing-v0-a0.05-s3:
+  random-CarRacing-v0-a0.3-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: random
     uncertainty: dropout
     members: 1
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -14380,153 +11836,32 @@ runs:
     seed: 3
     threads: 1
     device: auto
-  random-CarRacing-v0-a0.1-s3:
+  dadagger-CarRacing-v0-a0.3-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: random
-    uncertainty: dropout
-    members: 1
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 3
-    threads: 1
-    device: auto
-  random-CarRacing-v0-a0.2-s3:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: random
-    uncertainty: dropout
-    members: 1
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 3
-    threads: 1
-    device: auto
-  dadagger-CarRacing-v0-a0.05-s3:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: dadagger
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -14560,153 +11895,32 @@ runs:
     seed: 3
     threads: 1
     device: auto
-  dadagger-CarRacing-v0-a0.1-s3:
+  sliced-CarRacing-v0-a0.3-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: dadagger
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 3
-    threads: 1
-    device: auto
-  dadagger-CarRacing-v0-a0.2-s3:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: dadagger
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 3
-    threads: 1
-    device: auto
-  sliced-CarRacing-v0-a0.05-s3:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: sliced
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -14740,153 +11954,32 @@ runs:
     seed: 3
     threads: 1
     device: auto
-  sliced-CarRacing-v0-a0.1-s3:
+  kcenter-CarRacing-v0-a0.3-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: sliced
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 3
-    threads: 1
-    device: auto
-  sliced-CarRacing-v0-a0.2-s3:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: sliced
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 3
-    threads: 1
-    device: auto
-  kcenter-CarRacing-v0-a0.05-s3:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: kcenter
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -14920,153 +12013,32 @@ runs:
     seed: 3
     threads: 1
     device: auto
-  kcenter-CarRacing-v0-a0.1-s3:
+  calibrated-CarRacing-v0-a0.3-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: kcenter
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 3
-    threads: 1
-    device: auto
-  kcenter-CarRacing-v0-a0.2-s3:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: kcenter
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 3
-    threads: 1
-    device: auto
-  calibrated-CarRacing-v0-a0.05-s3:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: calibrated
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -15100,153 +12072,32 @@ runs:
     seed: 3
     threads: 1
     device: auto
-  calibrated-CarRacing-v0-a0.1-s3:
+  novelty-CarRacing-v0-a0.3-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: calibrated
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 3
-    threads: 1
-    device: auto
-  calibrated-CarRacing-v0-a0.2-s3:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: calibrated
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 3
-    threads: 1
-    device: auto
-  novelty-CarRacing-v0-a0.05-s3:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: novelty
     uncertainty: dropout
     members: 1
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -15280,273 +12131,32 @@ runs:
     seed: 3
     threads: 1
     device: auto
-  novelty-CarRacing-v0-a0.1-s3:
+  novel-disagreement-CarRacing-v0-a0.3-s3:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novelty
-    uncertainty: dropout
-    members: 1
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 3
-    threads: 1
-    device: auto
-  novelty-CarRacing-v0-a0.2-s3:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novelty
-    uncertainty: dropout
-    members: 1
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 3
-    threads: 1
-    device: auto
-  novel-disagreement-CarRacing-v0-a0.05-s3:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: novel-disagreement
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 3
-    threads: 1
-    device: auto
-  novel-disagreement-CarRacing-v0-a0.1-s3:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novel-disagreement
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 3
-    threads: 1
-    device: auto
-  novel-disagreement-CarRacing-v0-a0.2-s3:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novel-disagreement
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -15585,7 +12195,6 @@ runs:
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: dagger
     uncertainty: dropout
@@ -15593,20 +12202,20 @@ runs:
     alpha: 1.0
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -15679,7 +12288,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -15737,7 +12346,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -15795,7 +12404,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -15853,7 +12462,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -15911,7 +12520,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -15969,7 +12578,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -16027,7 +12636,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -16085,7 +12694,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -16143,7 +12752,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -16201,7 +12810,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -16259,7 +12868,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -16317,7 +12926,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -16375,7 +12984,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -16433,7 +13042,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -16491,7 +13100,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -16549,7 +13158,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -16607,7 +13216,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -16665,7 +13274,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -16723,7 +13332,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -16781,7 +13390,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -16839,7 +13448,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -16897,7 +13506,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -16955,7 +13564,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -17013,7 +13622,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -17071,7 +13680,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -17129,7 +13738,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -17187,7 +13796,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -17245,7 +13854,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -17303,7 +13912,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -17361,7 +13970,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -17419,7 +14028,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -17477,7 +14086,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -17535,7 +14144,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -17593,7 +14202,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -17651,7 +14260,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -17709,7 +14318,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -17767,7 +14376,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -17825,7 +14434,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -17883,7 +14492,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -17941,7 +14550,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -17999,7 +14608,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -18057,7 +14666,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -18115,7 +14724,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -18173,7 +14782,7 @@ runs:
     normalize_obs: true
     fit: finetune
     epochs: 30
-    finetune_epochs: 3
+    finetune_epochs: 12
     patience: 3
     precision: fp32
     batch_size: 64
@@ -18192,33 +14801,32 @@ runs:
     seed: 4
     threads: 1
     device: auto
-  random-CarRacing-v0-a0.05-s4:
+  random-CarRacing-v0-a0.3-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: random
     uncertainty: dropout
     members: 1
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -18252,153 +14860,32 @@ runs:
     seed: 4
     threads: 1
     device: auto
-  random-CarRacing-v0-a0.1-s4:
+  dadagger-CarRacing-v0-a0.3-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: random
-    uncertainty: dropout
-    members: 1
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 4
-    threads: 1
-    device: auto
-  random-CarRacing-v0-a0.2-s4:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: random
-    uncertainty: dropout
-    members: 1
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 4
-    threads: 1
-    device: auto
-  dadagger-CarRacing-v0-a0.05-s4:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: dadagger
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -18432,153 +14919,32 @@ runs:
     seed: 4
     threads: 1
     device: auto
-  dadagger-CarRacing-v0-a0.1-s4:
+  sliced-CarRacing-v0-a0.3-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: dadagger
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 4
-    threads: 1
-    device: auto
-  dadagger-CarRacing-v0-a0.2-s4:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: dadagger
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 4
-    threads: 1
-    device: auto
-  sliced-CarRacing-v0-a0.05-s4:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: sliced
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -18612,153 +14978,32 @@ runs:
     seed: 4
     threads: 1
     device: auto
-  sliced-CarRacing-v0-a0.1-s4:
+  kcenter-CarRacing-v0-a0.3-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: sliced
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 4
-    threads: 1
-    device: auto
-  sliced-CarRacing-v0-a0.2-s4:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: sliced
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 4
-    threads: 1
-    device: auto
-  kcenter-CarRacing-v0-a0.05-s4:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: kcenter
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -18792,153 +15037,32 @@ runs:
     seed: 4
     threads: 1
     device: auto
-  kcenter-CarRacing-v0-a0.1-s4:
+  calibrated-CarRacing-v0-a0.3-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: kcenter
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 4
-    threads: 1
-    device: auto
-  kcenter-CarRacing-v0-a0.2-s4:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: kcenter
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 4
-    threads: 1
-    device: auto
-  calibrated-CarRacing-v0-a0.05-s4:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: calibrated
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -18972,153 +15096,32 @@ runs:
     seed: 4
     threads: 1
     device: auto
-  calibrated-CarRacing-v0-a0.1-s4:
+  novelty-CarRacing-v0-a0.3-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: calibrated
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 4
-    threads: 1
-    device: auto
-  calibrated-CarRacing-v0-a0.2-s4:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: calibrated
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 4
-    threads: 1
-    device: auto
-  novelty-CarRacing-v0-a0.05-s4:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: novelty
     uncertainty: dropout
     members: 1
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -19152,273 +15155,32 @@ runs:
     seed: 4
     threads: 1
     device: auto
-  novelty-CarRacing-v0-a0.1-s4:
+  novel-disagreement-CarRacing-v0-a0.3-s4:
     env: dadagger/CarRacing-v0
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novelty
-    uncertainty: dropout
-    members: 1
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 4
-    threads: 1
-    device: auto
-  novelty-CarRacing-v0-a0.2-s4:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novelty
-    uncertainty: dropout
-    members: 1
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 4
-    threads: 1
-    device: auto
-  novel-disagreement-CarRacing-v0-a0.05-s4:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: novel-disagreement
     uncertainty: dropout
     members: 10
-    alpha: 0.05
+    alpha: 0.3
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 4
-    threads: 1
-    device: auto
-  novel-disagreement-CarRacing-v0-a0.1-s4:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novel-disagreement
-    uncertainty: dropout
-    members: 10
-    alpha: 0.1
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
-    head: classification
-    bins: 20
-    hidden:
-    - 64
-    activation: tanh
-    dropout: 0.5
-    cnn_channels:
-    - 24
-    - 36
-    - 48
-    - 64
-    normalize_obs: true
-    fit: finetune
-    epochs: 25
-    finetune_epochs: 3
-    patience: 3
-    precision: bf16
-    batch_size: 64
-    lr: 0.001
-    optimizer: adam
-    weight_decay: 0.0
-    class_weighting: false
-    val_fraction: 0.1
-    diagnose_missed: false
-    wrong_tolerance: 0.1
-    oneshot: false
-    log: []
-    record_rollouts: false
-    expert_timeout: 600.0
-    trust_pickle: false
-    seed: 4
-    threads: 1
-    device: auto
-  novel-disagreement-CarRacing-v0-a0.2-s4:
-    env: dadagger/CarRacing-v0
-    env_kwargs:
-      action_repeat: 3
-      obs_size: 48
-      target_speed: 45
-    expert: car-racing-pid
-    method: novel-disagreement
-    uncertainty: dropout
-    members: 10
-    alpha: 0.2
-    threshold: null
-    disagreement: auto
-    iterations: 10
-    initial_episodes: 2
-    initial_steps: 300
-    initial_data: null
-    budget: null
-    rollout_episodes: 1
-    rollout_reset_options: {}
-    eval_episodes: 3
-    eval_every: 1
-    eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
-    max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:
@@ -19457,7 +15219,6 @@ runs:
     env_kwargs:
       action_repeat: 3
       obs_size: 48
-      target_speed: 45
     expert: car-racing-pid
     method: dagger
     uncertainty: dropout
@@ -19465,20 +15226,20 @@ runs:
     alpha: 1.0
     threshold: null
     disagreement: auto
-    iterations: 10
+    iterations: 20
     initial_episodes: 2
     initial_steps: 300
     initial_data: null
     budget: null
-    rollout_episodes: 1
+    rollout_episodes: 2
     rollout_reset_options: {}
     eval_episodes: 3
-    eval_every: 1
+    eval_every: 2
     eval_seed: 1000000
-    test_episodes: 10
-    num_envs: 5
+    test_episodes: 0
+    num_envs: 3
     max_episode_steps: null
-    act: sample
+    act: mean
     head: classification
     bins: 20
     hidden:

@@ -216,9 +216,10 @@ RULES: dict[str, Rule] = {
         NovelDisagreement(),
     )
 }
-# Chosen provisionally from a HalfCheetah pilot (results/label-efficiency/pilot/README.md: the
-# evidence and its limits); results/car-racing-empty-start/ counts against it on images. The
-# full label-efficiency benchmark decides.
+# Chosen from the label-efficiency benchmark (results/label-efficiency/README.md): the only rule
+# above random querying beyond the noise in any of its 7 (env, alpha) cells (HalfCheetah, every
+# alpha), within the noise in the others, below in none. Where it misses the benchmark's goals
+# and why is there too; results/car-racing-empty-start/ counts against it on images.
 RECOMMENDED = "kcenter"
 
 

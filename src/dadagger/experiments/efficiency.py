@@ -302,7 +302,8 @@ def _equal_labels_table(
 
 def _reach_goal(r: dict, base: dict, name: str) -> str:
     """Whether ``r`` reaches GOAL_LEVEL% with at most GOAL_VS[name] of ``base``'s labels. Where
-    ``base`` does not get there in every seed, its final label count bounds its need below."""
+    ``base`` gets there in no seed, each seed needs more than its final labels, so their mean
+    bounds ``base``'s need below; where it gets there in some seeds only, it is undecided."""
     col, share = f"labels_to_{GOAL_LEVEL}pct_expert", GOAL_VS[name]
     mine, theirs = r[col], base[col]
     if mine is None:
@@ -310,10 +311,11 @@ def _reach_goal(r: dict, base: dict, name: str) -> str:
     if theirs is not None:
         verdict = "met" if mine <= share * theirs else "missed"
         return f"{verdict} ({mine / theirs:.2f}x {name}'s {theirs:,.0f})"
+    if base[f"{col}_seeds"]:
+        return f"undecided ({name} gets there in {base[f'{col}_seeds']}/{base['seeds']} seeds)"
     bound = base["queries_mean"]
-    if mine <= share * bound:
-        return f"met ({name} does not get there in every seed within its {bound:,.0f} labels)"
-    return f"undecided ({name} does not get there in every seed within its {bound:,.0f} labels)"
+    verdict = "met" if mine <= share * bound else "undecided"
+    return f"{verdict} ({name} gets there in no seed within its {bound:,.0f} labels)"
 
 
 def _goal_lines(
