@@ -339,21 +339,13 @@ def _goal_lines(
             other = rows[base["random"]]
             word = _word(r["auc_norm"], r["auc_norm_se"], (other["auc_norm"], other["auc_norm_se"]))
             parts.append(f"AUC beats random's: {'met' if word == 'above' else 'missed'} ({word})")
-        d = rows.get(base.get("DAgger", ""), {})
-        figures = [
-            r["final_return_mean"],
-            r["queries_mean"],
-            d.get("final_return_mean"),
-            d.get("queries_mean"),
-        ]
-        if None not in figures and d["final_return_mean"] > 0:
-            ret = r["final_return_mean"] / d["final_return_mean"]
-            lab = r["queries_mean"] / d["queries_mean"]
-            ok = ret >= DAGGER_RETURN_SHARE and lab <= DAGGER_LABEL_SHARE
+        ret, lab = r["pct_of_dagger_return"], r["pct_of_dagger_queries"]  # report.summarise's
+        if ret is not None and lab is not None and rows[base["DAgger"]]["final_return_mean"] > 0:
+            ok = ret >= 100 * DAGGER_RETURN_SHARE and lab <= 100 * DAGGER_LABEL_SHARE
             parts.append(
                 f"final return >= {DAGGER_RETURN_SHARE:.0%} of DAgger's with <= "
                 f"{DAGGER_LABEL_SHARE:.0%} of its labels: {'met' if ok else 'missed'} "
-                f"({ret:.0%} with {lab:.1%})"
+                f"({ret:.0f}% with {lab:.1f}%)"
             )
         out.append(f"- **{names[c.key]}**: " + "; ".join(parts) + ".")
     if not out:

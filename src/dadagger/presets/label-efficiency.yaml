@@ -45,10 +45,7 @@ grid:
     activation: tanh
     dropout: 0.1
     head: regression
-    # 12 epochs a warm-started fit, not the base's 3: with a few hundred labels 3 epochs are a
-    # few dozen gradient steps, and the return then follows the number of fits more than the
-    # labels (results/label-efficiency/explore/README.md)
-    finetune_epochs: 12
+    finetune_epochs: 12  # as HalfCheetah's, above
     method: [random, dadagger, sliced, kcenter, calibrated, novelty, novel-disagreement]
     alpha: [0.05, 0.1, 0.2]
   - {<<: *hopper, method: [dagger], alpha: [1.0]}
