@@ -2,6 +2,12 @@
 
 from __future__ import annotations
 
+import os
+import platform
+import re
+import tomllib
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -44,3 +50,54 @@ def spy(monkeypatch):
     expert = SpyExpert()
     monkeypatch.setattr("dadagger.loop.open_expert", lambda spec, **_: expert)
     return expert
+
+
+def machine() -> str:
+    """The architecture and CPU model, as a golden fixture names the machine that recorded it."""
+    cpuinfo = Path("/proc/cpuinfo")
+    models = [
+        line.split(":", 1)[1].strip()
+        for line in (cpuinfo.read_text().splitlines() if cpuinfo.exists() else [])
+        if line.startswith("model name")
+    ]
+    return f"{platform.machine()}, {models[0] if models else platform.processor()}"
+
+
+ALLOWED_SKIPS = Path(__file__).with_name("allowed_skips.toml")
+
+
+def _skip_reason(report: pytest.TestReport | pytest.CollectReport) -> str:
+    longrepr = report.longrepr
+    reason = longrepr[2] if isinstance(longrepr, tuple) else str(longrepr)
+    return reason.removeprefix("Skipped: ")
+
+
+def unexpected_skips(reports: list) -> list[tuple[str, str]]:
+    """(test, reason) of each skip whose reason no entry of tests/allowed_skips.toml allows."""
+    allowed = [entry["reason"] for entry in tomllib.loads(ALLOWED_SKIPS.read_text())["allowed"]]
+    found = []
+    for report in reports:
+        if hasattr(report, "wasxfail"):
+            continue
+        reason = _skip_reason(report)
+        if not any(re.search(pattern, reason) for pattern in allowed):
+            found.append((report.nodeid, reason))
+    return found
+
+
+def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
+    """Skips not on the allowed list: listed always, and a failure under DADAGGER_STRICT_SKIPS=1
+    (CI), so a test that stops running (a missing package, a changed platform) is seen."""
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    if reporter is None:
+        return
+    found = unexpected_skips(reporter.stats.get("skipped", []))
+    if not found:
+        return
+    strict = os.environ.get("DADAGGER_STRICT_SKIPS") == "1"
+    reporter.write_sep("=", "skips not on tests/allowed_skips.toml", red=strict, yellow=not strict)
+    for nodeid, reason in found:
+        reporter.write_line(f"{nodeid}: {reason}")
+    if strict:
+        reporter.write_line("DADAGGER_STRICT_SKIPS=1: an unexpected skip fails the run")
+        session.exitstatus = pytest.ExitCode.TESTS_FAILED

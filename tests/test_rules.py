@@ -1,21 +1,17 @@
-"""Query rules as objects: the registry, each rule's behaviour, budgets, start sets, and that the
-four original rules still give exactly the runs they gave before they became objects."""
+"""Query rules as objects: the registry, each rule's behaviour, budgets and start sets (the original
+rules' fixed-seed runs are pinned in test_golden_runs.py)."""
 
 import hashlib
-import json
 import math
-from pathlib import Path
 
 import numpy as np
 import pytest
 import torch
 
-from dadagger import RunConfig, rules, run, selection
+from dadagger import rules, run, selection
 from dadagger.errors import UserError
 from dadagger.experiments.sweep import normalise
 from tests.conftest import tiny
-
-GOLDEN = json.loads((Path(__file__).parent / "data" / "golden_runs.json").read_text())
 
 
 def _columns_sha(store) -> str:
@@ -24,50 +20,6 @@ def _columns_sha(store) -> str:
         h.update(k.encode())
         h.update(np.ascontiguousarray(store[k]).tobytes())
     return h.hexdigest()
-
-
-def _platform_fingerprint() -> str:
-    """A tiny fixed fit: equal hashes mean this machine's CPU kernels round as the machine that
-    recorded the golden runs did (bitwise results are promised on one machine, not across)."""
-    torch.manual_seed(0)
-    net = torch.nn.Sequential(torch.nn.Linear(4, 16), torch.nn.Tanh(), torch.nn.Linear(16, 2))
-    opt = torch.optim.Adam(net.parameters(), 1e-2)
-    x, y = torch.randn(64, 4), torch.randn(64, 2)
-    for _ in range(20):
-        loss = ((net(x) - y) ** 2).mean()
-        opt.zero_grad()
-        loss.backward()
-        opt.step()
-    return hashlib.sha256(
-        b"".join(p.detach().numpy().tobytes() for p in net.parameters())
-    ).hexdigest()
-
-
-@pytest.mark.parametrize("case", [k for k in GOLDEN if not k.startswith("_")])
-def test_original_rules_reproduce_their_runs_bitwise(tmp_path, case):
-    """Fixed-seed runs of dadagger, random, dagger, threshold (and an ensemble) recorded with the
-    if-chain loop before rules became objects (commit d813405) are unchanged."""
-    if _platform_fingerprint() != GOLDEN["_fingerprint"]:
-        pytest.skip("this CPU's kernels round differently from the recording machine's")
-    from dadagger.data import DatasetStore
-
-    base = {
-        "env": "dadagger/PointMass-v0",
-        "expert": "point-mass",
-        "iterations": 2,
-        "initial_episodes": 1,
-        "rollout_episodes": 1,
-        "eval_episodes": 2,
-        "epochs": 3,
-        "hidden": [16, 16],
-        "num_envs": 2,
-        "seed": 3,
-    }
-    result = run(RunConfig(**base, **GOLDEN[case]["config"]), tmp_path, progress=False)
-    store = DatasetStore(tmp_path / "dataset.h5")
-    assert len(store) == GOLDEN[case]["rows"]
-    assert _columns_sha(store) == GOLDEN[case]["columns_sha256"]
-    assert result.metrics[-1]["eval_return_mean"] == GOLDEN[case]["final_return"]
 
 
 def test_every_rule_is_listed_with_its_keys_and_one_is_recommended():
