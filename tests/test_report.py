@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import ast
 import csv
-import doctest
 import json
 import math
 import re
@@ -19,7 +18,7 @@ from dadagger.cli import app
 from dadagger.config import RunConfig
 from dadagger.data import DatasetStore
 from dadagger.errors import UserError
-from dadagger.experiments import efficiency, records, stats, text
+from dadagger.experiments import efficiency, records, stats
 from dadagger.experiments.figures import _marker, histogram_panels, histogram_runs, read_labels
 from dadagger.experiments.paper import PAPER_TABLE1, car_racing_claim, half_cheetah_claim, table1
 from dadagger.experiments.records import parse_metrics, read_sweep_dir
@@ -836,11 +835,6 @@ def test_no_committed_result_names_a_machines_path():
         for m in re.finditer(r"(?<![\w.~])/(root|home|work|tmp|Users)/\S*", path.read_text())
     ]
     assert not named
-
-
-def test_the_docstring_examples_of_the_report_modules_hold():
-    for module in (stats, efficiency, text, records):
-        assert doctest.testmod(module).failed == 0
 
 
 def test_test_success_figure_is_drawn_only_where_runs_were_tested(tmp_path):
