@@ -1,5 +1,5 @@
 """Car Racing end to end: the registered env's spaces and ends, the fast renderer against
-Gymnasium's, and the PID expert. The expert's lap test is marked slow (about 10 s)."""
+Gymnasium's, and the PID expert. The expert's lap test is in the learning tier (about 10 s)."""
 
 from __future__ import annotations
 
@@ -165,7 +165,7 @@ def test_benchmark_design_figures_hold_on_a_few_tracks():
     assert 900 < geometry["track_length_min"] <= geometry["track_length_max"] < 1200
 
 
-@pytest.mark.slow
+@pytest.mark.learning
 def test_expert_completes_laps():
     env = make_car_racing()
     ends = [drive(env, expert_steer, seed, 3000)[1] for seed in range(1000, 1005)]

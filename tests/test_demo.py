@@ -1,5 +1,5 @@
 """`dadagger demo`: end to end on shrunken settings (every line, file and a resume), and on its
-own settings the recommended rule beating random querying at equal labels (slow)."""
+own settings the recommended rule beating random querying at equal labels (the learning tier)."""
 
 from __future__ import annotations
 
@@ -63,7 +63,7 @@ def test_demo_refuses_no_seeds(capsys):
     assert code != 0
 
 
-@pytest.mark.slow
+@pytest.mark.learning
 def test_on_the_demo_task_the_recommended_rule_beats_random_at_equal_labels(tmp_path):
     """Seeds 0-2 of the demo itself; each run's return read at the label count that both rules
     reached in every seed (203). Measured there when the demo was set: kcenter 98.2, sliced 97.6,

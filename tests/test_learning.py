@@ -1,4 +1,5 @@
-"""Each env family learns: DAgger and the recommended rule reach a stated return (slow).
+"""Each env family learns: DAgger and the recommended rule reach a stated return (the learning
+tier: ``pytest -m learning``, run by CI).
 
 A bar is a share of the way from doing nothing to the expert on the run's own evaluation
 episodes, ``(return - null) / (expert - null)``, both references measured by the test on those
@@ -23,7 +24,7 @@ from dadagger.envs import make_env
 from dadagger.evaluation import evaluate_expert
 from dadagger.rollout import run_episodes
 
-pytestmark = pytest.mark.slow
+pytestmark = pytest.mark.learning
 
 TOY = {
     "initial_episodes": 1,

@@ -554,8 +554,8 @@ def test_an_env_and_expert_from_outside_the_package_labelled_through_the_api(tmp
 
 
 def test_initial_data_reads_a_parquet_export_as_the_dataset_it_came_from(tmp_path, demos):
-    pytest.importorskip("pyarrow")
-    export = pytest.importorskip("dadagger.export", reason="dadagger export is not in this version")
+    pytest.importorskip("pyarrow")  # the export extra
+    from dadagger import export
     from dadagger.envs import make_env
     from dadagger.remote.initial import load_initial
 

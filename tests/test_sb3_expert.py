@@ -14,12 +14,11 @@ import zipfile
 
 import numpy as np
 import pytest
+import stable_baselines3 as sb3
+import torch
 
 from dadagger.errors import UserError
 from dadagger.experts.sb3_expert import SB3Expert, SB3Policy, load_sb3
-
-sb3 = pytest.importorskip("stable_baselines3")
-torch = pytest.importorskip("torch")
 
 ENVS = {"DQN": "CartPole-v1"}  # the others act in Pendulum's Box
 TRAINING = {  # a few hundred steps: the weights move away from their initialisation
