@@ -95,6 +95,7 @@ def pytest_sessionfinish(session: pytest.Session, exitstatus: int) -> None:
     if not found:
         return
     strict = os.environ.get("DADAGGER_STRICT_SKIPS") == "1"
+    reporter.ensure_newline()
     reporter.write_sep("=", "skips not on tests/allowed_skips.toml", red=strict, yellow=not strict)
     for nodeid, reason in found:
         reporter.write_line(f"{nodeid}: {reason}")

@@ -507,3 +507,17 @@ def test_unsupported_spaces_are_refused(tmp_path, obs, act, message):
         done.stderr
     )
     assert not out.exists()
+
+
+def test_a_skip_not_on_the_allowed_list_is_found_and_an_allowed_one_is_not():
+    from types import SimpleNamespace
+
+    from tests.conftest import unexpected_skips
+
+    def skipped(reason: str) -> SimpleNamespace:
+        return SimpleNamespace(nodeid=reason, longrepr=("f.py", 1, f"Skipped: {reason}"))
+
+    reports = [skipped("no CUDA device"), skipped("could not import 'pyarrow'")]
+    assert unexpected_skips(reports) == [
+        ("could not import 'pyarrow'", "could not import 'pyarrow'")
+    ]

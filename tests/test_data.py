@@ -226,7 +226,43 @@ def test_damage_to_a_segment_is_refused_naming_the_file(tmp_path):
     offset = bytes(raw).find(_batch(100, 100)["obs"][50].tobytes())
     raw[offset] ^= 0xFF  # one flipped byte inside the observations
     segment.write_bytes(bytes(raw))
+    opened = DatasetStore(path)  # its structure is whole: opening reads no rows ...
+    with pytest.raises(UserError, match=r"part-000001\.h5: damaged, failed its checksum"):
+        opened["obs"]  # ... and the first read of the damaged chunk refuses it, before any use
     with pytest.raises(UserError, match=r"part-000001\.h5: .*checksum"):
+        DatasetStore(path, check="contents")
+
+
+def test_a_rewritten_segment_is_caught_by_the_full_check(tmp_path):
+    """A segment rewritten whole (valid chunks, the old attributes: no structure check sees it)
+    fails the contents check that `dadagger verify` and a resume make."""
+    path = tmp_path / "dataset"
+    store = DatasetStore(path)
+    for k in range(3):
+        store.append(**_batch(100 * k, 100))
+    segment = path / "part-000001.h5"
+    with h5py.File(segment, "r+") as f:
+        f["obs"][7] = f["obs"][7] + 1
+    opened = DatasetStore(path)
+    assert len(opened) == 300
+    before = segment.stat().st_mtime
+    opened.check_contents(newer_than=before + 1)  # older than the mark: not hashed
+    with pytest.raises(UserError, match=r"part-000001\.h5: contents do not match"):
+        opened.check_contents(newer_than=before)
+    with pytest.raises(UserError, match=r"part-000001\.h5: contents do not match"):
+        DatasetStore(path, check="contents")
+    with pytest.raises(ValueError, match="check must be"):
+        DatasetStore(path, check="none")
+
+
+def test_a_column_of_the_wrong_length_is_refused_on_opening(tmp_path):
+    path = tmp_path / "dataset"
+    store = DatasetStore(path)
+    store.append(**_batch(0, 10))
+    with h5py.File(path / "part-000000.h5", "r+") as f:
+        del f["score"]
+        f["score"] = np.zeros(9, np.float32)
+    with pytest.raises(UserError, match=r"part-000000\.h5: damaged .*columns of 10 rows"):
         DatasetStore(path)
 
 
@@ -266,7 +302,7 @@ def test_an_old_single_file_dataset_reads_as_the_first_segment(tmp_path):
     raw[bytes(raw).find(old["obs"][20].tobytes())] ^= 0xFF
     (tmp_path / "dataset.h5").write_bytes(bytes(raw))
     with pytest.raises(UserError, match=r"dataset\.h5: contents do not match their checksum"):
-        DatasetStore(tmp_path / "dataset")
+        DatasetStore(tmp_path / "dataset")  # no Fletcher-32 in the old files: hashed on opening
 
 
 def test_append_refuses_mismatched_columns(tmp_path):
@@ -306,7 +342,7 @@ def test_small_appends_are_compacted_keeping_every_checksum_and_prefix(tmp_path)
     raw[bytes(raw).find(_batch(0, 120)["obs"][40].tobytes())] ^= 0xFF
     (path / "part-000000.h5").write_bytes(bytes(raw))
     with pytest.raises(UserError, match=r"part-000000\.h5: .*checksum"):
-        DatasetStore(path)
+        DatasetStore(path, check="contents")
 
 
 def test_a_large_append_is_never_rewritten(tmp_path, monkeypatch):

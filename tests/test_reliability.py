@@ -7,7 +7,9 @@ import signal
 import subprocess
 import sys
 import time
+from pathlib import Path
 
+import h5py
 import pytest
 
 from dadagger.data import DatasetStore, content_sha256
@@ -207,6 +209,12 @@ def test_second_process_on_a_run_directory_stops_at_once(tmp_path):
         holder.close()
 
 
+def _rewrite_a_row(path: Path) -> None:
+    """A committed segment changed in place with valid chunks (no structure check sees it)."""
+    with h5py.File(path / "dataset" / "part-000002.h5", "r+") as f:
+        f["obs"][0] = f["obs"][0] + 1
+
+
 @pytest.mark.parametrize(
     "damage, message",
     [
@@ -217,6 +225,7 @@ def test_second_process_on_a_run_directory_stops_at_once(tmp_path):
             "part-000003.h5: damaged",
         ),
         (lambda p: (p / "dataset" / "part-000001.h5").unlink(), "part-000001.h5: segment missing"),
+        (_rewrite_a_row, "part-000002.h5: contents do not match"),
         (
             lambda p: (
                 _as_old_version(p),

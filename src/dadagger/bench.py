@@ -202,15 +202,18 @@ def store_append(large_rows: int, repeats: int) -> dict[str, float]:
             store.append(**batch)
             small.append(timed_append(store))
             at_large.append(timed_append(large))
-        start = time.perf_counter()
-        DatasetStore(large.path)
-        opened = time.perf_counter() - start
+        opened = {}
+        for check in ("structure", "contents"):  # a resume's open, and verify's full check
+            start = time.perf_counter()
+            DatasetStore(large.path, check=check)
+            opened[check] = time.perf_counter() - start
     name, best_small, best_large = f"{large_rows // 1000}k", min(small[1:]), min(at_large[1:])
     return {
         "store_append_1k_seconds": best_small,
         f"store_append_{name}_seconds": best_large,
         f"store_append_{name}_over_1k": best_large / best_small,
-        f"store_open_{name}_seconds": opened,
+        f"store_open_{name}_seconds": opened["structure"],
+        f"store_verify_{name}_seconds": opened["contents"],
     }
 
 

@@ -4,13 +4,18 @@
 temporary name, fsyncs it, renames it into place and fsyncs the directory, so an append costs the
 same at any dataset size and a crash leaves only whole segments. Each append records the SHA-256
 of its rows and the store's chained checksum up to it (``h_k = sha256(h_{k-1} || append sha)``),
-so state.json pins a prefix of the dataset in O(1); opening a store checks every segment against
-both. Small appends (one per iteration of a long run) are compacted: once the last
-``_MERGE_COUNT`` segments are each under ``_SMALL_BYTES``, they are rewritten as one file named
-after the first of them, which keeps each append's row count and SHA-256, so checksums and
-prefixes are the same as before; the files it replaced are removed after it is in place (a crash
-in between leaves them, covered by the compacted file's numbers, and they are ignored). The
-number of files, which every read walks, stays bounded by the dataset's bytes.
+so state.json pins a prefix of the dataset in O(1). Opening a store checks each segment's structure
+(its format mark, its rows in every column, its appends adding up, its chain following the segment
+before it), which reads no rows; every chunk carries a Fletcher-32 checksum, so a damaged byte is
+refused when it is read, before it is used (the old single file has none: it is hashed on
+opening). The full check, every append's rows hashed again (``check="contents"``, or
+``check_contents``), is ``dadagger verify``'s, and a resume's for each segment written after its
+``state.json``. Small appends (one per iteration of a long run) are
+compacted: once the last ``_MERGE_COUNT`` segments are each under ``_SMALL_BYTES``, they are
+rewritten as one file named after the first of them, which keeps each append's row count and
+SHA-256, so checksums and prefixes are the same as before; the files it replaced are removed after
+it is in place (a crash in between leaves them, covered by the compacted file's numbers, and they
+are ignored). The number of files, which every read walks, stays bounded by the dataset's bytes.
 
 Columns are read from disk on demand (``store.columns[name].take(rows)``), so a dataset larger
 than memory can be fitted. A run of older versions holds one ``dataset.h5``: it is
@@ -98,9 +103,20 @@ class DatasetStore:
         (3, [1, 1])
     """
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, *, check: str = "structure") -> None:
+        if check not in ("structure", "contents"):
+            raise ValueError(f"check must be 'structure' or 'contents', got {check!r}")
         self.path, self.legacy_path = _paths(path)
-        self.segments, self._stale = _open_segments(self.path, self.legacy_path)
+        self.segments, self._stale = _open_segments(
+            self.path, self.legacy_path, contents=check == "contents"
+        )
+
+    def check_contents(self, newer_than: float | None = None) -> None:
+        """Hash every append's rows again against its recorded SHA-256 (the segments modified at
+        or after ``newer_than``, a ``st_mtime``, where given); a mismatch is a UserError."""
+        for seg in self.segments:
+            if newer_than is None or seg.path.stat().st_mtime >= newer_than:
+                _read_verified(seg.path, _check_rows if not seg.legacy else _check_legacy_rows)
 
     @staticmethod
     def exists(path: str | Path) -> bool:
@@ -365,9 +381,12 @@ def _write_segment(
             f.attrs["part_sha256"] = ",".join(p.sha256 for p in parts)
 
 
-def _open_segments(directory: Path, legacy: Path) -> tuple[list[Segment], list[Path]]:
-    """Every segment, each checked against its checksums and its predecessor's chain; and the
-    files a crashed compaction left, which the compacted segment before them covers."""
+def _open_segments(
+    directory: Path, legacy: Path, contents: bool
+) -> tuple[list[Segment], list[Path]]:
+    """Every segment, each checked for its structure and its predecessor's chain (and with
+    ``contents``, its rows against their checksums); and the files a crashed compaction left,
+    which the compacted segment before them covers."""
     segments = [_read_verified(legacy, _legacy)] if legacy.exists() else []
     files = sorted(
         (int(m.group(1)), p)
@@ -391,7 +410,10 @@ def _open_segments(directory: Path, legacy: Path) -> tuple[list[Segment], list[P
             else (0, EMPTY_SHA256)
         )
         seg = _read_verified(
-            path, functools.partial(_segment, number=number, start=start, previous=previous)
+            path,
+            functools.partial(
+                _segment, number=number, start=start, previous=previous, contents=contents
+            ),
         )
         if segments and _row_shapes(seg) != _row_shapes(segments[0]):
             raise UserError(f"{path}: its columns differ from those of {segments[0].path.name}")
@@ -400,38 +422,71 @@ def _open_segments(directory: Path, legacy: Path) -> tuple[list[Segment], list[P
     return segments, stale
 
 
-def _segment(f: h5py.File, number: int, start: int, previous: str) -> Segment:
+def _segment(f: h5py.File, number: int, start: int, previous: str, contents: bool) -> Segment:
     path = Path(f.filename)
     if f.attrs.get("format") != FORMAT:
         raise UserError(f"{path}: not a dadagger dataset segment (no {FORMAT} mark)")
-    rows = int(f.attrs["rows"])
-    sizes = [int(r) for r in f.attrs.get("part_rows", [rows])]
-    shas = str(f.attrs.get("part_sha256", f.attrs["sha256"])).split(",")
-    if sum(sizes) != rows or len(shas) != len(sizes):
-        raise UserError(f"{path}: damaged or not a dadagger dataset (its appends do not add up)")
+    rows = _checked_rows(f)
+    sizes, shas = _appends(f)
     parts, lo, chain = [], 0, previous
     for size, sha in zip(sizes, shas, strict=True):
-        if _content_sha256(f, lo, lo + size) != sha:
-            raise UserError(
-                f"{path}: contents do not match their checksum (the file was altered or damaged)"
-            )
         lo, chain = lo + size, _chain(chain, sha)
         parts.append(Part(start + lo, sha, chain))
     if chain != str(f.attrs["chain"]):
         raise UserError(
             f"{path}: does not follow the segment before it (from another run, or renumbered)"
         )
+    if contents:
+        _check_rows(f)
     return Segment(path, number, start, rows, tuple(parts), False, _schema(f))
 
 
-def _legacy(f: h5py.File) -> Segment:
-    """The single ``dataset.h5`` of older versions: its checksum stays the store's, as it was."""
-    rows, sha, path = int(f.attrs["rows"]), str(f.attrs["sha256"]), Path(f.filename)
-    if _content_sha256(f, 0, rows) != sha:
+def _checked_rows(f: h5py.File) -> int:
+    """The segment's row count, once every column holds exactly that many rows."""
+    rows = int(f.attrs["rows"])
+    if not len(f) or any(len(f[name]) != rows for name in f):
+        raise UserError(f"{f.filename}: damaged or not a dadagger dataset (columns of {rows} rows)")
+    return rows
+
+
+def _appends(f: h5py.File) -> tuple[list[int], list[str]]:
+    """Each append's row count and SHA-256 as the segment records them (one, or several after
+    compaction)."""
+    rows = int(f.attrs["rows"])
+    sizes = [int(r) for r in f.attrs.get("part_rows", [rows])]
+    shas = str(f.attrs.get("part_sha256", f.attrs["sha256"])).split(",")
+    if sum(sizes) != rows or len(shas) != len(sizes):
         raise UserError(
-            f"{path}: contents do not match their checksum (the file was altered or damaged)"
+            f"{f.filename}: damaged or not a dadagger dataset (its appends do not add up)"
         )
+    return sizes, shas
+
+
+def _check_rows(f: h5py.File) -> None:
+    """Every append's rows hashed again against the SHA-256 the segment records for it."""
+    lo = 0
+    for size, sha in zip(*_appends(f), strict=True):
+        if _content_sha256(f, lo, lo + size) != sha:
+            raise UserError(
+                f"{f.filename}: contents do not match their checksum (the file was altered or "
+                "damaged)"
+            )
+        lo += size
+
+
+def _legacy(f: h5py.File) -> Segment:
+    """The single ``dataset.h5`` of older versions: its checksum stays the store's, as it was.
+    Its chunks carry no Fletcher-32 checksum, so its rows are always hashed on opening."""
+    rows, sha, path = _checked_rows(f), str(f.attrs["sha256"]), Path(f.filename)
+    _check_legacy_rows(f)
     return Segment(path, 0, 0, rows, (Part(rows, sha, sha),), True, _schema(f))
+
+
+def _check_legacy_rows(f: h5py.File) -> None:
+    if _content_sha256(f, 0, int(f.attrs["rows"])) != str(f.attrs["sha256"]):
+        raise UserError(
+            f"{f.filename}: contents do not match their checksum (the file was altered or damaged)"
+        )
 
 
 def _read_verified(path: Path, read: Callable[[h5py.File], _T]) -> _T:

@@ -500,6 +500,8 @@ def _restore(cfg: RunConfig, run_dir: RunDir, resume: bool) -> dict:
 
 
 def _check_prefix(store: DatasetStore, state: dict, run_dir: RunDir) -> None:
+    # a segment changed after the last commit (a crash mid-append, a hand edit) is hashed again
+    store.check_contents(newer_than=(run_dir.path / "state.json").stat().st_mtime)
     if not store.verify_prefix(state["dataset_rows"], state["dataset_sha256"]):
         raise UserError(
             f"{run_dir.dataset_path}: does not match state.json (damaged, or from another run)"

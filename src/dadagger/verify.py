@@ -41,7 +41,7 @@ def verify(path: str | Path) -> list[str]:
 
 def _check_dataset(path: Path, state: dict) -> list[str]:
     try:
-        store = DatasetStore(path / "dataset")  # opening checks every segment's checksum
+        store = DatasetStore(path / "dataset", check="contents")  # every row hashed again
     except UserError as exc:
         return [str(exc)]
     n = state["dataset_rows"]

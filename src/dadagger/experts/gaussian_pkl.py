@@ -213,10 +213,10 @@ def _expert_from_tree(tree: Any, path: Path) -> GaussianPolicyExpert:
 def load_gaussian_pkl(path: str | Path) -> GaussianPolicyExpert:
     """Read a GaussianPolicy pickle without running code from it; the expert acts with the mean.
 
-    Examples:
-        >>> expert = load_gaussian_pkl("experts/HalfCheetah-v2.pkl")  # doctest: +SKIP
-        >>> expert(np.zeros((4, expert.obs_dim))).shape  # doctest: +SKIP
-        (4, 6)
+    Usage (with a policy file; tests/test_gaussian_pkl.py runs it on files it writes)::
+
+        expert = load_gaussian_pkl("experts/HalfCheetah-v2.pkl")
+        expert(np.zeros((4, expert.obs_dim))).shape  # (4, 6)
     """
     path = Path(path)
     return _expert_from_tree(_unpickle(path), path)

@@ -538,10 +538,10 @@ def load_sb3(
     Without ``trust_pickle`` nothing is unpickled and only SB3's standard MLP policies load;
     with it SB3's own loader reads the zip, which runs any code written into it.
 
-    Examples:
-        >>> expert = load_sb3("SAC:experts/halfcheetah_sac.zip")  # doctest: +SKIP
-        >>> expert(np.zeros((4, 17))).shape  # doctest: +SKIP
-        (4, 6)
+    Usage (with a saved model; tests/test_sb3_expert.py runs it on models it trains)::
+
+        expert = load_sb3("SAC:experts/halfcheetah_sac.zip")
+        expert(np.zeros((4, 17))).shape  # (4, 6)
     """
     spec_algo, file = _parse_spec(path)
     algo = (algo or spec_algo or "").upper() or None
