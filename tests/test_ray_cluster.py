@@ -72,10 +72,10 @@ def _start(*args: str, temp: str, namespace_over: Path | None = None) -> None:
     the start (another process on the machine) gets one retry with fresh ports."""
     for attempt in range(2):
         ports = _free_ports(len(PORT_FLAGS))
-        cmd = [RAY, "start", *args, "--disable-usage-stats", "--include-dashboard=false"]
+        cmd = [RAY, "start", *args, "--disable-usage-stats"]
         cmd += [f"{flag}={port}" for flag, port in zip(PORT_FLAGS, ports, strict=True)]
-        if "--head" in args:
-            cmd.append(f"--temp-dir={temp}")
+        if "--head" in args:  # head-only options; the workers take the head's temp dir
+            cmd += [f"--temp-dir={temp}", "--include-dashboard=false"]
         if namespace_over is not None:  # a worker whose view of `namespace_over` is an empty tmpfs
             mount = f"mount -t tmpfs tmpfs {namespace_over} && exec " + " ".join(cmd)
             cmd = ["unshare", "--mount", "--propagation", "private", "sh", "-c", mount]
