@@ -21,7 +21,7 @@ from dadagger import rules
 from dadagger.atomic import atomic_write_json
 from dadagger.config import RunConfig, resume_refusals
 from dadagger.data import SOURCES, DatasetStore
-from dadagger.envs import make_env
+from dadagger.envs import make_env, warn_unless_reproducible
 from dadagger.errors import UserError
 from dadagger.experts import CheckedExpert, load_expert, open_expert
 from dadagger.faults import crash_point
@@ -125,6 +125,7 @@ class Loop:
         if expert is not None and hasattr(expert, "close"):
             self._opened.callback(expert.close)
         self.envs = [make_env(cfg.env, **_env_kwargs(cfg)) for _ in range(cfg.num_envs)]
+        warn_unless_reproducible(cfg.env, cfg.eval_seed, **_env_kwargs(cfg))
         space = self.envs[0].action_space
         # a person labels, via dadagger serve
         self.remote = (

@@ -136,11 +136,19 @@ def run_episodes(
             if record_steps:
                 s["steps"].append((float(reward), bool(terminated), bool(truncated)))
             if terminated or truncated or recorded == max_steps:
-                if "is_success" in s["info"]:
-                    s["success"] = bool(s["info"]["is_success"])
+                s["success"] = episode_success(s["info"])
                 done_eps[s["ep"]] = s
                 start(i)
     return _collect([done_eps[k] for k in sorted(done_eps)], record_expert_input, record_steps)
+
+
+def episode_success(info: dict) -> bool | None:
+    """An episode's success from its last info: Gymnasium's ``is_success``, else ``success``
+    (Meta-World's), else None (the env says nothing)."""
+    for key in ("is_success", "success"):
+        if key in info:
+            return bool(info[key])
+    return None
 
 
 def _collect(eps: list[dict], with_input: bool, with_steps: bool) -> Episodes:

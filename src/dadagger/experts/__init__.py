@@ -1,9 +1,10 @@
 """Experts by name or spec, and :class:`CheckedExpert`, through which the loop asks them.
 
 Specs: a built-in name (``dadagger expert list``), ``package.module:attr``,
-``path/to/file.py:attr``, ``sb3:PATH.zip`` or ``gaussian-pkl:PATH``. An attribute that follows
-the :class:`~dadagger.experts.base.Expert` protocol is used as is (a class is instantiated with
-no arguments); a plain function of one observation returning one action is wrapped.
+``path/to/file.py:attr``, ``sb3:PATH.zip``, ``gaussian-pkl:PATH`` or ``metaworld:TASK``
+(Meta-World's scripted policy of that task). An attribute that follows the
+:class:`~dadagger.experts.base.Expert` protocol is used as is (a class is instantiated with no
+arguments); a plain function of one observation returning one action is wrapped.
 """
 
 from __future__ import annotations
@@ -74,7 +75,7 @@ def open_expert(
     it may register the environment the run makes."""
     if timeout is None:
         return load_expert(spec, trust_pickle=trust_pickle)
-    if spec not in BUILTINS and spec.partition(":")[0] not in ("sb3", "gaussian-pkl"):
+    if spec not in BUILTINS and spec.partition(":")[0] not in ("sb3", "gaussian-pkl", "metaworld"):
         load_expert_module(spec)
     from dadagger.experts.process import ExpertProcess  # here: `python -m` runs it in the child
 
@@ -109,10 +110,14 @@ def load_expert(spec: str, *, trust_pickle: bool = False) -> Expert:
         from dadagger.experts.gaussian_pkl import load_gaussian_pkl
 
         return load_gaussian_pkl(rest)
+    if kind == "metaworld" and sep:
+        from dadagger.experts.metaworld import MetaWorldScripted
+
+        return MetaWorldScripted(rest)
     if not sep:
         raise UserError(
-            f"--expert {spec!r}: not a built-in ({', '.join(BUILTINS)}) "
-            "and not of the form module:attr, file.py:attr, sb3:PATH or gaussian-pkl:PATH"
+            f"--expert {spec!r}: not a built-in ({', '.join(BUILTINS)}) and not of the form "
+            "module:attr, file.py:attr, sb3:PATH, gaussian-pkl:PATH or metaworld:TASK"
         )
     return _as_expert(import_attr(spec, "--expert"), spec)
 
