@@ -424,48 +424,47 @@ def _open_segments(
 
 def _segment(f: h5py.File, number: int, start: int, previous: str, contents: bool) -> Segment:
     path = Path(f.filename)
-    if f.attrs.get("format") != FORMAT:
+    attrs = dict(f.attrs)  # read once: each lookup in the file costs (a resume opens them all)
+    if attrs.get("format") != FORMAT:
         raise UserError(f"{path}: not a dadagger dataset segment (no {FORMAT} mark)")
-    rows = _checked_rows(f)
-    sizes, shas = _appends(f)
+    shapes = _shapes(f)
+    rows = _checked_rows(path, attrs, shapes)
     parts, lo, chain = [], 0, previous
-    for size, sha in zip(sizes, shas, strict=True):
+    for size, sha in zip(*_appends(path, attrs), strict=True):
         lo, chain = lo + size, _chain(chain, sha)
         parts.append(Part(start + lo, sha, chain))
-    if chain != str(f.attrs["chain"]):
+    if chain != str(attrs["chain"]):
         raise UserError(
             f"{path}: does not follow the segment before it (from another run, or renumbered)"
         )
     if contents:
         _check_rows(f)
-    return Segment(path, number, start, rows, tuple(parts), False, _schema(f))
+    return Segment(path, number, start, rows, tuple(parts), False, _schema(shapes))
 
 
-def _checked_rows(f: h5py.File) -> int:
+def _checked_rows(path: Path, attrs: dict, shapes: dict) -> int:
     """The segment's row count, once every column holds exactly that many rows."""
-    rows = int(f.attrs["rows"])
-    if not len(f) or any(len(f[name]) != rows for name in f):
-        raise UserError(f"{f.filename}: damaged or not a dadagger dataset (columns of {rows} rows)")
+    rows = int(attrs["rows"])
+    if not shapes or any(shape[0] != rows for _, shape in shapes.values()):
+        raise UserError(f"{path}: damaged or not a dadagger dataset (columns of {rows} rows)")
     return rows
 
 
-def _appends(f: h5py.File) -> tuple[list[int], list[str]]:
+def _appends(path: Path, attrs: dict) -> tuple[list[int], list[str]]:
     """Each append's row count and SHA-256 as the segment records them (one, or several after
     compaction)."""
-    rows = int(f.attrs["rows"])
-    sizes = [int(r) for r in f.attrs.get("part_rows", [rows])]
-    shas = str(f.attrs.get("part_sha256", f.attrs["sha256"])).split(",")
+    rows = int(attrs["rows"])
+    sizes = [int(r) for r in attrs.get("part_rows", [rows])]
+    shas = str(attrs.get("part_sha256", attrs["sha256"])).split(",")
     if sum(sizes) != rows or len(shas) != len(sizes):
-        raise UserError(
-            f"{f.filename}: damaged or not a dadagger dataset (its appends do not add up)"
-        )
+        raise UserError(f"{path}: damaged or not a dadagger dataset (its appends do not add up)")
     return sizes, shas
 
 
 def _check_rows(f: h5py.File) -> None:
     """Every append's rows hashed again against the SHA-256 the segment records for it."""
     lo = 0
-    for size, sha in zip(*_appends(f), strict=True):
+    for size, sha in zip(*_appends(Path(f.filename), dict(f.attrs)), strict=True):
         if _content_sha256(f, lo, lo + size) != sha:
             raise UserError(
                 f"{f.filename}: contents do not match their checksum (the file was altered or "
@@ -477,9 +476,10 @@ def _check_rows(f: h5py.File) -> None:
 def _legacy(f: h5py.File) -> Segment:
     """The single ``dataset.h5`` of older versions: its checksum stays the store's, as it was.
     Its chunks carry no Fletcher-32 checksum, so its rows are always hashed on opening."""
-    rows, sha, path = _checked_rows(f), str(f.attrs["sha256"]), Path(f.filename)
+    path, attrs, shapes = Path(f.filename), dict(f.attrs), _shapes(f)
+    rows, sha = _checked_rows(path, attrs, shapes), str(attrs["sha256"])
     _check_legacy_rows(f)
-    return Segment(path, 0, 0, rows, (Part(rows, sha, sha),), True, _schema(f))
+    return Segment(path, 0, 0, rows, (Part(rows, sha, sha),), True, _schema(shapes))
 
 
 def _check_legacy_rows(f: h5py.File) -> None:
@@ -510,5 +510,11 @@ def _row_shapes(seg: Segment) -> dict[str, tuple[int, ...]]:
     return {name: shape for name, (_, shape) in seg.schema.items()}
 
 
-def _schema(f: h5py.File) -> dict[str, tuple[np.dtype, tuple[int, ...]]]:
-    return {name: (f[name].dtype, f[name].shape[1:]) for name in f}
+def _shapes(f: h5py.File) -> dict[str, tuple[np.dtype, tuple[int, ...]]]:
+    """Each column's dtype and whole shape, each column looked up once."""
+    return {name: (d.dtype, d.shape) for name, d in ((n, f[n]) for n in f)}
+
+
+def _schema(shapes: dict[str, tuple[np.dtype, tuple[int, ...]]]) -> dict:
+    """Each column's dtype and row shape."""
+    return {name: (dtype, shape[1:]) for name, (dtype, shape) in shapes.items()}
