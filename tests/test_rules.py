@@ -176,9 +176,24 @@ def test_missed_diagnostic_never_touches_the_dataset_and_dagger_misses_nothing(t
         progress=False,
     )
     assert all(r["missed_wrong_share"] == 0.0 for r in dagger.metrics[1:])
+    assert all(r["error_capture"] == pytest.approx(1.0) for r in dagger.metrics[1:])
     random = run(
         tiny(method="random", alpha=0.05, diagnose_missed=True, wrong_tolerance=1e-6),
         tmp_path / "random",
         progress=False,
     )
     assert all(r["missed_wrong_share"] > 0.5 for r in random.metrics[1:])
+    assert all(0 < r["error_capture"] < 0.5 for r in random.metrics[1:])
+    assert all(r.get("error_capture") is None for r in plain.metrics)  # measured only on request
+
+
+def test_action_error_is_the_distance_in_units_of_the_range_or_a_class_mismatch():
+    import gymnasium as gym
+
+    from dadagger.learner import ActionCoding
+
+    box = ActionCoding.for_space(gym.spaces.Box(-2, 2, (2,), np.float32), "auto", 0)
+    err = box.error(np.array([[0.0, 0.0], [1.0, -1.0]]), np.array([[0.0, 0.0], [-1.0, 2.0]]))
+    assert err == pytest.approx([0.0, np.hypot(2 / 4, 3 / 4)])
+    classes = ActionCoding.for_space(gym.spaces.Discrete(3), "auto", 0)
+    assert classes.error(np.array([0, 1, 2]), np.array([0, 2, 2])).tolist() == [0.0, 1.0, 0.0]

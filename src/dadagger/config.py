@@ -192,8 +192,10 @@ class RunConfig:
         False,
         "Measure the authors' failure mode each iteration: ask the expert (counted apart as "
         "diagnostic_queries, never stored or learnt from) about every visited state, and log the "
-        "share of states the learner got wrong (wrong_share) and of those the rule did not select "
-        "(missed_wrong_share).",
+        "share of states the learner got wrong (wrong_share), of those the rule did not select "
+        "(missed_wrong_share), and the share of the learner's total action error (distance to the "
+        "expert's action in units of the action range) held by the selected states "
+        "(error_capture; random querying holds about queries / visited_states).",
     )
     wrong_tolerance: float = _f(
         0.1,

@@ -126,13 +126,25 @@ class ActionCoding:
         bound is infinite, ``tolerance`` in the action's own units)."""
         if isinstance(self.space, gym.spaces.Discrete):
             return np.asarray(actions).reshape(-1) != np.asarray(expert_actions).reshape(-1)
+        return np.asarray((self._scaled_gap(actions, expert_actions) > tolerance).any(axis=1))
+
+    def error(self, actions: np.ndarray, expert_actions: np.ndarray) -> np.ndarray:
+        """``(N,)`` the learner's action error: 1 for another class than the expert's (Discrete),
+        else the Euclidean distance to the expert's action in units of the action range (Box;
+        where a bound is infinite, in the action's own units)."""
+        if isinstance(self.space, gym.spaces.Discrete):
+            return self.wrong(actions, expert_actions, 0.0).astype(np.float64)
+        return np.linalg.norm(self._scaled_gap(actions, expert_actions), axis=1)
+
+    def _scaled_gap(self, actions: np.ndarray, expert_actions: np.ndarray) -> np.ndarray:
+        assert isinstance(self.space, gym.spaces.Box)  # Discrete actions compare as classes
         width = (self.space.high - self.space.low).reshape(-1)
         width = np.where(np.isfinite(width), width, 1.0)
         gap = np.abs(
             np.asarray(actions, np.float64).reshape(len(actions), -1)
             - np.asarray(expert_actions, np.float64).reshape(len(actions), -1)
         )
-        return np.asarray((gap / width > tolerance).any(axis=1))
+        return gap / width
 
     def disagreement(self, outputs: torch.Tensor, rule: str) -> torch.Tensor:
         pred = self.split(outputs)

@@ -239,21 +239,24 @@ class Loop:
 
     def _missed(self, i: int, eps: Episodes, picked: np.ndarray) -> dict:
         """The authors' failure mode, measured (``diagnose_missed``): of the visited states whose
-        learner action the expert calls wrong, the share the rule did not select. The expert is
-        asked about every visited state; those answers never enter the dataset or the learner
-        and are counted apart (``diagnostic_queries``)."""
+        learner action the expert calls wrong, the share the rule did not select; and the share
+        of the learner's total action error that the selected states hold (``error_capture``;
+        a rule that picks at random holds about its share of the states, ``queries /
+        visited_states``). The expert is asked about every visited state; those answers never
+        enter the dataset or the learner and are counted apart (``diagnostic_queries``)."""
         if not self.cfg.diagnose_missed or i == 0 or not len(eps.obs):
             return {}
         inputs = eps.expert_inputs(self.expert.uses_privileged)
-        wrong = self.learner.coding.wrong(
-            eps.actions, self.expert(inputs), self.cfg.wrong_tolerance
-        )
+        answers = self.expert(inputs)
+        wrong = self.learner.coding.wrong(eps.actions, answers, self.cfg.wrong_tolerance)
         missed = wrong.copy()
         missed[picked] = False
+        error = self.learner.coding.error(eps.actions, answers)
         return {
             "wrong_share": float(wrong.mean()),
             "diagnostic_queries": len(inputs),
             "missed_wrong_share": float(missed.sum() / wrong.sum()) if wrong.any() else None,
+            "error_capture": float(error[picked].sum() / error.sum()) if error.sum() > 0 else None,
         }
 
     def stale(self, name: str) -> bool:

@@ -45,6 +45,7 @@ METRIC_COLUMNS = [
     "wrong_share",
     "missed_wrong_share",
     "diagnostic_queries",
+    "error_capture",
 ]
 
 
