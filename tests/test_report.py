@@ -171,12 +171,14 @@ def test_car_racing_report_has_table1_and_lists_what_is_missing(tmp_path):
         "report.md",
         "summary.csv",
         "runs.csv",
+        "curves.csv",
         "return.png",
         "success.png",
         "label_efficiency.png",
     }
     md = (tmp_path / "report.md").read_text()
     assert "the paper's Table 1" in md and "100 (n=1); paper 100 ± 20; 99 queries" in md
+    _assert_tables_name_their_plus_minus(md)
     assert "- dagger-s0: partial (1 of 2 iterations)" in md
     claim = md.split("## Does the paper's claim hold?")[1]
     assert "- α=0.4: ours M=10 100 (n=1), M=25 not run, random not run" in claim
@@ -400,6 +402,7 @@ def test_oneshot_numbers_and_the_empty_start_claim(tmp_path):
     assert row["oneshot_success_pct"] == "50"  # one of two seeds succeeded on every episode
     md = (tmp_path / "report.md").read_text()
     assert "| dadagger | 2 | 750 | 50 ± 50 | 700.0 ± 200.0 |" in md  # ± s.e. over the 2 seeds
+    _assert_tables_name_their_plus_minus(md)
     assert "Finished but without oneshot.json yet: dadagger-s2." in md
     assert "746 samples" in md and "completed all its evaluation laps in 1 of 2 seeds" in md
     assert "## Car Racing: lap success" not in md  # an empty start is not Table 1's experiment
@@ -454,7 +457,7 @@ def test_half_cheetah_claim_counts_differences_beyond_the_seed_noise_only(tmp_pa
     lines = "\n".join(half_cheetah_claim(summarise(runs), expert_return=9000.0))
     # 4,200 - 4,500 = -300 against 2·sqrt(500² + 57.7²) = 1,007: within the noise
     assert (
-        "**dadagger-M10-a0.1**: final return 4,200 ± 82 (± std over n=3 seeds) = 93.3% of "
+        "**dadagger-M10-a0.1**: final return 4,200 ± 58 (± s.e. over n=3 seeds) = 93.3% of "
         "DAgger's 4,500 ± 500 (n=2), with 10.0% of its queries (2,000 vs 20,000); difference "
         "-300, noise 1,007: within the noise of DAgger's: the claim **holds**"
     ) in lines
@@ -716,7 +719,10 @@ def test_report_of_a_multi_env_sweep_has_the_label_efficiency_section(tmp_path, 
     )
     assert "| 300 ± 0 (2/2); stays 300 ± 0 (2/2) |" in row and "| – (1/2); stays – (1/2) |" in row
     assert row.endswith("| above | above |")  # its AUC against random's and against DAgger's
-    assert "| configuration | 167 labels | 233 labels | 300 labels |" in section  # from 100 to 300
+    assert (  # from 100 to 300; the header names the ± (2 seeds of every configuration)
+        "| configuration | return at 167 labels (mean ± s.e., 2 seeds) | return at 233 labels "
+        "(mean ± s.e., 2 seeds) | return at 300 labels (mean ± s.e., 2 seeds) |"
+    ) in section
     hopper = section.split("### Hopper-v5")[1]
     equal = next(
         line
@@ -910,3 +916,111 @@ def test_against_an_earlier_summary_applies_the_seed_noise_test(tmp_path):
     with pytest.raises(UserError, match=r"not a summary\.csv"):
         (tmp_path / "x.csv").write_text("a,b\n1,2\n")
         read_summary(tmp_path / "x.csv")
+
+
+def _curve_value(labels: np.ndarray, returns: np.ndarray, x: float) -> float:
+    """The report's curve at ``x`` labels, recomputed independently: linear between
+    evaluations, flat at the first evaluation's return from 0 labels."""
+    return float(np.interp(x, np.r_[0.0, labels], np.r_[returns[0], returns]))
+
+
+def test_every_figure_recomputes_from_curves_csv_and_runs_csv(tmp_path, monkeypatch):
+    """curves.csv (one row per run and iteration) with runs.csv is enough to recompute the
+    report's numbers: each run's final figures, summary.csv's AUC and the return at equal
+    labels that report.md prints, here with numpy alone."""
+    monkeypatch.setattr("dadagger.rules.RECOMMENDED", "sliced")
+    for run in _two_env_runs():
+        _write_run(tmp_path, run)
+    (tmp_path / "sweep.yaml").write_text(
+        "command: dadagger sweep le.yaml --out le\n"
+        "report: {expert_return: {Hopper-v5: 1000, HalfCheetah-v5: 100}}\n"
+    )
+    assert tmp_path / "curves.csv" in write_report(tmp_path)
+    with open(tmp_path / "curves.csv") as fh:
+        rows = list(csv.DictReader(fh))
+    with open(tmp_path / "runs.csv") as fh:
+        per_run = {r["name"]: r for r in csv.DictReader(fh)}
+    with open(tmp_path / "summary.csv") as fh:
+        summary = {r["configuration"]: r for r in csv.DictReader(fh)}
+    assert {r["name"] for r in rows} == set(per_run)
+    curve: dict[str, tuple[np.ndarray, np.ndarray]] = {}
+    for name in per_run:
+        mine = sorted((r for r in rows if r["name"] == name), key=lambda r: int(r["iteration"]))
+        labels = np.array([float(r["cumulative_queries"]) for r in mine])
+        returns = np.array([float(r["eval_return_mean"]) for r in mine])
+        curve[name] = labels, returns
+        assert int(mine[-1]["iteration"]) == int(per_run[name]["iterations_done"])
+        assert labels[-1] == float(per_run[name]["queries"])
+        assert returns[-1] == pytest.approx(float(per_run[name]["final_return"]), rel=1e-5)
+    md = (tmp_path / "report.md").read_text()
+    _assert_tables_name_their_plus_minus(md)
+    experts = {"Hopper-v5": 1000.0, "HalfCheetah-v5": 100.0}
+    for config, row in summary.items():
+        names = [n for n in per_run if re.sub(r"-s\d+$", "", n) == config]
+        horizon, expert = float(row["label_horizon"]), experts[row["env"]]
+        aucs = []
+        for n in names:  # the trapezoid area over [0, horizon], over expert × horizon
+            x, y = curve[n]
+            xs = np.r_[0.0, x[x < horizon], horizon]
+            ys = np.array([_curve_value(x, y, v) for v in xs])
+            aucs.append(float(np.sum(np.diff(xs) * (ys[1:] + ys[:-1]) / 2)) / (expert * horizon))
+        assert float(row["auc_norm"]) == pytest.approx(np.mean(aucs), rel=1e-5), config
+        assert float(row["auc_norm_se"]) == pytest.approx(
+            np.std(aucs, ddof=1) / math.sqrt(len(aucs)), rel=1e-5, abs=1e-9
+        )
+    # the equal-labels tables: each cell's mean ± s.e., from the curves
+    for env in experts:
+        table = md.split(f"### {env}")[1].split("Return at equal labels")[1].split("\n\n")[1]
+        header, _, *body = table.splitlines()
+        points = [
+            float(x.replace(",", "")) for x in re.findall(r"return at ([\d,]+) labels", header)
+        ]
+        assert points, header
+        for line in body:
+            cells = [c.strip() for c in line.strip("|").split("|")]
+            label = cells[0].removesuffix(" *(recommended)*")
+            (config,) = [
+                c for c, r in summary.items() if r["env"] == env and label in (c, _human(r))
+            ]
+            names = [n for n in per_run if re.sub(r"-s\d+$", "", n) == config]
+            for x, cell in zip(points, cells[1:], strict=True):
+                values = [_curve_value(*curve[n], x) for n in names]
+                mean, err = re.match(r"([\d,.-]+) ± ([\d,.]+)", cell).groups()
+                assert float(mean.replace(",", "")) == pytest.approx(np.mean(values), abs=0.5)
+                assert float(err.replace(",", "")) == pytest.approx(
+                    np.std(values, ddof=1) / math.sqrt(len(values)), abs=0.5
+                )
+
+
+def _human(row: dict) -> str:
+    """summary.csv's row as the tables name a configuration when its rule's name is unique."""
+    return records.rule_label(
+        {"method": row["method"], "members": int(row["members"]), "alpha": float(row["alpha"])}
+    )
+
+
+def test_every_table_names_its_plus_minus_as_the_standard_error(tmp_path):
+    runs = [
+        _run(f"dadagger-s{s}", "dadagger", 0.5, 5, [(0.0, 0.0, 5), (r, 1.0, 30)])
+        for s, r in enumerate([10.0, 20.0, 30.0])
+    ]
+    for run in runs:
+        _write_run(tmp_path, run)
+    write_report(tmp_path)
+    md = (tmp_path / "report.md").read_text()
+    summary = md.split("## Summary")[1].split("\n\n")[1].splitlines()
+    assert "| final return (mean ± s.e., 3 seeds) |" in summary[0]
+    assert "| success % (mean ± s.e., 3 seeds) |" in summary[0]
+    assert "| 20.0 ± 5.8 |" in summary[2]  # sample std 10 / sqrt(3), not the population 8.2
+    assert "± std" not in md and "(± std" not in md
+    _assert_tables_name_their_plus_minus(md)
+
+
+def _assert_tables_name_their_plus_minus(md: str) -> None:
+    """Every table with a ± in a cell says in its header which ± it is."""
+    tables = [b for b in md.split("\n\n") if b.startswith("|")]
+    assert tables
+    for table in tables:
+        header, _, *body = table.splitlines()
+        if any("±" in line for line in body):
+            assert "s.e." in header, table

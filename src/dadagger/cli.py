@@ -263,16 +263,28 @@ def demo_cmd(
         Path, typer.Option(help="Sweep directory of the demo (rerun to resume).")
     ] = Path("runs/demo"),
     workers: Annotated[int, typer.Option(help="Runs at once.")] = 2,
-    seeds: Annotated[int, typer.Option(help="Seeds per rule (0, 1, ...).")] = 3,
+    seeds: Annotated[
+        str,
+        typer.Option(
+            help="Seeds per rule: N (seeds 0..N-1), a range A-B (inclusive) or a list A,B,...",
+        ),
+    ] = "3",
+    methods: Annotated[
+        str,
+        typer.Option(
+            help="Comma-separated rules to run (default: the recommended rule, random, dagger).",
+        ),
+    ] = "",
 ) -> None:
     """In about a minute: the recommended rule, random querying and DAgger on dadagger/Corridor-v0
     from a 120-label start set; prints labels against return per rule (means over seeds) and
     writes report.md and the plots (label_efficiency.png: return against labels)."""
-    from dadagger.experiments.demo import run_demo
+    from dadagger.experiments.demo import DEFAULT_METHODS, parse_seeds, run_demo
 
-    if workers < 1 or seeds < 1:
-        raise UserError("--workers and --seeds must be >= 1")
-    run_demo(out, workers=workers, seeds=list(range(seeds)), echo=typer.echo)
+    if workers < 1:
+        raise UserError("--workers must be >= 1")
+    chosen = tuple(m.strip() for m in methods.split(",") if m.strip()) or DEFAULT_METHODS
+    run_demo(out, workers=workers, seeds=parse_seeds(seeds), echo=typer.echo, methods=chosen)
 
 
 @app.command("methods")

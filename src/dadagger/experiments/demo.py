@@ -14,6 +14,7 @@ from pathlib import Path
 import numpy as np
 
 from dadagger import rules
+from dadagger.errors import UserError
 from dadagger.experiments.efficiency import labels_to_reach, return_curve, value_at
 from dadagger.experiments.records import configurations, read_sweep_dir
 from dadagger.experiments.report import write_report
@@ -50,9 +51,46 @@ SETTINGS: dict = {
 }
 
 
-def demo_sweep(seeds: list[int]) -> Sweep:
-    """The recommended rule, random querying and DAgger on ``SETTINGS``, once per seed."""
-    methods = list(dict.fromkeys([rules.RECOMMENDED, "random", "dagger"]))
+DEFAULT_METHODS = tuple(dict.fromkeys([rules.RECOMMENDED, "random", "dagger"]))
+
+
+def parse_seeds(text: str) -> list[int]:
+    """``--seeds``: a count N (seeds 0..N-1), a range ``A-B`` (A..B inclusive) or a list
+    ``A,B,...``.
+
+    Examples:
+        >>> parse_seeds("3"), parse_seeds("12-14"), parse_seeds("4,7")
+        ([0, 1, 2], [12, 13, 14], [4, 7])
+    """
+    try:
+        if "," in text:
+            seeds = [int(s) for s in text.split(",")]
+        elif "-" in text.strip().lstrip("-"):
+            first, last = (int(s) for s in text.split("-", 1))
+            seeds = list(range(first, last + 1))
+        else:
+            seeds = list(range(int(text)))
+    except ValueError:
+        raise UserError(f"--seeds {text!r}: give N, A-B or A,B,...") from None
+    if not seeds or min(seeds) < 0 or len(set(seeds)) < len(seeds):
+        raise UserError(f"--seeds {text!r}: at least one seed, none negative, none twice")
+    return seeds
+
+
+def seeds_text(seeds: list[int]) -> str:
+    """The shortest ``--seeds`` that gives ``seeds`` (``parse_seeds``'s inverse)."""
+    if seeds == list(range(len(seeds))):
+        return str(len(seeds))
+    if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[-1] + 1)):
+        return f"{seeds[0]}-{seeds[-1]}"
+    return ",".join(map(str, seeds))
+
+
+def demo_sweep(seeds: list[int], methods: tuple[str, ...] = DEFAULT_METHODS) -> Sweep:
+    """``methods`` (by default the recommended rule, random querying and DAgger) on
+    ``SETTINGS``, once per seed."""
+    for method in methods:
+        rules.get(method)  # a one-line error naming an unknown rule
     sweep = parse_sweep(
         {
             "description": (
@@ -60,13 +98,15 @@ def demo_sweep(seeds: list[int]) -> Sweep:
                 f"{SETTINGS['initial_steps']}-label start set"
             ),
             "base": SETTINGS,
-            "grid": [{"method": methods}],
+            "grid": [{"method": list(methods)}],
             "seeds": seeds,
             "report": {"expert_return": EXPERT_RETURN},
         },
         source="demo",
     )
-    command = "dadagger demo" + ("" if len(seeds) == 3 else f" --seeds {len(seeds)}")
+    command = "dadagger demo" + ("" if seeds == [0, 1, 2] else f" --seeds {seeds_text(seeds)}")
+    if tuple(methods) != DEFAULT_METHODS:
+        command += f" --methods {','.join(methods)}"
     return dataclasses.replace(sweep, command=command)
 
 
@@ -97,8 +137,17 @@ def summary_lines(out: Path) -> list[str]:
     return lines
 
 
-def run_demo(out: Path, *, workers: int, seeds: list[int], echo: Callable[[str], object]) -> None:
-    outcome = run_sweep(demo_sweep(seeds), out, workers=workers, log=lambda _: None)  # a bar only
+def run_demo(
+    out: Path,
+    *,
+    workers: int,
+    seeds: list[int],
+    echo: Callable[[str], object],
+    methods: tuple[str, ...] = DEFAULT_METHODS,
+) -> None:
+    outcome = run_sweep(
+        demo_sweep(seeds, methods), out, workers=workers, log=lambda _: None
+    )  # a bar only
     for name, error in outcome.failed.items():
         echo(f"{name}: failed: {error}")
     write_report(out)

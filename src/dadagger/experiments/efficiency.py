@@ -18,7 +18,7 @@ from dadagger.experiments.records import (
     display_names,
 )
 from dadagger.experiments.stats import TEST_RULE, se, versus
-from dadagger.experiments.text import md_table, pm
+from dadagger.experiments.text import md_table, pm, se_header
 
 LEVELS = (80, 90, 95)  # % of the expert's return
 POINTS = 3  # label counts of the equal-labels table, evenly from the start sets to the horizon
@@ -213,6 +213,28 @@ def mean_curve(
     return grid, values.mean(axis=0), err
 
 
+def iteration_points(
+    conf: Configuration,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray] | None:
+    """``(labels, labels_se, mean, se)`` per evaluated iteration that every seed reached: the
+    mean over seeds of the cumulative labels and of the return, each with its standard error
+    (0 with one seed); None where a seed has no evaluation."""
+    n = min(len(r["metrics"]) for r in conf.runs)
+    rows = [r["metrics"][:n] for r in conf.runs]
+    evaluated = [
+        i for i in range(n) if all(run[i].get("eval_return_mean") is not None for run in rows)
+    ]
+    if not evaluated:
+        return None
+    labels = np.array([[run[i]["cumulative_queries"] for i in evaluated] for run in rows], float)
+    returns = np.array([[run[i]["eval_return_mean"] for i in evaluated] for run in rows], float)
+
+    def err(v: np.ndarray) -> np.ndarray:
+        return v.std(axis=0, ddof=1) / np.sqrt(len(v)) if len(v) > 1 else np.zeros(v.shape[1])
+
+    return labels.mean(axis=0), err(labels), returns.mean(axis=0), err(returns)
+
+
 # --- markdown ---------------------------------------------------------------------------
 
 
@@ -253,11 +275,12 @@ def _name(c: Configuration, names: dict[str, str]) -> str:
 def _efficiency_table(
     mine: list[Configuration], rows: dict[str, dict], names: dict[str, str]
 ) -> list[str]:
+    seeds = [rows[c.key]["seeds"] for c in mine]
     header = [
         "configuration",
         "seeds",
-        *[f"labels to {lv}%" for lv in LEVELS],
-        "AUC",
+        *[se_header(f"labels to {lv}%", seeds) for lv in LEVELS],
+        se_header("AUC", seeds),
         "AUC vs random",
         "AUC vs DAgger",
     ]
@@ -297,7 +320,10 @@ def _equal_labels_table(
                 _cell(value, err) + (f" ({'; '.join(vs)})" if vs and value is not None else "")
             )
         body.append([_name(c, names), *cells])
-    return md_table(["configuration", *[f"{x:,.0f} labels" for x in points]], body)
+    seeds = [len(c.runs) for c in mine]
+    return md_table(
+        ["configuration", *[se_header(f"return at {x:,.0f} labels", seeds) for x in points]], body
+    )
 
 
 def _reach_goal(r: dict, base: dict, name: str) -> str:

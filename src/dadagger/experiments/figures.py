@@ -15,7 +15,7 @@ import numpy as np
 
 from dadagger.data import SOURCES, DatasetStore
 from dadagger.errors import UserError
-from dadagger.experiments.efficiency import LEVELS, mean_curve, usable_expert
+from dadagger.experiments.efficiency import LEVELS, iteration_points, mean_curve, usable_expert
 from dadagger.experiments.paper import CAR_RACING
 from dadagger.experiments.records import (
     Configuration,
@@ -58,6 +58,20 @@ def _marker(config: dict) -> str:
     return "s"
 
 
+def _marker_of(curve: dict) -> str:
+    return "*" if curve["reference"] else "o"
+
+
+FEW_POINTS = 6  # fewer evaluations than this within the axis: drawn as points, not a line
+
+
+def _as_points(labels: np.ndarray, right: float) -> bool:
+    """Whether a curve with evaluations at ``labels`` is drawn as its points on an axis that
+    ends at ``right``: where fewer than ``FEW_POINTS`` lie within it, a line would stand for
+    label counts between them that the runs never had."""
+    return int(np.sum(np.asarray(labels) <= right)) < FEW_POINTS
+
+
 def _rule_styles(confs: list[Configuration]) -> dict[str, dict]:
     """A colour per rule and a line style per configuration of that rule (its alphas, ...);
     DAgger black and dashed."""
@@ -84,8 +98,11 @@ def plot_curves(
     curve_list: list[dict], path: Path, metric: str, experts: dict[str, float] | None = None
 ) -> None:
     """Per env a row of two panels: ``metric`` (return or success) vs iteration and vs mean
-    cumulative expert queries; mean line and std band per configuration, DAgger dashed, the
-    expert's return dotted."""
+    cumulative expert queries; mean and a band of ± its standard error over seeds per
+    configuration, DAgger dashed, the expert's return dotted. Against queries every evaluation
+    is a marker, and a configuration with few evaluations in view (``_as_points``: DAgger,
+    whose iterations buy hundreds of labels each) is its markers and error bars only, no line
+    through label counts it never had."""
     from matplotlib.ticker import MaxNLocator
 
     envs = list(
@@ -100,18 +117,34 @@ def plot_curves(
     for axes, env in zip(grid, envs, strict=True):
         mine = [c for c in curve_list if c["env"] == env]
         colours = _colours(len(mine))
+        top = max(q for c in mine for q in c["queries"])
         for k, c in enumerate(mine):
-            mean, std = np.array(c[f"{metric}_mean"]), np.array(c[f"{metric}_std"])
+            mean, err = np.array(c[f"{metric}_mean"]), np.array(c[f"{metric}_se"])
             style = (
                 REFERENCE_STYLE if c["reference"] else {"color": colours(k % colours.N), "ls": "-"}
             )
             # iterations without an evaluation (eval_every > 1) are skipped
             shown = np.isfinite(mean)
-            mean, std = mean[shown], std[shown]
-            for ax, x in zip(axes, (c["iteration"], c["queries"]), strict=True):
-                x = np.asarray(x)[shown]
-                ax.plot(x, mean, label=f"{c['configuration']} (n={c['seeds']})", lw=1.6, **style)
-                ax.fill_between(x, mean - std, mean + std, color=style["color"], alpha=0.15, lw=0)
+            mean, err = mean[shown], err[shown]
+            label = f"{c['configuration']} (n={c['seeds']})"
+            x = np.asarray(c["iteration"])[shown]
+            axes[0].plot(x, mean, label=label, lw=1.6, **style)
+            axes[0].fill_between(x, mean - err, mean + err, color=style["color"], alpha=0.15, lw=0)
+            q = np.asarray(c["queries"], dtype=float)[shown]
+            if _as_points(q, top):
+                axes[1].errorbar(
+                    q,
+                    mean,
+                    yerr=err,
+                    fmt=_marker_of(c),
+                    color=style["color"],
+                    ms=6,
+                    capsize=3,
+                    label=label,
+                )
+                continue
+            axes[1].plot(q, mean, label=label, lw=1.6, marker=".", ms=4, **style)
+            axes[1].fill_between(q, mean - err, mean + err, color=style["color"], alpha=0.15, lw=0)
         expert = (experts or {}).get(env)
         if metric == "return" and expert is not None:
             for ax in axes:
@@ -131,7 +164,7 @@ def plot_curves(
         axes[1].legend(fontsize=7, loc="best")
         for ax in axes:
             ax.grid(alpha=0.3)
-    fig.suptitle(f"{'Return' if metric == 'return' else 'Success rate'}: mean ± std over seeds")
+    fig.suptitle(f"{'Return' if metric == 'return' else 'Success rate'}: mean ± s.e. over seeds")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -141,8 +174,10 @@ def plot_label_efficiency(
 ) -> bool:
     """Per env with a positive expert return, one panel: evaluation return against cumulative
     expert labels, the mean over seeds with a band of ± its standard error, over the labels every
-    seed covers; the expert's return and its 80/90/95% dotted, the AUC horizon dashed. False (no
-    file) where no env has an expert return."""
+    seed covers; a configuration with few evaluations in view (``_as_points``, e.g. DAgger) is
+    drawn as its points instead: per iteration, the mean return ± s.e. at the mean label count
+    (± s.e. of that count); the expert's return and its 80/90/95% dotted, the AUC horizon dashed.
+    False (no file) where no env has an expert return."""
     envs = [e for e in dict.fromkeys(c.env for c in confs) if usable_expert(experts.get(e))]
     if not envs:
         return False
@@ -151,7 +186,28 @@ def plot_label_efficiency(
     for ax, env in zip(axes, envs, strict=True):
         mine = [c for c in confs if c.env == env]
         names, styles = display_names(mine), _rule_styles(mine)
+        ends = [
+            max(r["metrics"][-1]["cumulative_queries"] for r in c.runs)
+            for c in mine
+            if not c.reference
+        ]
+        right = 1.25 * max(ends) if ends else None
         for c in mine:
+            points = iteration_points(c)
+            if right is not None and points is not None and _as_points(points[0], right):
+                x, x_err, mean, err = points
+                ax.errorbar(
+                    x,
+                    mean,
+                    xerr=x_err,
+                    yerr=err,
+                    fmt=_marker(c.config),
+                    ms=7,
+                    capsize=3,
+                    color=styles[c.key]["color"],
+                    label=f"{names[c.key]} (n={len(c.runs)})",
+                )
+                continue
             curve = mean_curve(c)
             if curve is None:
                 continue
@@ -160,13 +216,8 @@ def plot_label_efficiency(
             ax.fill_between(
                 x, mean - err, mean + err, color=styles[c.key]["color"], alpha=0.12, lw=0
             )
-        ends = [
-            max(r["metrics"][-1]["cumulative_queries"] for r in c.runs)
-            for c in mine
-            if not c.reference
-        ]
-        if ends:  # DAgger buys many times the labels: show the range the other rules cover
-            ax.set_xlim(0, 1.25 * max(ends))
+        if right is not None:  # DAgger buys many times the labels: the others' range
+            ax.set_xlim(0, right)
         for level in (100, *LEVELS):
             ax.axhline(
                 experts[env] * level / 100, color="grey", ls=":", lw=1.5 if level == 100 else 0.8

@@ -89,7 +89,7 @@ def table1(summary: list[dict]) -> dict | None:
 
 def table1_markdown(table: dict) -> list[str]:
     alphas = table["alphas"] + [1.0] * any(1.0 in row["cells"] for row in table["rows"])
-    header = ["", *[f"α={a:g}" for a in alphas]]
+    header = ["lap success % (± s.e. over seeds)", *[f"α={a:g}" for a in alphas]]
     body = []
     for row in table["rows"]:
         cells = []
@@ -138,9 +138,9 @@ def _versus_dagger(row: dict, ref: dict) -> tuple[str, bool | None]:
     verdict, gap = _gap(row, ref)
     ok = None if verdict.startswith("not") else verdict != "below"
     return (
-        f"final return {_pm(row['final_return_mean'], row['final_return_std'], 0)} "
-        f"(± std over n={row['seeds']} seeds) = {_f(row['pct_of_dagger_return'])}% of DAgger's "
-        f"{_pm(ref['final_return_mean'], ref['final_return_std'], 0)} (n={ref['seeds']}), "
+        f"final return {_pm(row['final_return_mean'], row['final_return_se'], 0)} "
+        f"(± s.e. over n={row['seeds']} seeds) = {_f(row['pct_of_dagger_return'])}% of DAgger's "
+        f"{_pm(ref['final_return_mean'], ref['final_return_se'], 0)} (n={ref['seeds']}), "
         f"with {_f(row['pct_of_dagger_queries'])}% of its queries "
         f"({_f(row['queries_mean'], 0)} vs {_f(ref['queries_mean'], 0)}); {gap}: "
         f"{verdict} DAgger's",

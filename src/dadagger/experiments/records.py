@@ -105,6 +105,19 @@ def run_status(config: dict, metrics: list[dict]) -> dict:
     return {"status": "not started", "detail": ""}
 
 
+def varying_keys(runs: list[dict]) -> list[str]:
+    """The config keys (env, method and seed aside) whose value differs between the runs, in
+    config order: the columns that tell runs.csv's and curves.csv's rows apart."""
+    configs = [r["config"] for r in runs if r["config"]]
+    keys = list(dict.fromkeys(k for c in configs for k in c))
+    return [
+        k
+        for k in keys
+        if k not in ("env", "method", "seed")
+        and len({json.dumps(c.get(k), sort_keys=True) for c in configs}) > 1
+    ]
+
+
 # --- sweep.yaml's report settings ------------------------------------------------------
 
 

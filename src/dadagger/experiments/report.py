@@ -23,6 +23,7 @@ from dadagger import rules
 from dadagger.atomic import atomic_write_bytes
 from dadagger.errors import UserError
 from dadagger.experiments import efficiency
+from dadagger.experiments.curves import curves_csv
 from dadagger.experiments.figures import (
     plot_curves,
     plot_label_efficiency,
@@ -49,11 +50,13 @@ from dadagger.experiments.records import (  # noqa: F401  (parse_metrics, per_en
     parse_metrics,
     per_env,
     read_sweep_dir,
+    varying_keys,
 )
 from dadagger.experiments.stats import TEST_RULE, binomial_pct, se, versus
 from dadagger.experiments.text import md_table as _md_table
 from dadagger.experiments.text import num as _f
 from dadagger.experiments.text import pm as _pm
+from dadagger.experiments.text import se_header
 
 _LEVEL_COLUMNS = [
     f"labels_to_{lv}pct_expert{kind}{stat}"
@@ -187,12 +190,13 @@ def test_numbers(tests: list[dict], prefix: str = "") -> dict:
     """Over seeds' test records (test.json, or a oneshot.json's ``test_*`` keys with
     ``prefix="test_"``): ``test_seeds``, ``test_success_pct`` ± ``test_success_se_pct`` (the
     per-seed rates' standard error) and ``test_success_binomial_pct`` (pooled over all their
-    test episodes), ``test_return_mean`` ± std of the per-seed means."""
+    test episodes), ``test_return_mean`` ± ``test_return_se`` (``_std``: population std)."""
     returns = [t[f"{prefix}return_mean"] for t in tests]
     out = {
         "test_seeds": len(tests),
         "test_return_mean": _mean(returns),
         "test_return_std": _std(returns),
+        "test_return_se": se(returns),
         "test_success_pct": None,
         "test_success_se_pct": None,
         "test_success_binomial_pct": None,
@@ -211,14 +215,15 @@ def test_numbers(tests: list[dict], prefix: str = "") -> dict:
 
 
 def oneshot_numbers(shots: list[dict]) -> dict:
-    """Over seeds' oneshot.json: mean dataset size, return mean/std of the per-seed means, and
-    success % = share of seeds whose fresh policy succeeded on every evaluation episode ± its
-    standard error over seeds."""
+    """Over seeds' oneshot.json: mean dataset size, return mean, s.e. and std of the per-seed
+    means, and success % = share of seeds whose fresh policy succeeded on every evaluation
+    episode ± its standard error over seeds."""
     returns = [s["eval_return_mean"] for s in shots]
     out = {
         "oneshot_seeds": len(shots),
         "oneshot_return_mean": _mean(returns),
         "oneshot_return_std": _std(returns),
+        "oneshot_return_se": se(returns),
         "oneshot_success_pct": None,
         "oneshot_success_se_pct": None,
         "oneshot_dataset_size": _mean([s["dataset_size"] for s in shots]),
@@ -236,8 +241,9 @@ def oneshot_numbers(shots: list[dict]) -> dict:
 
 
 def curves(runs: list[dict]) -> list[dict]:
-    """Per configuration, per iteration reached by all its finished seeds: mean and std over
-    seeds of the eval return and success rate (%), and the mean cumulative expert queries."""
+    """Per configuration, per iteration reached by all its finished seeds: mean, standard error
+    (``_se``, the figures' band) and population std over seeds of the eval return and success
+    rate (%), and the mean cumulative expert queries."""
     out = []
     for c in configurations(runs):
         n = min(len(r["metrics"]) for r in c.runs)
@@ -258,11 +264,20 @@ def curves(runs: list[dict]) -> list[dict]:
                 "queries": queries.mean(axis=0).tolist(),
                 "return_mean": ret.mean(axis=0).tolist(),
                 "return_std": ret.std(axis=0).tolist(),
+                "return_se": _se_columns(ret),
                 "success_mean": succ.mean(axis=0).tolist(),
                 "success_std": succ.std(axis=0).tolist(),
+                "success_se": _se_columns(succ),
             }
         )
     return out
+
+
+def _se_columns(values: np.ndarray) -> list[float]:
+    """Per column (iteration), the standard error over the rows (seeds); 0 with one seed."""
+    if len(values) < 2:
+        return [0.0] * values.shape[1]
+    return (values.std(axis=0, ddof=1) / math.sqrt(len(values))).tolist()
 
 
 def _seconds(run: dict) -> dict:
@@ -319,17 +334,6 @@ def _pct(x: float | None, ref: float | None) -> float | None:
 # --- runs.csv (pure) --------------------------------------------------------------------
 
 
-def _varying_keys(runs: list[dict]) -> list[str]:
-    configs = [r["config"] for r in runs if r["config"]]
-    keys = list(dict.fromkeys(k for c in configs for k in c))
-    return [
-        k
-        for k in keys
-        if k not in ("env", "method", "seed")
-        and len({json.dumps(c.get(k), sort_keys=True) for c in configs}) > 1
-    ]
-
-
 def runs_rows(
     runs: list[dict],
     experts: dict[str, float] | None = None,
@@ -339,7 +343,7 @@ def runs_rows(
     status, start set (iteration 0), final and test figures, queries, dataset size, episode
     lengths, label efficiency and the seconds of each phase."""
     experts, horizon = experts or {}, horizon or {}
-    keys, out = _varying_keys(runs), []
+    keys, out = varying_keys(runs), []
     for run in (r for r in runs if r["config"]):
         cfg, m = run["config"], run["metrics"]
         first, last = (m[0], m[-1]) if m else ({}, {})
@@ -417,16 +421,25 @@ def _csv_value(x) -> str:
 def summary_markdown(summary: list[dict], expert_known: bool) -> list[str]:
     success = any(r["success_pct"] is not None for r in summary)
     tested = any(r["test_seeds"] for r in summary)
-    header = ["configuration", "seeds", "final return (± std)", "% of DAgger's return"]
+    seeds = [r["seeds"] for r in summary]
+    header = [
+        "configuration",
+        "seeds",
+        se_header("final return", seeds),
+        "% of DAgger's return",
+    ]
     header += ["% of expert's return"] * expert_known + ["total queries", "% of DAgger's queries"]
-    header += ["success %", "lap success %"] * success
-    header += ["test success %", "test: ± pooled binomial"] * tested
+    header += [se_header("success %", seeds), se_header("lap success %", seeds)] * success
+    header += [
+        se_header("test success %", [r["test_seeds"] for r in summary]),
+        "test: ± pooled binomial",
+    ] * tested
     body = []
     for r in summary:
         line = [
             r["configuration"] + " *(recommended)*" * r["recommended"],
             str(r["seeds"]),
-            _pm(r["final_return_mean"], r["final_return_std"], 1),
+            _pm(r["final_return_mean"], r["final_return_se"], 1),
             _f(r["pct_of_dagger_return"]),
         ]
         line += [_f(r["pct_of_expert_return"])] * expert_known
@@ -446,9 +459,10 @@ def summary_markdown(summary: list[dict], expert_known: bool) -> list[str]:
 
 
 DEFINITIONS = f"""\
-- *seeds* are the independent samples: every ± of a success rate, a lap share, an AUC or a label
-  count is the standard error over seeds (sample std / sqrt(seeds)); ± of a return is the std
-  over seeds (population), as the return plots draw it; {TEST_RULE}.
+- *seeds* are the independent samples: every ± in this report, of a return, a success rate, a
+  lap share, an AUC or a label count, and every band of its figures, is the standard error of
+  the mean over seeds, s.e. = sample std / sqrt(seeds) (summary.csv's `*_std` columns hold the
+  population std over seeds beside it); {TEST_RULE}.
 - *final*: the evaluation after the last iteration (the run's `eval_episodes` fixed-seed
   episodes); returns are per-episode means, then over seeds.
 - *success %*: mean over seeds of the final success rate (the binomial error pooled over all
@@ -486,18 +500,19 @@ def oneshot_markdown(summary: list[dict], runs: list[dict]) -> list[str]:
         f"Paper (empty start): final dataset {PAPER_ONESHOT_SIZE} samples (the authors' "
         f"initial set: {PAPER_INITIAL_SIZE:,}); the fresh policy completes the lap. "
         "*success %*: share of seeds whose fresh policy succeeded on ALL its evaluation "
-        "episodes ± its standard error over seeds; return: mean ± std over seeds.",
+        "episodes; both ± the standard error over seeds.",
         "",
     ]
     tested = any(r["oneshot_test_success_pct"] is not None for r in rows)
+    seeds = [r["oneshot_seeds"] for r in rows]
     lines += _md_table(
         [
             "configuration",
             "seeds",
             "final dataset size",
-            "one-shot success %",
-            "one-shot return",
-            *["one-shot test success %"] * tested,
+            se_header("one-shot success %", seeds),
+            se_header("one-shot return", seeds),
+            *[se_header("one-shot test success %", seeds)] * tested,
         ],
         [
             [
@@ -505,7 +520,7 @@ def oneshot_markdown(summary: list[dict], runs: list[dict]) -> list[str]:
                 str(r["oneshot_seeds"]),
                 _f(r["oneshot_dataset_size"], 0),
                 _pm(r["oneshot_success_pct"], r["oneshot_success_se_pct"], 0),
-                _pm(r["oneshot_return_mean"], r["oneshot_return_std"], 1),
+                _pm(r["oneshot_return_mean"], r["oneshot_return_se"], 1),
                 *[_pm(r["oneshot_test_success_pct"], r["oneshot_test_success_se_pct"], 0)] * tested,
             ]
             for r in rows
@@ -645,9 +660,10 @@ def render_markdown(
 def write_report(
     sweep_dir: str | Path, *, expert_return: Any = None, against: str | Path | None = None
 ) -> list[Path]:
-    """Write report.md, summary.csv, runs.csv, return.png (and success.png where success is
-    defined, test_success.png where runs have test episodes, label_efficiency.png where the
-    expert's return is known, label_histograms.png where the action is 1-D steering).
+    """Write report.md, summary.csv, runs.csv, curves.csv (``curves``: per run and iteration),
+    return.png (and success.png where success is defined, test_success.png where runs have test
+    episodes, label_efficiency.png where the expert's return is known, label_histograms.png
+    where the action is 1-D steering).
     ``expert_return`` overrides sweep.yaml's ``report.expert_return``; ``against``, an earlier
     sweep's summary.csv, adds a section comparing each configuration with its figures there."""
     root = Path(sweep_dir)
@@ -664,9 +680,10 @@ def write_report(
         confs, per_env(settings.get("label_horizon"), envs, "label_horizon")
     )
     summary = summarise(runs, experts, horizon)
-    written, plots = [root / "summary.csv", root / "runs.csv"], []
+    written, plots = [root / "summary.csv", root / "runs.csv", root / "curves.csv"], []
     atomic_write_bytes(written[0], summary_csv(summary).encode())
     atomic_write_bytes(written[1], runs_csv(runs_rows(runs, experts, horizon)).encode())
+    atomic_write_bytes(written[2], curves_csv(runs).encode())
     curve_list = curves(runs)
     if curve_list:
         success = any(not np.isnan(c["success_mean"]).all() for c in curve_list)
@@ -749,7 +766,7 @@ def against_markdown(summary: list[dict], before: list[dict], source: str | Path
     shown = [m for m in AGAINST if any(r.get(m[1]) is not None for r, _ in pairs)]
     header = ["configuration"]
     for what, _, _ in shown:
-        header += [f"{what}: before", "now", "verdict"]
+        header += [f"{what}: before (mean ± s.e.)", "now (mean ± s.e.)", "verdict"]
     rows, verdicts = [], {m[0]: list[str]() for m in shown}
     for now, then in pairs:
         cells = [now["configuration"]]
