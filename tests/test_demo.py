@@ -8,6 +8,7 @@ import pytest
 
 from dadagger import rules
 from dadagger.cli import main
+from dadagger.errors import UserError
 from dadagger.experiments import demo
 from dadagger.experiments.efficiency import return_curve, value_at
 from dadagger.experiments.records import configurations, read_sweep_dir
@@ -60,6 +61,36 @@ def test_demo_runs_end_to_end_and_resumes(tmp_path, capsys, monkeypatch):
 
 def test_demo_refuses_no_seeds(capsys):
     code, _ = invoke(capsys, "demo", "--seeds", "0")
+    assert code != 0
+
+
+@pytest.mark.parametrize("bad", ["0", "x", "3-1", "1,1", "-2"])
+def test_demo_seeds_are_a_count_a_range_or_a_list(bad):
+    assert demo.parse_seeds("10") == list(range(10))
+    assert demo.parse_seeds("12-21") == list(range(12, 22))
+    assert demo.parse_seeds("3,5") == [3, 5]
+    for seeds in ([0, 1, 2], [12, 13, 14, 15], [3, 5], [7]):
+        assert demo.parse_seeds(demo.seeds_text(seeds)) == seeds
+    with pytest.raises(UserError):
+        demo.parse_seeds(bad)
+
+
+def test_demo_on_fresh_seeds_and_more_rules_names_its_command(tmp_path, capsys, monkeypatch):
+    """Fresh seeds and every rule the reading compares, in one sweep whose report names the
+    command that made it."""
+    monkeypatch.setattr(demo, "SETTINGS", demo.SETTINGS | TINY)
+    out = tmp_path / "demo"
+    args = ["--seeds", "12-13", "--methods", "kcenter,sliced,random,dagger"]
+    code, printed = invoke(capsys, "demo", "--out", str(out), *args)
+    assert code == 0, printed
+    rows = {line.split()[0] for line in printed.splitlines()[1:5]}
+    assert rows == {"kcenter", "sliced", "random", "dagger"}, printed
+    seeds = {p.name.rsplit("-s", 1)[1] for p in (out / "runs").iterdir()}
+    assert seeds == {"12", "13"}
+    md = (out / "report.md").read_text()
+    assert f"`dadagger demo --seeds 12-13 --methods kcenter,sliced,random,dagger --out {out}`" in md
+    assert (out / "curves.csv").is_file()
+    code, _ = invoke(capsys, "demo", "--out", str(tmp_path / "x"), "--methods", "nosuch")
     assert code != 0
 
 

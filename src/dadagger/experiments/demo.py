@@ -81,7 +81,7 @@ def seeds_text(seeds: list[int]) -> str:
     """The shortest ``--seeds`` that gives ``seeds`` (``parse_seeds``'s inverse)."""
     if seeds == list(range(len(seeds))):
         return str(len(seeds))
-    if len(seeds) > 2 and seeds == list(range(seeds[0], seeds[-1] + 1)):
+    if seeds == list(range(seeds[0], seeds[-1] + 1)):  # one seed s: "s-s", "s" is a count
         return f"{seeds[0]}-{seeds[-1]}"
     return ",".join(map(str, seeds))
 
