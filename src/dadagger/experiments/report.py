@@ -473,7 +473,8 @@ DEFINITIONS = f"""\
   the start set included; `loop_queries_mean` in summary.csv and "in the loop" in Table 1
   leave the start set out); *% of DAgger's* compares means with the DAgger configuration that
   differs only in the query rule (a ratio of means: with negative returns, below 100 is better).
-- runs.csv has every run's own figures, from which each number here can be recomputed.
+- runs.csv has every run's own figures and curves.csv its per-iteration ones, from which each
+  number and figure here can be recomputed (the label histograms aside: they read the datasets).
 """
 
 
