@@ -1024,3 +1024,18 @@ def _assert_tables_name_their_plus_minus(md: str) -> None:
         header, _, *body = table.splitlines()
         if any("±" in line for line in body):
             assert "s.e." in header, table
+
+
+def test_dagger_is_drawn_as_its_points_not_a_line_through_label_counts_it_never_had():
+    """label_efficiency.png: a configuration with few evaluations in view is its per-iteration
+    means (labels and return, each ± s.e.), not the interpolated curve of the others."""
+    from dadagger.experiments.figures import _as_points
+
+    (dagger,) = [
+        c for c in records.configurations(_two_env_runs()) if c.reference and c.env == "Hopper-v5"
+    ]
+    labels, labels_se, mean, err = efficiency.iteration_points(dagger)
+    assert labels.tolist() == [100.0, 600.0, 1100.0] and labels_se.tolist() == [0.0] * 3
+    assert mean.tolist() == [100.0, 900.0, 945.0] and err[2] == pytest.approx(5.0)
+    assert _as_points(labels, right=1.25 * 350)  # the other rules end by 350 labels
+    assert not _as_points(np.arange(0, 100, 10.0), right=100)

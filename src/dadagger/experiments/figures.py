@@ -100,9 +100,9 @@ def plot_curves(
     """Per env a row of two panels: ``metric`` (return or success) vs iteration and vs mean
     cumulative expert queries; mean and a band of ± its standard error over seeds per
     configuration, DAgger dashed, the expert's return dotted. Against queries every evaluation
-    is a marker, and a configuration with few evaluations in view (``_as_points``: DAgger,
-    whose iterations buy hundreds of labels each) is its markers and error bars only, no line
-    through label counts it never had."""
+    is a marker, and DAgger (whose iterations buy hundreds of labels each) or a configuration
+    with few evaluations (``_as_points``) is its markers and error bars only, no line through
+    label counts it never had."""
     from matplotlib.ticker import MaxNLocator
 
     envs = list(
@@ -131,7 +131,7 @@ def plot_curves(
             axes[0].plot(x, mean, label=label, lw=1.6, **style)
             axes[0].fill_between(x, mean - err, mean + err, color=style["color"], alpha=0.15, lw=0)
             q = np.asarray(c["queries"], dtype=float)[shown]
-            if _as_points(q, top):
+            if c["reference"] or _as_points(q, top):  # DAgger: hundreds of labels apart
                 axes[1].errorbar(
                     q,
                     mean,
@@ -196,6 +196,7 @@ def plot_label_efficiency(
             points = iteration_points(c)
             if right is not None and points is not None and _as_points(points[0], right):
                 x, x_err, mean, err = points
+                beyond = int(np.sum(x > right))
                 ax.errorbar(
                     x,
                     mean,
@@ -205,7 +206,8 @@ def plot_label_efficiency(
                     ms=7,
                     capsize=3,
                     color=styles[c.key]["color"],
-                    label=f"{names[c.key]} (n={len(c.runs)})",
+                    label=f"{names[c.key]} (n={len(c.runs)}; per iteration"
+                    + (f", {beyond} more beyond the axis)" if beyond else ")"),
                 )
                 continue
             curve = mean_curve(c)
