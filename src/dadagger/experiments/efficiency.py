@@ -45,7 +45,8 @@ DEFINITION = f"""\
 - *at equal labels*: each run's curve read at a few label counts, from the largest start set of
   the env to its horizon; mean ± s.e. over seeds. Each rule is compared with the random-querying
   configuration at the same α and the DAgger configuration that differ from it only in the
-  rule; {TEST_RULE}.
+  rule; {TEST_RULE}. DAgger's evaluations lie hundreds of labels apart, so its value between
+  two of them is their interpolation, not a measurement (label_efficiency.png draws its points).
 """
 
 
