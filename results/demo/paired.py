@@ -19,6 +19,7 @@ import numpy as np
 from dadagger.experiments.curves import read_curves
 from dadagger.experiments.efficiency import POINTS, labels_to_reach, return_curve, value_at
 from dadagger.experiments.stats import se
+from dadagger.rules import RECOMMENDED
 
 REACHED = 95.0
 
@@ -66,16 +67,24 @@ def main(path: str | Path, runs_csv: str | Path) -> None:
                     f"return {np.mean(returns):.1f} ± {se(returns):.1f}"
                 )
             continue
-        for x in points:
-            mine = {s: value_at(*c, x) for s, c in seeds.items()}
-            cell = f"    at {x}: {np.mean(list(mine.values())):.1f} ± {se(list(mine.values())):.1f}"
-            if rule != "random":
-                diff = [mine[s] - value_at(*random[s], x) for s in seeds if s in random]
+        others = [("random", random)] * (rule != "random")
+        if rule not in (RECOMMENDED, "random"):
+            others.append((RECOMMENDED, by_rule[RECOMMENDED]))
+        for x in [*points, None]:  # None: the final evaluation
+            mine = {s: value_at(*c, x) if x else float(c[1][-1]) for s, c in seeds.items()}
+            where = f"at {x}" if x else "final"
+            cell = (
+                f"    {where}: {np.mean(list(mine.values())):.1f} ± {se(list(mine.values())):.1f}"
+            )
+            for name, base in others:
+                diff = [
+                    mine[s] - (value_at(*base[s], x) if x else float(base[s][1][-1]))
+                    for s in seeds
+                    if s in base
+                ]
                 ahead, behind = sum(d > 0 for d in diff), sum(d < 0 for d in diff)
-                cell += f"; minus random's, paired ({len(diff)} seeds): {pm(diff)}"
-                cell += (
-                    f"; above in {ahead}, below in {behind}, equal in {len(diff) - ahead - behind}"
-                )
+                cell += f"; minus {name}'s, paired ({len(diff)} seeds): {pm(diff)}"
+                cell += f" (above in {ahead}, below in {behind})"
             print(cell)
 
 

@@ -31,7 +31,8 @@ REACHED = 95.0  # "labels to reach": the first evaluation at or above this retur
 # with these settings, seeds 0-11 (CPU, one torch thread per run): labels to reach 95, mean over
 # seeds, kcenter 146, sliced 149, dadagger 158 (12/12 seeds each), random 160 (10/12 seeds),
 # DAgger 952; the return at 202 labels minus random's, paired by seed: kcenter +6.7 ± 2.3,
-# sliced +6.0 ± 2.3, dadagger +5.8 ± 1.8 (s.e.), at 153 labels +19.8, +15.0, +16.0.
+# sliced +6.0 ± 2.3, dadagger +5.8 ± 1.8 (s.e.), at 153 labels +19.8, +15.0, +16.0. On fresh
+# seeds (12-21) with these settings: results/demo/README.md.
 SETTINGS: dict = {
     "env": "dadagger/Corridor-v0",
     "expert": "corridor",
