@@ -110,3 +110,23 @@ def test_on_the_demo_task_the_recommended_rule_beats_random_at_equal_labels(tmp_
         for name, group in (("mine", mine), ("random", random))
     }
     assert at["mine"] >= at["random"] + 5, (equal, at)
+
+
+def test_the_demo_reading_quotes_what_its_committed_command_prints(capsys):
+    """results/demo/README.md's paired figures are paired.py's output on the committed CSVs."""
+    import runpy
+    from pathlib import Path
+
+    folder = Path(__file__).parents[1] / "results" / "demo"
+    runpy.run_path(str(folder / "paired.py"), run_name="not main")["main"](
+        folder / "curves.csv", folder / "runs.csv"
+    )
+    printed = capsys.readouterr().out
+    reading = (folder / "README.md").read_text()
+    quoted = ["+15.4 ± 5.3", "+13.9 ± 4.5", "+10.6 ± 4.1", "-1.5 ± 1.5", "-4.9 ± 2.6"]
+    quoted += ["-10.7 ± 3.1", "-9.5 ± 5.8", "+8.2 ± 3.0", "+11.9 ± 5.5", "+16.6 ± 6.6"]
+    quoted += ["97.6 ± 1.1", "82.2 ± 5.4", "149.0 ± 5.4", "1,028.1 ± 181.6", "-3.3 ± 12.1"]
+    for figure in quoted:
+        assert figure in printed, figure
+        short = figure.replace("149.0 ± 5.4", "149 ± 5").replace("1,028.1 ± 181.6", "1,028 ± 182")
+        assert short in reading, short
