@@ -344,6 +344,11 @@ def test_label_histograms_pool_seeds_and_skip_missing_datasets(tmp_path):
     assert ours["counts"][12] == 5  # 0.2 falls in [0.2, 0.3)
     written = write_report(tmp_path)
     assert tmp_path / "label_histograms.png" in written
+    with open(tmp_path / "label_histograms.csv") as fh:  # the figure's numbers, without datasets
+        rows = {r["configuration"]: r for r in csv.DictReader(fh)}
+    assert [int(rows["dagger"][f"bin_{e:+.1f}"]) for e in dagger["edges"][:-1]] == dagger["counts"]
+    assert float(rows["dagger"]["near_straight"]) == pytest.approx(0.4)
+    assert rows["initial set"]["panel"] == "initial set (dagger-s0)"
     md = (tmp_path / "report.md").read_text()
     assert "![label_histograms.png](label_histograms.png)" in md
     assert "| dagger | 2 | 5 | 40.0 |" in md and "- dadagger-M10-a0.1-s0: no dataset" in md

@@ -9,6 +9,8 @@ function of run records and their labels; ``read_labels`` is the only part that 
 
 from __future__ import annotations
 
+import csv
+import io
 from pathlib import Path
 
 import numpy as np
@@ -513,8 +515,25 @@ def histogram_markdown(panels: list[dict], missing: list[str], figure: str) -> l
     return lines
 
 
+def histogram_csv(panels: list[dict]) -> str:
+    """The histograms' numbers, one row per panel: title, configuration, seeds, mean dataset
+    size, near-straight share, then the count of each of the ``HIST_BINS`` bins (named by their
+    left edge), from which label_histograms.png is redrawn without the datasets."""
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    head = ["panel", "configuration", "seeds", "size_per_seed", "near_straight"]
+    writer.writerow(head + [f"bin_{e:+.1f}" for e in panels[0]["edges"][:-1]])
+    for p in panels:
+        size, near = (
+            "" if p[k] is None else f"{p[k]:.6g}" for k in ("size_per_seed", "near_straight")
+        )
+        writer.writerow([p["title"], p["configuration"], p["seeds"], size, near, *p["counts"]])
+    return buf.getvalue()
+
+
 def write_histograms(runs: list[dict], path: Path) -> list[str]:
-    """Draw ``path`` and return its markdown section; [] where there is nothing to draw."""
+    """Draw ``path``, write its numbers beside it (``histogram_csv``: the same name, .csv) and
+    return its markdown section; [] where there is nothing to draw."""
     loaded = read_labels(runs, histogram_runs(runs))
     if loaded is None:
         return []
@@ -532,4 +551,5 @@ def write_histograms(runs: list[dict], path: Path) -> list[str]:
             "",
         ]
     plot_histograms(panels, path)
+    path.with_suffix(".csv").write_text(histogram_csv(panels))
     return histogram_markdown(panels, missing, path.name)

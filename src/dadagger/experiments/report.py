@@ -474,7 +474,8 @@ DEFINITIONS = f"""\
   leave the start set out); *% of DAgger's* compares means with the DAgger configuration that
   differs only in the query rule (a ratio of means: with negative returns, below 100 is better).
 - runs.csv has every run's own figures and curves.csv its per-iteration ones, from which each
-  number and figure here can be recomputed (the label histograms aside: they read the datasets).
+  number and figure here can be recomputed; label_histograms.csv, where there are steering
+  histograms, holds their bin counts (they read the datasets).
 """
 
 
@@ -700,7 +701,7 @@ def write_report(
     histograms = write_histograms(runs, root / "label_histograms.png")
     extra = [root / figure] if figure else []
     if any("label_histograms.png" in line for line in histograms):
-        extra.append(root / "label_histograms.png")
+        extra += [root / "label_histograms.png", root / "label_histograms.csv"]
     markdown = render_markdown(
         meta, runs, summary, root, experts, plots, histograms, horizon, figure
     )
