@@ -15,6 +15,7 @@ from pathlib import Path
 
 import numpy as np
 
+from dadagger.atomic import atomic_write_bytes
 from dadagger.data import SOURCES, DatasetStore
 from dadagger.errors import UserError
 from dadagger.experiments.efficiency import LEVELS, iteration_points, mean_curve, usable_expert
@@ -551,5 +552,5 @@ def write_histograms(runs: list[dict], path: Path) -> list[str]:
             "",
         ]
     plot_histograms(panels, path)
-    path.with_suffix(".csv").write_text(histogram_csv(panels))
+    atomic_write_bytes(path.with_suffix(".csv"), histogram_csv(panels).encode())
     return histogram_markdown(panels, missing, path.name)
