@@ -22,6 +22,7 @@ from dadagger.experiments.stats import se
 from dadagger.rules import RECOMMENDED
 
 REACHED = 95.0
+ITERATIONS = (2, 4)  # per iteration (one fit each), as return.png's left panel
 
 
 def pm(values: list[float], digits: int = 1) -> str:
@@ -57,6 +58,13 @@ def main(path: str | Path, runs_csv: str | Path) -> None:
             ]
             line += f"; minus random's, paired ({len(both)} seeds both reach): {pm(both)}"
         print(line)
+        per_iteration = [
+            f"{i}: {np.mean([x[i] for x, _ in seeds.values()]):,.0f} labels, return "
+            f"{np.mean([y[i] for _, y in seeds.values()]):.1f} ± "
+            f"{se([float(y[i]) for _, y in seeds.values()]):.1f}"
+            for i in ITERATIONS
+        ]
+        print(f"    by iteration {'; '.join(per_iteration)}")
         if rule == "dagger":  # its evaluations are hundreds of labels apart: its own points
             n = min(len(x) for x, _ in seeds.values())
             for i in range(min(n, 3)):
