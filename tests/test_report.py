@@ -1044,3 +1044,22 @@ def test_dagger_is_drawn_as_its_points_not_a_line_through_label_counts_it_never_
     assert mean.tolist() == [100.0, 900.0, 945.0] and err[2] == pytest.approx(5.0)
     assert _as_points(labels, right=1.25 * 350)  # the other rules end by 350 labels
     assert not _as_points(np.arange(0, 100, 10.0), right=100)
+
+
+def test_curves_csv_reads_back_as_run_records():
+    """read_curves gives curves.csv back as the run records the efficiency functions take:
+    the keys the sweep varies in the config, every iteration's figures in the metrics."""
+    from dadagger.experiments.curves import curves_csv, read_curves
+
+    runs = _two_env_runs()
+    back = {r["name"]: r for r in read_curves(curves_csv(runs))}
+    assert set(back) == {r["name"] for r in runs}
+    for run in runs:
+        mine = back[run["name"]]
+        assert mine["config"]["method"] == run["config"]["method"]
+        assert mine["config"]["seed"] == run["config"]["seed"]
+        assert mine["config"]["alpha"] == run["config"]["alpha"]  # a key the sweep varies
+        for x, y in zip(efficiency.return_curve(mine), efficiency.return_curve(run), strict=True):
+            assert x.tolist() == pytest.approx(y.tolist(), rel=1e-6)
+    not_started = {**runs[0], "name": "late-s0", "metrics": [], "status": "not started"}
+    assert "late-s0" not in curves_csv([*runs, not_started])  # no iteration, no row
