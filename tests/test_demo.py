@@ -8,6 +8,7 @@ import pytest
 
 from dadagger import rules
 from dadagger.cli import main
+from dadagger.errors import UserError
 from dadagger.experiments import demo
 from dadagger.experiments.efficiency import return_curve, value_at
 from dadagger.experiments.records import configurations, read_sweep_dir
@@ -63,6 +64,36 @@ def test_demo_refuses_no_seeds(capsys):
     assert code != 0
 
 
+@pytest.mark.parametrize("bad", ["0", "x", "3-1", "1,1", "-2"])
+def test_demo_seeds_are_a_count_a_range_or_a_list(bad):
+    assert demo.parse_seeds("10") == list(range(10))
+    assert demo.parse_seeds("12-21") == list(range(12, 22))
+    assert demo.parse_seeds("3,5") == [3, 5]
+    for seeds in ([0, 1, 2], [12, 13, 14, 15], [3, 5], [7]):
+        assert demo.parse_seeds(demo.seeds_text(seeds)) == seeds
+    with pytest.raises(UserError):
+        demo.parse_seeds(bad)
+
+
+def test_demo_on_fresh_seeds_and_more_rules_names_its_command(tmp_path, capsys, monkeypatch):
+    """Fresh seeds and every rule the reading compares, in one sweep whose report names the
+    command that made it."""
+    monkeypatch.setattr(demo, "SETTINGS", demo.SETTINGS | TINY)
+    out = tmp_path / "demo"
+    args = ["--seeds", "12-13", "--methods", "kcenter,sliced,random,dagger"]
+    code, printed = invoke(capsys, "demo", "--out", str(out), *args)
+    assert code == 0, printed
+    rows = {line.split()[0] for line in printed.splitlines()[1:5]}
+    assert rows == {"kcenter", "sliced", "random", "dagger"}, printed
+    seeds = {p.name.rsplit("-s", 1)[1] for p in (out / "runs").iterdir()}
+    assert seeds == {"12", "13"}
+    md = (out / "report.md").read_text()
+    assert f"`dadagger demo --seeds 12-13 --methods kcenter,sliced,random,dagger --out {out}`" in md
+    assert (out / "curves.csv").is_file()
+    code, _ = invoke(capsys, "demo", "--out", str(tmp_path / "x"), "--methods", "nosuch")
+    assert code != 0
+
+
 @pytest.mark.learning
 def test_on_the_demo_task_the_recommended_rule_beats_random_at_equal_labels(tmp_path):
     """Seeds 0-2 of the demo itself; each run's return read at the label count that both rules
@@ -79,3 +110,23 @@ def test_on_the_demo_task_the_recommended_rule_beats_random_at_equal_labels(tmp_
         for name, group in (("mine", mine), ("random", random))
     }
     assert at["mine"] >= at["random"] + 5, (equal, at)
+
+
+def test_the_demo_reading_quotes_what_its_committed_command_prints(capsys):
+    """results/demo/README.md's paired figures are paired.py's output on the committed CSVs."""
+    import runpy
+    from pathlib import Path
+
+    folder = Path(__file__).parents[1] / "results" / "demo"
+    runpy.run_path(str(folder / "paired.py"), run_name="not main")["main"](
+        folder / "curves.csv", folder / "runs.csv"
+    )
+    printed = capsys.readouterr().out
+    reading = (folder / "README.md").read_text()
+    quoted = ["+15.4 ± 5.3", "+13.9 ± 4.5", "+10.6 ± 4.1", "-1.5 ± 1.5", "-4.9 ± 2.6"]
+    quoted += ["-10.7 ± 3.1", "-9.5 ± 5.8", "+8.2 ± 3.0", "+11.9 ± 5.5", "+16.6 ± 6.6"]
+    quoted += ["97.6 ± 1.1", "82.2 ± 5.4", "149.0 ± 5.4", "1,028.1 ± 181.6", "-3.3 ± 12.1"]
+    for figure in quoted:
+        assert figure in printed, figure
+        short = figure.replace("149.0 ± 5.4", "149 ± 5").replace("1,028.1 ± 181.6", "1,028 ± 182")
+        assert short in reading, short
