@@ -35,6 +35,7 @@ ITERATION_COLUMNS = {
     "eval_episode_length": 6,
     "wrong_share": 6,
     "missed_wrong_share": 6,
+    "error_capture": 6,
     **{f"{phase}_seconds": 4 for phase in PHASE_NAMES},
 }
 
