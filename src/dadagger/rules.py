@@ -216,10 +216,14 @@ RULES: dict[str, Rule] = {
         NovelDisagreement(),
     )
 }
-# Chosen from the label-efficiency benchmark (results/label-efficiency/README.md): the only rule
-# above random querying beyond the noise in any of its 7 (env, alpha) cells (HalfCheetah, every
-# alpha), within the noise in the others, below in none. Where it misses the benchmark's goals
-# and why is there too; results/car-racing-empty-start/ counts against it on images.
+# Marked from one environment of the label-efficiency benchmark (results/label-efficiency/
+# README.md; 5 seeds, an unpaired test uncorrected for its many comparisons): its area under
+# return against labels is above random querying's on HalfCheetah at every alpha, the only rule's
+# area above random's anywhere there, and within the noise on Hopper and Car Racing. On final
+# return other rules differ from random too (dadagger above on Hopper at alpha 0.05, below at
+# 0.1). Building a Car Racing dataset from empty it is the worst rule
+# (results/car-racing-empty-start/). Issue #21's benchmark v2 is to decide it with a corrected,
+# paired test.
 RECOMMENDED = "kcenter"
 
 
