@@ -14,6 +14,7 @@ theme:
   name: material
   features:
     - navigation.sections
+    - navigation.indexes
     - content.code.copy
 
 nav:
