@@ -270,33 +270,44 @@ def test_a_bad_label_is_refused_by_name_and_nothing_of_its_request_is_stored(
     assert q.status()["labelled"] == 0
 
 
-def test_labels_are_answered_once_and_an_undo_reopens_one(api):
+def test_labels_are_answered_once_resent_idempotently_and_an_undo_reopens_one(api):
     base, token, q = api
     ids = _ids(base, token)
-    code, body = call(
-        base, "POST", "/api/v1/labels", token, {"labels": [{"id": ids[0], "action": [0.5, -0.5]}]}
+    label = {"labels": [{"id": ids[0], "action": [0.5, -0.5]}]}
+    assert call(base, "POST", "/api/v1/labels", token, label) == (
+        200,
+        {"accepted": 1, "already": 0},
     )
-    assert (code, body) == (200, {"accepted": 1})
-    code, body = call(
-        base, "POST", "/api/v1/labels", token, {"labels": [{"id": ids[0], "action": [0.5, -0.5]}]}
+    # the same label again (a client that did not get the answer resends): accepted, once
+    assert call(base, "POST", "/api/v1/labels", token, label) == (
+        200,
+        {"accepted": 0, "already": 1},
     )
-    assert code == 409 and "already answered" in body["error"]
+    other = {"labels": [{"id": ids[0], "action": [0.25, -0.5]}]}
+    code, body = call(base, "POST", "/api/v1/labels", token, other)
+    assert code == 409 and "already answered, with another label" in body["error"]
+    assert q.status()["labelled"] == 1
     dup = {"labels": [{"id": ids[1], "action": [0, 0]}, {"id": ids[1], "action": [0, 0]}]}
     assert call(base, "POST", "/api/v1/labels", token, dup)[0] == 400
     assert call(base, "DELETE", f"/api/v1/labels/{ids[0]}", token) == (200, {"retracted": 1})
-    assert call(base, "GET", "/api/v1/status", token)[1] | {"lease_seconds": 0} == {
+    status = call(base, "GET", "/api/v1/status", token)[1]
+    assert {k: status[k] for k in ("iteration", "asked", "labelled", "remaining", "leased")} == {
         "iteration": 1,
+        "asked": 3,
         "labelled": 0,
         "remaining": 3,
         "leased": 3,
-        "lease_seconds": 0,
     }
     labels = [{"id": i, "action": [0.25, 0.5], "seconds": 1.5} for i in ids]
-    assert call(base, "POST", "/api/v1/labels", token, {"labels": labels}) == (200, {"accepted": 3})
+    assert call(base, "POST", "/api/v1/labels", token, {"labels": labels}) == (
+        200,
+        {"accepted": 3, "already": 0},
+    )
     assert q.outstanding(1)[0] == 0
     assert q.take(1) == [([0.25, 0.5], 1.5)] * 3
     code, body = call(base, "DELETE", f"/api/v1/labels/{ids[0]}", token)
     assert code == 409 and "already in the dataset" in body["error"]
+    assert call(base, "GET", "/api/v1/status", token)[1]["taken"] == 1
 
 
 @pytest.mark.parametrize(
@@ -383,7 +394,7 @@ def test_a_resumed_ask_keeps_answers_and_refuses_a_changed_state(tmp_path):
     q.ask(4, batch)
     (leased, _), first = q.lease(1, context=False), batch[0].id(4)
     assert json.loads(leased[0])["id"] == first
-    assert q.answer([{"id": first, "action": 2}]) == 1
+    assert q.answer([{"id": first, "action": 2}]) == (1, 0)
     q.ask(4, batch)  # the loop resumed: the same states, nothing asked again
     assert q.outstanding(4)[0] == 1 and q.status()["labelled"] == 1
     with pytest.raises(UserError, match="differs from the state asked before"):

@@ -6,27 +6,30 @@ from __future__ import annotations
 
 import base64
 import hashlib
+import io
 import json
 import math
 import os
-import struct
 import sys
+import threading
 import time
-import zlib
 from collections.abc import Callable
 from pathlib import Path
 from typing import Literal
 
 import gymnasium as gym
 import numpy as np
+from PIL import Image
 from tqdm.auto import tqdm
 
 from dadagger.config import EXTENDABLE_KEYS, RunConfig
+from dadagger.remote.describe import describe_env
 from dadagger.remote.queue import UNDO_SECONDS, LabelQueue, Query, space_json
 from dadagger.rollout import Episodes
 
 CONTEXT = 4  # observations before each queried state that travel with it
 MAX_SIDE = 320  # rendered pictures larger than this are downsampled by an integer stride
+ALIVE_SECONDS = 2.0  # how often the loop tells the page it is alive
 
 
 def is_remote(spec: str) -> bool:
@@ -48,15 +51,33 @@ class RemoteExpert:
         uses_privileged: bool,
         make_env: Callable[..., gym.Env],
         poll: float = 0.2,
+        task: dict | None = None,
     ) -> None:
         self.dir, self.space, self.make_env, self.poll = Path(run_dir), action_space, make_env, poll
         self.uses_privileged = uses_privileged
         self.queue = LabelQueue(run_dir)
         run = {k: v for k, v in cfg.to_dict().items() if k not in EXTENDABLE_KEYS}
         self.queue.bind(run, space_json(action_space))
+        self.queue.set_meta("task", task or {})
         self._asked: tuple[int, list[Query]] | None = None
         self._seconds: tuple[int, np.ndarray] | None = None
         self._render_env: gym.Env | Literal[False] | None = None  # False: it cannot render
+        self._stop = threading.Event()
+        self._alive = threading.Thread(target=self._tell_alive, daemon=True)
+        self._alive.start()
+
+    def _tell_alive(self) -> None:
+        """While the loop runs (rolling out, fitting, waiting), the page can say it is alive."""
+        queue = LabelQueue(self.dir)
+        try:
+            while not self._stop.is_set():
+                queue.loop_seen()
+                self._stop.wait(ALIVE_SECONDS)
+            queue.loop_seen(closed=True)
+        except Exception:  # a page without this news still works; the loop must not fail
+            pass
+        finally:
+            queue.close()
 
     @classmethod
     def open(
@@ -76,9 +97,16 @@ class RemoteExpert:
             probe = make_env()
             privileged = "expert_input" in probe.reset(seed=0)[1]
             probe.close()
-        return cls(run_dir, cfg, action_space, uses_privileged=privileged, make_env=make_env)
+        probe = make_env()
+        task = describe_env(cfg.env, probe)
+        probe.close()
+        return cls(
+            run_dir, cfg, action_space, uses_privileged=privileged, make_env=make_env, task=task
+        )
 
     def close(self) -> None:
+        self._stop.set()
+        self._alive.join(10)
         self.queue.close()
         if self._render_env:
             self._render_env.close()
@@ -96,6 +124,7 @@ class RemoteExpert:
             for p, e in zip(picked, episode, strict=True)
         ]
         pictures = self._pictures(eps, picked, episode, starts, seeds, before)
+        image = _is_image(eps.obs[0])
         queries = []
         for j, (p, ctx) in enumerate(zip(picked, before, strict=True)):
             obs = eps.obs[p]
@@ -108,6 +137,8 @@ class RemoteExpert:
                     expert_input=_json(exp_in),
                     context=_json(eps.obs[ctx]),
                     frames=json.dumps(pictures[j]),
+                    learner_action=_json(eps.actions[p]),  # the learner drove: its own action
+                    obs_is_image=image,
                 )
             )
         self._asked = (iteration, queries)
@@ -238,24 +269,14 @@ def _png_url(img: np.ndarray) -> str:
 
 
 def png(img: np.ndarray) -> bytes:
-    """A uint8 ``(H, W)`` or ``(H, W, 1|3|4)`` array as PNG bytes (stdlib only)."""
+    """A uint8 ``(H, W)`` or ``(H, W, 1|3|4)`` array as PNG bytes, larger sides than
+    ``MAX_SIDE`` downsampled by an integer stride."""
     img = np.asarray(img)
     if img.dtype != np.uint8:
         img = np.clip(img, 0, 255).astype(np.uint8)
-    if img.ndim == 2:
-        img = img[..., None]
+    if img.ndim == 3 and img.shape[-1] == 1:
+        img = img[..., 0]
     stride = math.ceil(max(img.shape[:2]) / MAX_SIDE)
-    img = np.ascontiguousarray(img[::stride, ::stride])
-    h, w, c = img.shape
-    raw = b"".join(b"\x00" + img[y].tobytes() for y in range(h))
-
-    def chunk(tag: bytes, data: bytes) -> bytes:
-        return struct.pack(">I", len(data)) + tag + data + struct.pack(">I", zlib.crc32(tag + data))
-
-    header = struct.pack(">IIBBBBB", w, h, 8, {1: 0, 3: 2, 4: 6}[c], 0, 0, 0)
-    return (
-        b"\x89PNG\r\n\x1a\n"
-        + chunk(b"IHDR", header)
-        + chunk(b"IDAT", zlib.compress(raw, 6))
-        + chunk(b"IEND", b"")
-    )
+    buf = io.BytesIO()
+    Image.fromarray(np.ascontiguousarray(img[::stride, ::stride])).save(buf, "PNG", optimize=True)
+    return buf.getvalue()

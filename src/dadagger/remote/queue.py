@@ -8,6 +8,7 @@ label is committed (WAL, synchronous=FULL) before the server says so, so nothing
 from __future__ import annotations
 
 import json
+import secrets
 import sqlite3
 import time
 from dataclasses import dataclass
@@ -20,7 +21,9 @@ import numpy as np
 from dadagger.errors import UserError
 
 QUEUE_FILE = "queries.db"
-LEASE_SECONDS = 300.0  # a leased query goes back to the queue after this long without an answer
+# A leased query goes back to the queue this long after its holder was last heard of: a page
+# renews its leases every few seconds (heartbeat) and releases them when it closes.
+LEASE_SECONDS = 20.0
 UNDO_SECONDS = 2.0  # the loop takes a finished batch this long after its last answer: undo window
 MAX_SECONDS = 86_400.0  # the largest per-label time a client may report
 
@@ -45,6 +48,14 @@ CREATE TABLE IF NOT EXISTS queries (
     UNIQUE (iteration, position)
 );
 """
+# columns added after the first version; a queue of an older version gets them on opening
+_ADDED = {
+    "holder": "TEXT",  # the page (browser tab) or client the live lease belongs to
+    "skipped_by": "TEXT",  # the holder that skipped it last: offered to others first
+    "learner_action": "TEXT NOT NULL DEFAULT 'null'",  # JSON: the action the learner took there
+    "labeller": "TEXT",  # the name of the token that answered it
+    "obs_is_image": "INTEGER NOT NULL DEFAULT 0",  # 1: the last frame is the observation itself
+}
 
 
 class Refused(Exception):
@@ -65,6 +76,8 @@ class Query:
     expert_input: str
     context: str
     frames: str
+    learner_action: str = "null"
+    obs_is_image: bool = False
 
     def id(self, iteration: int) -> str:
         return f"{iteration}-{self.position}-{self.digest[:12]}"
@@ -147,6 +160,10 @@ class LabelQueue:
             self.db.execute("PRAGMA journal_mode=WAL")
             self.db.execute("PRAGMA synchronous=FULL")
             self.db.executescript(_SCHEMA)
+            have = {row[1] for row in self.db.execute("PRAGMA table_info(queries)")}
+            for name, kind in _ADDED.items():
+                if name not in have:
+                    self.db.execute(f"ALTER TABLE queries ADD COLUMN {name} {kind}")
         except sqlite3.DatabaseError as exc:
             raise UserError(f"{self.path}: not a dadagger label queue ({exc})") from None
 
@@ -199,7 +216,8 @@ class LabelQueue:
                     continue
                 self.db.execute(
                     "INSERT INTO queries (id, iteration, position, digest, obs, expert_input, "
-                    "context, frames, asked_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    "context, frames, learner_action, obs_is_image, asked_at) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     (
                         q.id(iteration),
                         iteration,
@@ -209,6 +227,8 @@ class LabelQueue:
                         q.expert_input,
                         q.context,
                         q.frames,
+                        q.learner_action,
+                        int(q.obs_is_image),
                         now,
                     ),
                 )
@@ -234,47 +254,97 @@ class LabelQueue:
                     f"iteration {iteration}: taking a batch that is not fully answered"
                 )
             self.db.execute("UPDATE queries SET consumed = 1 WHERE iteration = ?", (iteration,))
+            self._set("taken", iteration)
         return [(json.loads(a), s) for a, s in rows]
 
     # -- the labellers' side ----------------------------------------------------------------
-    def lease(self, limit: int, *, context: bool) -> tuple[list[str], int]:
-        """Up to ``limit`` unanswered, unleased queries as JSON objects (leased now), and how
-        many are unanswered in all."""
+    def lease(
+        self, limit: int, *, context: bool, holder: str | None = None, page: bool = False
+    ) -> tuple[list[str], int]:
+        """Up to ``limit`` unanswered queries leased to ``holder`` (those it holds already first,
+        then free ones, the ones it skipped last) as JSON objects, and how many are unanswered.
+        Without a holder each call is a holder of its own. ``page``: the page's form (the state's
+        picture once, no pixel array, see :func:`_page_json`)."""
         now = time.time()
+        holder = holder or "anonymous-" + secrets.token_hex(8)
         with self._tx():
             rows = self.db.execute(
-                "SELECT id, obs, expert_input, context, frames FROM queries WHERE action IS NULL "
-                "AND leased_until <= ? ORDER BY iteration, position LIMIT ?",
-                (now, limit),
+                f"SELECT {_COLUMNS} FROM queries WHERE action IS NULL "
+                "AND (leased_until <= ? OR holder = ?) "
+                "ORDER BY COALESCE(holder = ? AND leased_until > ?, 0) DESC, "
+                "COALESCE(skipped_by = ?, 0), iteration, position LIMIT ?",
+                (now, holder, holder, now, holder, limit),
             ).fetchall()
             self.db.executemany(
-                "UPDATE queries SET leased_at = ?, leased_until = ? WHERE id = ?",
-                [(now, now + LEASE_SECONDS, r[0]) for r in rows],
+                "UPDATE queries SET leased_at = CASE WHEN holder = ? AND leased_until > ? "
+                "THEN leased_at ELSE ? END, leased_until = ?, holder = ? WHERE id = ?",
+                [(holder, now, now, now + LEASE_SECONDS, holder, r[0]) for r in rows],
             )
             remaining = self.db.execute(
                 "SELECT COUNT(*) FROM queries WHERE action IS NULL"
             ).fetchone()[0]
         space = json.dumps(self.meta("action_space"))
-        out = []
-        for qid, obs, exp_in, ctx, frames in rows:
-            extra = f', "context": {ctx}, "frames": {frames}' if context else ""
-            out.append(
-                f'{{"id": {json.dumps(qid)}, "obs": {obs}, "expert_input": {exp_in}, '
-                f'"action_space": {space}{extra}}}'
-            )
+        out = [(_page_json if page else _api_json)(row, space, context) for row in rows]
         return out, int(remaining)
 
-    def answer(self, labels: list[dict]) -> int:
-        """Store every label of a request, or none of them (Refused names each problem)."""
+    def query(self, qid: str, *, context: bool) -> str:
+        """One query as the API gives it (leasing nothing): a labeller's clip, a client's look."""
+        row = self.db.execute(f"SELECT {_COLUMNS} FROM queries WHERE id = ?", (qid,)).fetchone()
+        if row is None:
+            raise Refused(404, f"unknown query id {qid!r}")
+        return _api_json(row, json.dumps(self.meta("action_space")), context)
+
+    def heartbeat(self, holder: str) -> int:
+        """Renew every lease of ``holder``; how many it holds."""
+        now = time.time()
+        with self._tx():
+            cur = self.db.execute(
+                "UPDATE queries SET leased_until = ? WHERE holder = ? AND action IS NULL "
+                "AND leased_until > ?",
+                (now + LEASE_SECONDS, holder, now),
+            )
+        return cur.rowcount
+
+    def release(
+        self,
+        holder: str,
+        ids: list[str] | None = None,
+        *,
+        skipped: bool = False,
+        after: float = 0.0,
+    ) -> int:
+        """Give back the leases of ``holder`` (all, or those of ``ids``), ``after`` seconds (a
+        closing page: if it was a reload, the same page takes them back meanwhile); a skipped
+        query goes to others first."""
+        now = time.time()
+        where, args = "holder = ? AND action IS NULL AND leased_until > ?", [holder, now]
+        if ids is not None:
+            where += f" AND id IN ({', '.join('?' * len(ids))})"
+            args += ids
+        keep = after > 0
+        with self._tx():
+            cur = self.db.execute(
+                "UPDATE queries SET leased_until = MIN(leased_until, ?), "
+                "holder = CASE WHEN ? THEN holder END, "
+                f"skipped_by = CASE WHEN ? THEN holder ELSE skipped_by END WHERE {where}",
+                [now + after if keep else 0.0, int(keep), int(skipped), *args],
+            )
+        return cur.rowcount
+
+    def answer(self, labels: list[dict], labeller: str | None = None) -> tuple[int, int]:
+        """Store every label of a request, or none of them (Refused names each problem);
+        (accepted, already): a label equal to the one stored for its id is accepted again, so a
+        client may resend a request whose answer it did not get."""
         now = time.time()
         problems: list[dict[str, Any]] = []
-        updates: list[tuple[str, float | None, float, str]] = []
+        updates: list[tuple[str, float | None, float, str | None, str]] = []
         seen: set[str] = set()
+        already = 0
         space = self.meta("action_space")
         with self._tx() as tx:
             for k, label in enumerate(labels):
                 qid = label.get("id") if isinstance(label, dict) else None
-                problem, status = _label_problem(self.db, space, label, qid, seen)
+                problem, status, stored = _label_problem(self.db, space, label, qid, seen)
                 if problem is None:
                     assert isinstance(qid, str)  # _label_problem found no problem with it
                     try:
@@ -284,8 +354,13 @@ class LabelQueue:
                         problem, status = str(exc), 400
                     else:
                         seen.add(qid)
-                        updates.append((json.dumps(action), seconds, now, qid))
-                        continue
+                        if stored is None:
+                            updates.append((json.dumps(action), seconds, now, labeller, qid))
+                            continue
+                        if json.loads(stored) == action:
+                            already += 1
+                            continue
+                        problem, status = "already answered, with another label", 409
                 problems.append(
                     {
                         "index": k,
@@ -306,12 +381,14 @@ class LabelQueue:
                     problems,
                 )
             self.db.executemany(
-                "UPDATE queries SET action = ?, seconds = ?, answered_at = ? WHERE id = ?", updates
+                "UPDATE queries SET action = ?, seconds = ?, answered_at = ?, labeller = ?, "
+                "holder = NULL, leased_until = 0 WHERE id = ?",
+                updates,
             )
-        return len(updates)
+        return len(updates), already
 
-    def retract(self, qid: str) -> None:
-        """Undo an answer the loop has not taken yet; the query stays leased to the undoer."""
+    def retract(self, qid: str, holder: str | None = None) -> None:
+        """Undo an answer the loop has not taken yet; the query is leased to the undoer."""
         now = time.time()
         with self._tx():
             row = self.db.execute(
@@ -327,24 +404,72 @@ class LabelQueue:
                 )
             self.db.execute(
                 "UPDATE queries SET action = NULL, seconds = NULL, answered_at = NULL, "
-                "leased_at = ?, leased_until = ? WHERE id = ?",
-                (now, now + LEASE_SECONDS, qid),
+                "labeller = NULL, leased_at = ?, leased_until = ?, holder = ? WHERE id = ?",
+                (now, now + LEASE_SECONDS, holder or "anonymous-" + secrets.token_hex(8), qid),
             )
 
-    def status(self) -> dict:
+    def status(self, holder: str | None = None) -> dict:
+        """The current batch (the latest iteration asked): its size, labelled and remaining
+        (leased ones included), who holds the leases, and the loop's state."""
         now = time.time()
-        labelled, remaining, leased = self.db.execute(
-            "SELECT COALESCE(SUM(action IS NOT NULL), 0), COALESCE(SUM(action IS NULL), 0), "
-            "COALESCE(SUM(action IS NULL AND leased_until > ?), 0) FROM queries",
-            (now,),
+        iteration = self.meta("iteration")
+        asked, labelled, leased, mine, free_at = self.db.execute(
+            "SELECT COUNT(*), COALESCE(SUM(action IS NOT NULL), 0), "
+            "COALESCE(SUM(action IS NULL AND leased_until > ?), 0), "
+            "COALESCE(SUM(action IS NULL AND leased_until > ? AND holder = ?), 0), "
+            "MIN(CASE WHEN action IS NULL AND leased_until > ? AND holder IS NOT ? "
+            "THEN leased_until END) FROM queries WHERE iteration = ?",
+            (now, now, holder, now, holder, iteration),
         ).fetchone()
+        total, remaining = self.db.execute(
+            "SELECT COALESCE(SUM(action IS NOT NULL), 0), COALESCE(SUM(action IS NULL), 0) "
+            "FROM queries"
+        ).fetchone()
+        seen = self.meta("loop_seen")
         return {
-            "iteration": self.meta("iteration"),
+            "iteration": iteration,
+            "asked": asked,
             "labelled": labelled,
-            "remaining": remaining,
+            "remaining": asked - labelled,
             "leased": leased,
+            "held_by_you": mine,
+            "held_by_others": leased - mine,
+            "free_in": None if free_at is None else round(max(0.0, free_at - now), 1),
+            "taken": self.meta("taken"),
+            "labelled_total": total,
+            "remaining_total": remaining,
+            "loop_seen": None if seen is None else round(max(0.0, now - seen), 1),
+            "loop_closed": bool(self.meta("loop_closed")),
             "lease_seconds": LEASE_SECONDS,
         }
+
+    def labellers(self) -> list[dict]:
+        """Labels and median seconds per labeller (None: the run's own token or an older
+        version), over every answered query."""
+        rows = self.db.execute(
+            "SELECT labeller, seconds FROM queries WHERE action IS NOT NULL"
+        ).fetchall()
+        by: dict[str | None, list[float]] = {}
+        for name, seconds in rows:
+            by.setdefault(name, []).append(np.nan if seconds is None else seconds)
+        return [
+            {
+                "labeller": name,
+                "labels": len(s),
+                "median_seconds": None if np.all(np.isnan(s)) else round(float(np.nanmedian(s)), 2),
+            }
+            for name, s in sorted(by.items(), key=lambda kv: (kv[0] is None, kv[0] or ""))
+        ]
+
+    def loop_seen(self, *, closed: bool = False) -> None:
+        """The loop is alive (called by its heartbeat thread), or ``closed``."""
+        with self._tx():
+            self._set("loop_seen", time.time())
+            self._set("loop_closed", closed)
+
+    def set_meta(self, key: str, value: object) -> None:
+        with self._tx():
+            self._set(key, value)
 
     def _set(self, key: str, value: object) -> None:
         self.db.execute(
@@ -352,24 +477,56 @@ class LabelQueue:
         )
 
 
+_COLUMNS = (
+    "id, iteration, obs, expert_input, context, frames, learner_action, "
+    "obs_is_image"  # the page's form sends an image observation as its picture only
+)
+
+
+def _api_json(row: tuple, space: str, context: bool) -> str:
+    qid, iteration, obs, exp_in, ctx, frames, learner, _ = row
+    extra = f', "context": {ctx}, "frames": {frames}' if context else ""
+    return (
+        f'{{"id": {json.dumps(qid)}, "iteration": {iteration}, "obs": {obs}, '
+        f'"expert_input": {exp_in}, "learner_action": {learner}, '
+        f'"action_space": {space}{extra}}}'
+    )
+
+
+def _page_json(row: tuple, space: str, context: bool) -> str:
+    """The page's form: an image observation as one PNG (the last frame), the frames before
+    only counted (the page asks for them as a clip on demand), no context values of an image."""
+    qid, iteration, obs, exp_in, ctx, frames, learner, is_image = row
+    pictures = json.loads(frames)
+    picture = json.dumps(pictures[-1] if pictures else None)
+    shown = "null" if is_image else obs
+    context_values = "[]" if is_image or not context else ctx
+    return (
+        f'{{"id": {json.dumps(qid)}, "iteration": {iteration}, "obs": {shown}, '
+        f'"obs_is_image": {json.dumps(bool(is_image))}, "expert_input": {exp_in}, '
+        f'"learner_action": {learner}, "action_space": {space}, "picture": {picture}, '
+        f'"frames_before": {max(0, len(pictures) - 1)}, "context": {context_values}}}'
+    )
+
+
 def _label_problem(
     db, space: dict | None, label: object, qid: object, seen: set
-) -> tuple[str | None, int]:
+) -> tuple[str | None, int, str | None]:
+    """(problem or None, its status, the stored label's JSON or None)."""
     if not isinstance(label, dict) or not isinstance(qid, str) or "action" not in label:
-        return 'expected {"id": "...", "action": ...}', 400
+        return 'expected {"id": "...", "action": ...}', 400, None
     if set(label) - {"id", "action", "seconds"}:
         return (
             f"unknown field(s) {', '.join(sorted(set(label) - {'id', 'action', 'seconds'}))}",
             400,
+            None,
         )
     if qid in seen:
-        return "the same id twice in one request", 400
+        return "the same id twice in one request", 400, None
     row = db.execute("SELECT action FROM queries WHERE id = ?", (qid,)).fetchone()
     if row is None or space is None:
-        return "unknown query id", 404
-    if row[0] is not None:
-        return "already answered", 409
-    return None, 200
+        return "unknown query id", 404, None
+    return None, 200, row[0]
 
 
 def _seconds(label: dict, db, qid: str, now: float) -> float | None:

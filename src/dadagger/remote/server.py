@@ -9,7 +9,9 @@ from __future__ import annotations
 import hmac
 import json
 import os
+import re
 import secrets
+import ssl
 import sys
 import threading
 import traceback
@@ -23,6 +25,8 @@ from dadagger.errors import UserError
 from dadagger.remote.queue import LabelQueue, Refused
 
 SERVE_FILE = "serve.json"
+LABELLERS_FILE = "labellers.json"  # {name: token}, mode 0600; a name removed is revoked at once
+TASK_FILE = "labelling.json"  # the user's words for the page, over the env's (see task())
 MAX_BODY = 1 << 20  # bytes of a request body
 MAX_LIMIT = 100  # queries per GET /api/v1/queries
 MAX_LABELS = 1000  # labels per POST /api/v1/labels
@@ -34,6 +38,7 @@ _PAGE_HEADERS = {
     ),
     "Referrer-Policy": "no-referrer",  # the page's address holds the token
 }
+_HOLDER = re.compile(r"[A-Za-z0-9_-]{1,64}")
 
 
 class LabelServer(ThreadingHTTPServer):
@@ -41,19 +46,42 @@ class LabelServer(ThreadingHTTPServer):
 
     daemon_threads = True
 
-    def __init__(self, run_dir: str | Path, host: str, port: int, token: str) -> None:
-        self.run_dir, self.token = Path(run_dir), token
+    def __init__(
+        self,
+        run_dir: str | Path,
+        host: str,
+        port: int,
+        token: str,
+        tls: ssl.SSLContext | None = None,
+    ) -> None:
+        self.run_dir, self.token, self.tls = Path(run_dir), token, tls
         self.queue = LabelQueue(self.run_dir)
         self.lock = threading.Lock()  # one SQLite connection, one request at a time on it
         self.page = resources.files("dadagger.remote").joinpath("page.html").read_bytes()
         super().__init__((host, port), _Handler)
+        if tls is not None:
+            self.socket = tls.wrap_socket(self.socket, server_side=True)
 
-    @property
-    def url(self) -> str:
+    def url_for(self, token: str) -> str:
         host, port = self.server_address[:2]
         if isinstance(host, bytes | bytearray):  # typeshed allows it; an AF_INET server has str
             host = host.decode()
-        return f"http://{host}:{port}/?token={self.token}"
+        return f"{'https' if self.tls else 'http'}://{host}:{port}/?token={token}"
+
+    @property
+    def url(self) -> str:
+        return self.url_for(self.token)
+
+    def labeller_of(self, given: str) -> str | bool | None:
+        """The labeller a token belongs to (None: the run's own token); False: no one's. The
+        labellers' file is read on each request, so that a revocation holds at once."""
+        if hmac.compare_digest(given.encode("utf-8", "replace"), self.token.encode()):
+            return None
+        found: str | bool | None = False
+        for name, token in read_labellers(self.run_dir).items():
+            if hmac.compare_digest(given.encode("utf-8", "replace"), token.encode()):
+                found = name
+        return found
 
     def server_close(self) -> None:
         super().server_close()
@@ -61,16 +89,32 @@ class LabelServer(ThreadingHTTPServer):
 
 
 def open_server(
-    run_dir: str | Path, host: str = "127.0.0.1", port: int = 8765, *, new_token: bool = False
+    run_dir: str | Path,
+    host: str = "127.0.0.1",
+    port: int = 8765,
+    *,
+    new_token: bool = False,
+    certfile: str | Path | None = None,
+    keyfile: str | Path | None = None,
 ) -> LabelServer:
     """Bind the server and write ``RUN_DIR/serve.json`` (mode 0600) with its URL and token; the
     token of an earlier serve.json is kept (labellers go on after a restart) unless
-    ``new_token``."""
+    ``new_token``. With ``certfile`` (and ``keyfile`` unless the cert file holds the key) it
+    serves HTTPS."""
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
     token = None if new_token else _saved_token(run_dir)
+    tls = None
+    if certfile is not None:
+        tls = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
+        try:
+            tls.load_cert_chain(certfile, keyfile)
+        except (OSError, ssl.SSLError) as exc:
+            raise UserError(f"dadagger serve: cannot load --certfile/--keyfile ({exc})") from None
+    elif keyfile is not None:
+        raise UserError("dadagger serve: --keyfile needs --certfile")
     try:
-        server = LabelServer(run_dir, host, port, token or secrets.token_urlsafe(32))
+        server = LabelServer(run_dir, host, port, token or secrets.token_urlsafe(32), tls)
     except OSError as exc:
         raise UserError(
             f"dadagger serve: cannot listen on {host}:{port} ({exc.strerror or exc})"
@@ -87,10 +131,29 @@ def open_server(
 
 
 def serve(
-    run_dir: str | Path, host: str = "127.0.0.1", port: int = 8765, *, new_token: bool = False
+    run_dir: str | Path,
+    host: str = "127.0.0.1",
+    port: int = 8765,
+    *,
+    new_token: bool = False,
+    labellers: list[str] = (),  # type: ignore[assignment]
+    certfile: str | Path | None = None,
+    keyfile: str | Path | None = None,
 ) -> None:
-    """Serve until interrupted."""
-    server = open_server(run_dir, host, port, new_token=new_token)
+    """Serve until interrupted; each name of ``labellers`` gets its own token (kept across
+    restarts) and its own address."""
+    tokens = add_labellers(run_dir, labellers)
+    server = open_server(
+        run_dir, host, port, new_token=new_token, certfile=certfile, keyfile=keyfile
+    )
+    if host not in ("127.0.0.1", "localhost", "::1") and server.tls is None:
+        print(
+            "warning: serving on the network without TLS: the token travels in clear text "
+            "(--certfile/--keyfile)",
+            file=sys.stderr,
+        )
+    for name in labellers:
+        print(f"labeller {name}: {server.url_for(tokens[name])}")
     print(
         f"labelling page: {server.url}\n"
         f"token and URL in {Path(run_dir) / SERVE_FILE}; Ctrl-C stops",
@@ -112,6 +175,69 @@ def _saved_token(run_dir: Path) -> str | None:
     return token if isinstance(token, str) and len(token) >= 32 else None
 
 
+def read_labellers(run_dir: str | Path) -> dict[str, str]:
+    """``RUN_DIR/labellers.json``: {name: token}; empty when there is none."""
+    try:
+        found = json.loads((Path(run_dir) / LABELLERS_FILE).read_text())
+    except (OSError, ValueError):
+        return {}
+    if not isinstance(found, dict):
+        return {}
+    return {k: v for k, v in found.items() if isinstance(v, str) and len(v) >= 32}
+
+
+def add_labellers(run_dir: str | Path, names: list[str]) -> dict[str, str]:
+    """Give each new name of ``names`` a token (names known keep theirs); all tokens."""
+    for name in names:
+        if not _HOLDER.fullmatch(name):
+            raise UserError(f"--labeller {name!r}: letters, digits, - and _ only (1 to 64)")
+    run_dir = Path(run_dir)
+    run_dir.mkdir(parents=True, exist_ok=True)
+    tokens = read_labellers(run_dir)
+    new = {name: secrets.token_urlsafe(32) for name in names if name not in tokens}
+    if new:
+        tokens |= new
+        _write_private(run_dir / LABELLERS_FILE, json.dumps(tokens, indent=2) + "\n")
+    return tokens
+
+
+def revoke_labellers(run_dir: str | Path, names: list[str]) -> list[str]:
+    """Remove ``names``' tokens (a running server refuses them from its next request); the
+    names that were not there."""
+    tokens = read_labellers(run_dir)
+    unknown = [name for name in names if name not in tokens]
+    for name in names:
+        tokens.pop(name, None)
+    _write_private(Path(run_dir) / LABELLERS_FILE, json.dumps(tokens, indent=2) + "\n")
+    return unknown
+
+
+def task(run_dir: Path, from_env: object) -> dict:
+    """What the page says about the task: the env's description (written by the loop) with the
+    user's ``RUN_DIR/labelling.json`` over it, key by key; a bad file is named, not fatal."""
+    out = dict(from_env) if isinstance(from_env, dict) else {}
+    path = run_dir / TASK_FILE
+    if path.exists():
+        try:
+            user = json.loads(path.read_text())
+            if not isinstance(user, dict):
+                raise ValueError("expected a JSON object")
+            out |= user
+        except (OSError, ValueError) as exc:
+            out["problem"] = f"{TASK_FILE}: {exc}"
+    return out
+
+
+def run_finished(run_dir: Path) -> bool:
+    """Whether state.json records the config's last iteration."""
+    try:
+        completed = json.loads((run_dir / "state.json").read_text())["completed"]
+        iterations = json.loads((run_dir / "config.json").read_text())["iterations"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    return isinstance(completed, int) and isinstance(iterations, int) and completed >= iterations
+
+
 def _write_private(path: Path, text: str) -> None:
     atomic_write_bytes(path, text.encode(), mode=0o600)
 
@@ -127,18 +253,13 @@ class _Handler(BaseHTTPRequestHandler):
     server_version = "dadagger-serve"
     sys_version = ""
     timeout = 30  # seconds a client may take to send its request
+    labeller: str | None = None
 
-    def do_GET(self) -> None:
-        self._handle("GET")
-
-    def do_POST(self) -> None:
-        self._handle("POST")
-
-    def do_DELETE(self) -> None:
-        self._handle("DELETE")
-
-    def do_PUT(self) -> None:
-        self._handle("PUT")
+    def __getattr__(self, name: str):
+        # every method (PATCH, OPTIONS, HEAD, ...) gets the token check, then the route's 405
+        if name.startswith("do_") and name[3:].isalpha() and name[3:].isupper():
+            return lambda: self._handle(name[3:])
+        raise AttributeError(name)
 
     def log_message(self, format: str, *args: object) -> None:
         pass  # requests carry the token in their address: no access log
@@ -150,11 +271,7 @@ class _Handler(BaseHTTPRequestHandler):
                 query = parse_qs(url.query, max_num_fields=10)
             except ValueError:
                 raise _Error(400, "too many query parameters") from None
-            if not self._authorised(query):
-                raise _Error(
-                    401,
-                    "missing or wrong token: send 'Authorization: Bearer TOKEN' (see serve.json)",
-                )
+            self._authorise(query)
             self._route(method, url.path, query)
         except _Error as exc:
             self._json(exc.status, {"error": exc.message})
@@ -166,47 +283,103 @@ class _Handler(BaseHTTPRequestHandler):
             traceback.print_exc(file=sys.stderr)
             self._json(500, {"error": "internal error (see the server's output)"})
 
-    def _authorised(self, query: dict[str, list[str]]) -> bool:
+    def _authorise(self, query: dict[str, list[str]]) -> None:
         header = self.headers.get("Authorization", "")
         given = header[7:] if header[:7].lower() == "bearer " else (query.get("token") or [""])[0]
-        return hmac.compare_digest(given.encode("utf-8", "replace"), self.server.token.encode())
+        labeller = self.server.labeller_of(given)
+        if labeller is False:
+            raise _Error(
+                401, "missing or wrong token: send 'Authorization: Bearer TOKEN' (see serve.json)"
+            )
+        self.labeller = labeller if isinstance(labeller, str) else None
 
     def _route(self, method: str, path: str, query: dict[str, list[str]]) -> None:
+        queue, lock = self.server.queue, self.server.lock
+        for prefix, allowed in (("/api/v1/labels/", "DELETE"), ("/api/v1/queries/", "GET")):
+            if path.startswith(prefix):
+                if method != allowed:
+                    raise _Error(405, f"{method} {path}: use {allowed}")
+                qid = unquote(path[len(prefix) :])
+                with lock:
+                    if allowed == "GET":
+                        context = bool(_int_param(query, "context", 0, 0, 1))
+                        return self._send(200, queue.query(qid, context=context).encode())
+                    queue.retract(qid, _holder(query))
+                return self._json(200, {"retracted": 1})
         routes = {
-            "/": ("GET",),
-            "/index.html": ("GET",),
-            "/api/v1/queries": ("GET",),
-            "/api/v1/labels": ("POST",),
-            "/api/v1/status": ("GET",),
+            "/": "GET",
+            "/index.html": "GET",
+            "/api/v1/queries": "GET",
+            "/api/v1/labels": "POST",
+            "/api/v1/status": "GET",
+            "/api/v1/task": "GET",
+            "/api/v1/labellers": "GET",
+            "/api/v1/heartbeat": "POST",
+            "/api/v1/release": "POST",
         }
-        if path.startswith("/api/v1/labels/"):
-            if method != "DELETE":
-                raise _Error(405, f"{method} {path}: only DELETE (undo a label)")
-            with self.server.lock:
-                self.server.queue.retract(unquote(path[len("/api/v1/labels/") :]))
-            return self._json(200, {"retracted": 1})
         if path not in routes:
             raise _Error(404, f"no route {path}")
-        if method not in routes[path]:
-            raise _Error(405, f"{method} {path}: use {' or '.join(routes[path])}")
+        if method != routes[path]:
+            raise _Error(405, f"{method} {path}: use {routes[path]}")
         if path in ("/", "/index.html"):
             return self._send(200, self.server.page, "text/html; charset=utf-8", _PAGE_HEADERS)
         if path == "/api/v1/status":
-            with self.server.lock:
-                return self._json(200, self.server.queue.status())
+            with lock:
+                return self._json(200, self._status(_holder(query)))
+        if path == "/api/v1/task":
+            with lock:
+                from_env = queue.meta("task")
+            return self._json(200, task(self.server.run_dir, from_env))
+        if path == "/api/v1/labellers":
+            with lock:
+                return self._json(200, {"labellers": queue.labellers()})
         if path == "/api/v1/queries":
             limit = _int_param(query, "limit", 10, 1, MAX_LIMIT)
-            context = _int_param(query, "context", 0, 0, 1)
-            with self.server.lock:
-                items, remaining = self.server.queue.lease(limit, context=bool(context))
-            body = '{"queries": [' + ", ".join(items) + f'], "remaining": {remaining}}}'
-            return self._send(200, body.encode(), "application/json")
-        labels = self._labels()
-        with self.server.lock:
-            accepted = self.server.queue.answer(labels)
-        self._json(200, {"accepted": accepted})
+            with_context = _int_param(query, "context", 0, 0, 1)
+            view = (query.get("view") or ["api"])[0]
+            if view not in ("api", "page"):
+                raise _Error(400, f"view must be api or page, got {view[:20]!r}")
+            with lock:
+                items, remaining = queue.lease(
+                    limit, context=bool(with_context), holder=_holder(query), page=view == "page"
+                )
+            listing = '{"queries": [' + ", ".join(items) + f'], "remaining": {remaining}}}'
+            return self._send(200, listing.encode())
+        body = self._body()
+        if path == "/api/v1/labels":
+            labels = _labels(body)
+            with lock:
+                accepted, already = queue.answer(labels, self.labeller)
+            return self._json(200, {"accepted": accepted, "already": already})
+        holder = _field_holder(body)
+        if path == "/api/v1/heartbeat":
+            _only(body, {"holder"})
+            with lock:
+                queue.heartbeat(holder)
+                return self._json(200, self._status(holder))
+        _only(body, {"holder", "ids", "skipped", "after_seconds"})
+        ids = body.get("ids")
+        if ids is not None and not (
+            isinstance(ids, list) and len(ids) <= MAX_LIMIT and all(isinstance(i, str) for i in ids)
+        ):
+            raise _Error(400, f"ids must be a list of at most {MAX_LIMIT} query ids")
+        skipped = body.get("skipped", False)
+        if not isinstance(skipped, bool):
+            raise _Error(400, "skipped must be true or false")
+        after = body.get("after_seconds", 0)
+        if isinstance(after, bool) or not isinstance(after, int | float) or not 0 <= after <= 10:
+            raise _Error(400, "after_seconds must be a number in [0, 10]")
+        with lock:
+            released = queue.release(holder, ids, skipped=skipped, after=float(after))
+        self._json(200, {"released": released})
 
-    def _labels(self) -> list:
+    def _status(self, holder: str | None) -> dict:
+        status = self.server.queue.status(holder)
+        status["finished"] = run_finished(self.server.run_dir)
+        status["labeller"] = self.labeller
+        return status
+
+    def _body(self) -> dict:
         length = self.headers.get("Content-Length")
         if length is None or not length.isdigit():
             raise _Error(411, "a Content-Length header is required")
@@ -216,29 +389,25 @@ class _Handler(BaseHTTPRequestHandler):
         raw = self.rfile.read(int(length))
         try:
             body = json.loads(raw.decode("utf-8"))
-        except (UnicodeDecodeError, ValueError, RecursionError) as exc:
-            raise _Error(
-                400, f"body is not JSON (or nested too deeply): {str(exc)[:200]}"
-            ) from None
-        if not isinstance(body, dict) or not isinstance(body.get("labels"), list):
-            raise _Error(
-                400, 'expected a JSON object {"labels": [{"id": "...", "action": ...}, ...]}'
-            )
-        if set(body) - {"labels"}:
-            raise _Error(
-                400, f"unknown field(s) {', '.join(sorted(map(str, set(body) - {'labels'})))}"
-            )
-        if not 0 < len(body["labels"]) <= MAX_LABELS:
-            raise _Error(
-                400, f"between 1 and {MAX_LABELS} labels per request, got {len(body['labels'])}"
-            )
-        return body["labels"]
+        except ValueError as exc:
+            if "integer string conversion" in str(exc):  # Python's guard on huge integers
+                raise _Error(400, "body has an integer of over 4300 digits") from None
+            raise _Error(400, f"body is not JSON: {str(exc)[:200]}") from None
+        except RecursionError:
+            raise _Error(400, "body is not JSON (or nested too deeply)") from None
+        if not isinstance(body, dict):
+            raise _Error(400, "expected a JSON object")
+        return body
 
     def _json(self, status: int, obj: object) -> None:
-        self._send(status, json.dumps(obj).encode(), "application/json")
+        self._send(status, json.dumps(obj).encode())
 
     def _send(
-        self, status: int, body: bytes, content_type: str, headers: dict[str, str] | None = None
+        self,
+        status: int,
+        body: bytes,
+        content_type: str = "application/json",
+        headers: dict[str, str] | None = None,
     ) -> None:
         try:
             self.send_response(status)
@@ -249,9 +418,42 @@ class _Handler(BaseHTTPRequestHandler):
             for key, value in (headers or {}).items():
                 self.send_header(key, value)
             self.end_headers()
-            self.wfile.write(body)
+            if self.command != "HEAD":
+                self.wfile.write(body)
         except (ConnectionError, TimeoutError):
             self.close_connection = True
+
+
+def _labels(body: dict) -> list:
+    if not isinstance(body.get("labels"), list):
+        raise _Error(400, 'expected a JSON object {"labels": [{"id": "...", "action": ...}, ...]}')
+    _only(body, {"labels"})
+    if not 0 < len(body["labels"]) <= MAX_LABELS:
+        raise _Error(
+            400, f"between 1 and {MAX_LABELS} labels per request, got {len(body['labels'])}"
+        )
+    return body["labels"]
+
+
+def _only(body: dict, fields: set[str]) -> None:
+    if set(body) - fields:
+        raise _Error(400, f"unknown field(s) {', '.join(sorted(map(str, set(body) - fields)))}")
+
+
+def _holder(query: dict[str, list[str]]) -> str | None:
+    values = query.get("holder")
+    if not values:
+        return None
+    if not _HOLDER.fullmatch(values[0]):
+        raise _Error(400, "holder must be 1 to 64 letters, digits, - or _")
+    return values[0]
+
+
+def _field_holder(body: dict) -> str:
+    holder = body.get("holder")
+    if not isinstance(holder, str) or not _HOLDER.fullmatch(holder):
+        raise _Error(400, "holder must be 1 to 64 letters, digits, - or _")
+    return holder
 
 
 def _int_param(query: dict[str, list[str]], name: str, default: int, low: int, high: int) -> int:
