@@ -120,3 +120,32 @@ def cli_run(
     return subprocess.run(
         command, check=False, env=environ, capture_output=True, text=True, timeout=300
     )
+
+
+BOX2 = {"type": "box", "shape": [2], "dtype": "float32", "low": [-1.0, -1.0], "high": [1.0, 1.0]}
+
+
+def fill_queue(run_dir, n: int, *, space: dict = BOX2, task: dict | None = None, learner=None):
+    """A queue holding one iteration of ``n`` made-up queries (no loop): the page's tests."""
+    from dadagger.remote.queue import LabelQueue, Query
+
+    queue = LabelQueue(run_dir)
+    queue.bind({"run": 1}, space)
+    queue.set_meta("task", task or {})
+    queue.loop_seen()
+    queue.ask(
+        1,
+        [
+            Query(
+                j,
+                f"{j:064x}",
+                json.dumps([round(0.1 * j, 2), -0.5]),
+                "null",
+                "[]",
+                "[]",
+                learner_action=json.dumps(learner(j) if learner else None),
+            )
+            for j in range(n)
+        ],
+    )
+    return queue

@@ -1,15 +1,21 @@
 """The labelling page in a real headless browser: a person labels a whole iteration, with the
 keyboard on a laptop-sized window (PixelPoint: a picture, a slider) and by tapping on a
-tablet-sized one (Chain: buttons), skipping and undoing on the way; the run completes."""
+tablet-sized one (Chain: buttons), skipping and undoing on the way; the run completes. Then each
+promise of the page on a queue filled by hand (no loop): the label stored is the one on screen
+from any input, leases of a closed tab come back, a stopped server never freezes the page, the
+run's state, the task's words, the pre-fill and multi-level undo, a tablet in portrait."""
 
+import json
 import shutil
+import sqlite3
+import time
 from contextlib import contextmanager
 
 import numpy as np
 import pytest
 
 from dadagger.data import DatasetStore
-from tests.remote_helpers import call, cli_run, serving
+from tests.remote_helpers import call, cli_run, fill_queue, serving
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 pytestmark = pytest.mark.skipif(
@@ -114,24 +120,27 @@ def test_a_person_labels_an_iteration_with_the_keyboard(tmp_path, browser):
             qid = _next(page, qid)
         undone = False
         while qid:
-            presses = (presses + 3) % 20
+            presses = (presses + 3) % 8
+            shown = float(page.locator("#number-0").input_value())  # the learner's own action
             for _ in range(presses):
                 page.keyboard.press("ArrowRight")
             page.keyboard.press("ArrowLeft")
             page.keyboard.press("Enter")
-            expected[qid] = (presses - 1) * 0.05
+            expected[qid] = min(1.0, max(-1.0, shown + (presses - 1) * 0.05))
             labelled, qid = qid, _next(page, qid)
             if not undone and qid:  # a wrong label: undo it, the page shows that state again
                 page.keyboard.press("u")
                 assert _next(page, qid) == labelled
                 page.keyboard.press("Shift+ArrowLeft")  # from the undone label's value, 0.2 lower
                 page.keyboard.press("Enter")
-                expected[labelled], undone = expected[labelled] - 0.2, True
+                expected[labelled], undone = max(-1.0, expected[labelled] - 0.2), True
                 qid = _next(page, labelled)
         assert len(expected) == total >= 3 and undone  # the skip and the undo were tried
         from playwright.sync_api import expect
 
         expect(page.locator("#progress")).to_contain_text("remaining 0", timeout=10_000)
+        expect(page.locator("#runstate")).to_contain_text("finished", timeout=120_000)
+        assert page.locator("#undo").is_disabled() and page.locator("#control").is_hidden()
     store = DatasetStore(run_dir / "dataset.h5")
     got = {
         qid: float(store["action"][int(qid.split("-")[1]), 0]) for qid in expected
@@ -147,12 +156,9 @@ def test_a_person_labels_an_iteration_by_tapping_on_a_tablet(tmp_path, browser):
         )
         page.goto(f"{base}/?token={token}")
         _next(page, "", timeout=240)  # the run starting
-        assert (
-            page.locator("#choices button").count() == 3 and page.locator("#pictures").is_hidden()
-        )
-        assert (
-            page.locator("#obs").inner_text().startswith("[")
-        )  # the values of a vector observation
+        assert page.locator("#choices button").count() == 3 and page.locator("#frame").is_hidden()
+        assert page.locator("#choices button").all_inner_texts() == ["0 left", "1 stay", "2 right"]
+        assert "position" in page.locator("#obs").inner_text()  # a vector observation, named
         expected, qid, k = {}, _qid(page), 0
         while qid:
             action = k % 3
@@ -169,3 +175,218 @@ def test_a_person_labels_an_iteration_by_tapping_on_a_tablet(tmp_path, browser):
     assert store["action"].tolist() == [
         expected[q] for q in sorted(expected, key=lambda q: int(q.split("-")[1]))
     ]
+
+
+# -- each promise on a queue filled by hand ------------------------------------------------------
+CAR = {
+    "task": "Steer the car along the road.",
+    "actions": [{"name": "steering", "minus": "left", "plus": "right", "units": "full lock"}],
+    "expert_input": ["cross_track", "heading_error"],
+}
+BOX1 = {"type": "box", "shape": [1], "dtype": "float32", "low": [-1.0], "high": [1.0]}
+
+
+def _stored(run_dir) -> dict:
+    with sqlite3.connect(run_dir / "queries.db") as con:
+        rows = con.execute("SELECT id, action FROM queries WHERE action IS NOT NULL")
+        return {qid: json.loads(action) for qid, action in rows}
+
+
+def _wait_stored(run_dir, n: int, timeout: float = 20) -> dict:
+    deadline = time.time() + timeout
+    while len(stored := _stored(run_dir)) < n and time.time() < deadline:
+        time.sleep(0.1)
+    return stored
+
+
+def _open(browser, base, token, **kw):
+    page = browser.new_context(**kw).new_page()
+    page.goto(f"{base}/?token={token}")
+    return page
+
+
+def _shown(page) -> str:
+    from playwright.sync_api import expect
+
+    expect(page.locator("#qid")).not_to_have_text("", timeout=20_000)
+    return _qid(page)
+
+
+def test_the_label_stored_is_the_one_on_screen_from_box_keys_slider_and_touch(tmp_path, browser):
+    fill_queue(tmp_path, 5)
+    with serving(tmp_path) as (base, token):
+        page = _open(browser, base, token, viewport={"width": 1280, "height": 800}, has_touch=True)
+        expected = {}
+        qid = _shown(page)  # 1. click the box, type, Enter (the high bug: it stored [0, 0])
+        page.locator("#number-0").click()
+        page.locator("#number-0").fill("0.5")
+        page.keyboard.press("Enter")
+        expected[qid] = [0.5, 0.0]
+        qid = _next(page, qid)  # 2. type without clicking: the highlighted box takes the keys
+        for key in ["ArrowDown", "-", "0", ".", "3", "Enter"]:
+            page.keyboard.press(key)
+        expected[qid] = [0.0, -0.3]
+        qid = _next(page, qid)  # 3. a typed value out of range is clamped on screen and stored so
+        page.locator("#number-1").fill("7")
+        page.keyboard.press("Enter")
+        expected[qid] = [0.0, 1.0]
+        qid = _next(page, qid)  # 4. touch: tap the slider three quarters along, tap Submit
+        box = page.locator(".slider").first.bounding_box()
+        page.touchscreen.tap(box["x"] + 0.75 * box["width"], box["y"] + box["height"] / 2)
+        on_screen = float(page.locator("#number-0").input_value())
+        page.locator("#submit").tap()
+        expected[qid] = [on_screen, 0.0]
+        qid = _next(page, qid)  # 5. arrow keys
+        page.keyboard.press("Shift+ArrowLeft")
+        page.keyboard.press("ArrowLeft")
+        page.keyboard.press("Enter")
+        expected[qid] = [-0.25, 0.0]
+        stored = _wait_stored(tmp_path, 5)
+    assert 0.4 < on_screen < 0.6
+    assert stored.keys() == expected.keys()
+    for q, action in expected.items():
+        assert stored[q] == pytest.approx(action, abs=1e-4), q
+
+
+def test_a_closed_tab_gives_its_queries_to_another_within_seconds_and_a_reload_keeps_them(
+    tmp_path, browser
+):
+    from playwright.sync_api import expect
+
+    fill_queue(tmp_path, 2)
+    with serving(tmp_path) as (base, token):
+        a = _open(browser, base, token)
+        held = _shown(a)
+        time.sleep(3)  # the prefetch: A holds both
+        a.reload()
+        assert _shown(a) == held  # a reload gets its queries back
+        b = _open(browser, base, token)
+        expect(b.locator("#runstate")).to_contain_text(
+            "2 held by other labellers, free in", timeout=10_000
+        )
+        start = time.time()
+        a.context.close()  # pagehide: the leases go back after a 3 s grace (a reload's)
+        got = _shown(b)
+        assert time.time() - start < 10 and got in {"1-0-000000000000", "1-1-000000000000"}
+        # Skip gives the query to others first: B skips, C (waiting) is offered it
+        c = _open(browser, base, token)
+        time.sleep(3)
+        b.keyboard.press("s")
+        expect(c.locator("#qid")).not_to_have_text("", timeout=10_000)
+
+
+def test_a_tab_that_dies_without_a_word_frees_its_queries_when_its_lease_runs_out(
+    tmp_path, browser, monkeypatch
+):
+    from dadagger.remote import queue as queue_mod
+
+    monkeypatch.setattr(queue_mod, "LEASE_SECONDS", 4.0)
+    fill_queue(tmp_path, 1)
+    with serving(tmp_path) as (base, token):
+        a = _open(browser, base, token)
+        a.route("**/api/v1/release", lambda route: route.abort())
+        held = _shown(a)
+        time.sleep(6)  # the heartbeat keeps the lease beyond its 4 s
+        b = _open(browser, base, token)
+        time.sleep(3)
+        assert _qid(b) == ""
+        a.context.close()
+        assert _shown(b) == held
+
+
+def test_a_stopped_server_never_freezes_the_page_and_the_label_is_sent_again(tmp_path, browser):
+    from playwright.sync_api import expect
+
+    from dadagger.remote.server import open_server
+
+    fill_queue(tmp_path, 3)
+    with serving(tmp_path) as (base, token):
+        page = _open(browser, base, token)
+        first = _shown(page)
+        time.sleep(2.5)  # the next one prefetched
+    # the server is stopped: press a label, Enter
+    page.keyboard.press("Shift+ArrowRight")
+    page.keyboard.press("Enter")
+    expect(page.locator("#conn")).to_contain_text("Server unreachable, retrying", timeout=10_000)
+    second = _next(page, first)  # the prefetched one is shown, its controls enabled
+    assert page.locator("#submit").is_enabled() and page.locator("#skip").is_enabled()
+    page.keyboard.press("Enter")
+    port = int(base.rsplit(":", 1)[1])
+    server = open_server(tmp_path, port=port)
+    import threading
+
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        stored = _wait_stored(tmp_path, 2)
+        expect(page.locator("#conn")).to_be_hidden(timeout=10_000)
+    finally:
+        server.shutdown()
+        server.server_close()
+    assert stored == {first: [pytest.approx(0.2), 0.0], second: [0.0, 0.0]}
+
+
+def test_the_page_says_the_runs_state(tmp_path, browser):
+    from playwright.sync_api import expect
+
+    queue = fill_queue(tmp_path, 1)
+    with serving(tmp_path) as (base, token):
+        page = _open(browser, base, token)
+        _shown(page)
+        page.keyboard.press("Enter")
+        expect(page.locator("#runstate")).to_contain_text("all labelled", timeout=10_000)
+        assert page.locator("#undo").is_enabled()
+        queue.take(1)
+        expect(page.locator("#runstate")).to_contain_text("Iteration 1 done", timeout=10_000)
+        expect(page.locator("#undo")).to_be_disabled()
+        expect(page.locator("#progress")).to_contain_text("labelled 1 of 1 · remaining 0")
+        assert page.locator("#control").is_hidden() and page.locator("#message").inner_text()
+        queue.loop_seen(closed=True)
+        expect(page.locator("#runstate")).to_contain_text("The loop is not running", timeout=10_000)
+        (tmp_path / "config.json").write_text('{"iterations": 1}')
+        (tmp_path / "state.json").write_text('{"completed": 1}')
+        expect(page.locator("#runstate")).to_contain_text("The run is finished", timeout=10_000)
+
+
+def test_the_page_says_what_to_do_and_prefills_the_learners_action(tmp_path, browser):
+    from playwright.sync_api import expect
+
+    queue = fill_queue(tmp_path, 3, space=BOX1, task=CAR, learner=lambda j: [0.1 * (j + 1)])
+    queue.db.execute("UPDATE queries SET expert_input = '[0.5, -0.25]'")
+    with serving(tmp_path) as (base, token):
+        page = _open(browser, base, token)
+        qid = _shown(page)
+        expect(page.locator("#task")).to_have_text("Steer the car along the road.")
+        assert page.locator(".dim .name").inner_text() == "steering (full lock): - left, + right"
+        assert page.locator(".ticks").inner_text().split() == ["-1", "left", "0", "1", "right"]
+        assert "cross_track\t0.500" in page.locator("#expert-input").inner_text()
+        assert page.locator("#number-0").input_value() == "0.1"  # the learner's own action
+        page.keyboard.press("Enter")  # accept as shown: one key
+        qid2 = _next(page, qid)
+        page.keyboard.press("ArrowRight")
+        page.keyboard.press("Enter")
+        qid3 = _next(page, qid2)
+        assert _wait_stored(tmp_path, 2) == {qid: [pytest.approx(0.1)], qid2: [0.25]}
+        # multi-level undo: two back, in reverse order, each shown with its label
+        page.keyboard.press("u")
+        assert _next(page, qid3) == qid2 and page.locator("#number-0").input_value() == "0.25"
+        page.keyboard.press("u")
+        assert _next(page, qid2) == qid and page.locator("#number-0").input_value() == "0.1"
+        assert _wait_stored(tmp_path, 0) == {}
+        # the user's words, next to the run's config, go over the env's
+        (tmp_path / "labelling.json").write_text('{"task": "Keep to the left lane."}')
+        page.reload()
+        expect(page.locator("#task")).to_have_text("Keep to the left lane.")
+
+
+def test_a_point_mass_state_is_drawn_and_sliders_fit_a_tablet_in_portrait(tmp_path, browser):
+    from dadagger.remote.describe import BUILT_IN
+
+    fill_queue(tmp_path, 1, task=BUILT_IN["dadagger/PointMass-v0"])
+    with serving(tmp_path) as (base, token):
+        page = _open(browser, base, token, viewport={"width": 768, "height": 1024}, has_touch=True)
+        _shown(page)
+        assert page.locator("#plot").is_visible()
+        widths = [s.bounding_box()["width"] for s in page.locator(".slider").all()]
+        assert len(widths) == 2 and min(widths) > 0.75 * 768  # 0.3% of the range a pixel
+        assert "x velocity: - left, + right" in page.locator("#sliders").inner_text()
+        assert page.locator("#obs").inner_text().split() == ["x", "0", "y", "-0.500"]

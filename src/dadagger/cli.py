@@ -313,12 +313,49 @@ def serve_cmd(
     new_token: Annotated[
         bool, typer.Option(help="A new access token instead of the one in RUN_DIR/serve.json.")
     ] = False,
+    labeller: Annotated[
+        list[str] | None,
+        typer.Option(
+            help="A labeller's name: their own token and address (kept in "
+            "RUN_DIR/labellers.json); repeat for several."
+        ),
+    ] = None,
+    revoke: Annotated[
+        list[str] | None,
+        typer.Option(help="Remove a labeller's token (refused from the next request) and exit."),
+    ] = None,
+    report: Annotated[
+        bool, typer.Option(help="Print labels and median seconds per labeller, and exit.")
+    ] = False,
+    certfile: Annotated[
+        Path | None, typer.Option(help="Serve HTTPS with this certificate (PEM).")
+    ] = None,
+    keyfile: Annotated[
+        Path | None, typer.Option(help="The certificate's private key (PEM), if not in it.")
+    ] = None,
 ) -> None:
     """Serve the labelling page and the JSON API of a remote-expert run; prints the URL with its
     token."""
-    from dadagger.remote.server import serve
+    from dadagger.remote.server import labeller_report, revoke_labellers, serve
 
-    serve(run_dir, host=host, port=port, new_token=new_token)
+    if revoke:
+        unknown = revoke_labellers(run_dir, revoke)
+        if unknown:
+            raise UserError(f"--revoke: no labeller {', '.join(unknown)}")
+        typer.echo(f"revoked: {', '.join(revoke)}")
+        return
+    if report:
+        typer.echo(labeller_report(run_dir))
+        return
+    serve(
+        run_dir,
+        host=host,
+        port=port,
+        new_token=new_token,
+        labellers=labeller or [],
+        certfile=certfile,
+        keyfile=keyfile,
+    )
 
 
 @app.command("verify")

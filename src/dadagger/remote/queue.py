@@ -24,6 +24,7 @@ QUEUE_FILE = "queries.db"
 # A leased query goes back to the queue this long after its holder was last heard of: a page
 # renews its leases every few seconds (heartbeat) and releases them when it closes.
 LEASE_SECONDS = 20.0
+SKIP_SECONDS = 10.0  # a skipped query goes to others; back to its skipper after this long
 UNDO_SECONDS = 2.0  # the loop takes a finished batch this long after its last answer: undo window
 MAX_SECONDS = 86_400.0  # the largest per-label time a client may report
 
@@ -52,6 +53,7 @@ CREATE TABLE IF NOT EXISTS queries (
 _ADDED = {
     "holder": "TEXT",  # the page (browser tab) or client the live lease belongs to
     "skipped_by": "TEXT",  # the holder that skipped it last: offered to others first
+    "skip_until": "REAL NOT NULL DEFAULT 0",  # ... and not to that holder before this time
     "learner_action": "TEXT NOT NULL DEFAULT 'null'",  # JSON: the action the learner took there
     "labeller": "TEXT",  # the name of the token that answered it
     "obs_is_image": "INTEGER NOT NULL DEFAULT 0",  # 1: the last frame is the observation itself
@@ -271,9 +273,10 @@ class LabelQueue:
             rows = self.db.execute(
                 f"SELECT {_COLUMNS} FROM queries WHERE action IS NULL "
                 "AND (leased_until <= ? OR holder = ?) "
+                "AND NOT (COALESCE(skipped_by = ?, 0) AND skip_until > ?) "
                 "ORDER BY COALESCE(holder = ? AND leased_until > ?, 0) DESC, "
                 "COALESCE(skipped_by = ?, 0), iteration, position LIMIT ?",
-                (now, holder, holder, now, holder, limit),
+                (now, holder, holder, now, holder, now, holder, limit),
             ).fetchall()
             self.db.executemany(
                 "UPDATE queries SET leased_at = CASE WHEN holder = ? AND leased_until > ? "
@@ -326,8 +329,16 @@ class LabelQueue:
             cur = self.db.execute(
                 "UPDATE queries SET leased_until = MIN(leased_until, ?), "
                 "holder = CASE WHEN ? THEN holder END, "
-                f"skipped_by = CASE WHEN ? THEN holder ELSE skipped_by END WHERE {where}",
-                [now + after if keep else 0.0, int(keep), int(skipped), *args],
+                f"skipped_by = CASE WHEN ? THEN holder ELSE skipped_by END, "
+                f"skip_until = CASE WHEN ? THEN ? ELSE skip_until END WHERE {where}",
+                [
+                    now + after if keep else 0.0,
+                    int(keep),
+                    int(skipped),
+                    int(skipped),
+                    now + SKIP_SECONDS,
+                    *args,
+                ],
             )
         return cur.rowcount
 

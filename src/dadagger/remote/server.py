@@ -22,7 +22,7 @@ from urllib.parse import parse_qs, unquote, urlsplit
 
 from dadagger.atomic import atomic_write_bytes
 from dadagger.errors import UserError
-from dadagger.remote.queue import LabelQueue, Refused
+from dadagger.remote.queue import QUEUE_FILE, LabelQueue, Refused
 
 SERVE_FILE = "serve.json"
 LABELLERS_FILE = "labellers.json"  # {name: token}, mode 0600; a name removed is revoked at once
@@ -136,12 +136,13 @@ def serve(
     port: int = 8765,
     *,
     new_token: bool = False,
-    labellers: list[str] = (),  # type: ignore[assignment]
+    labellers: list[str] | None = None,
     certfile: str | Path | None = None,
     keyfile: str | Path | None = None,
 ) -> None:
     """Serve until interrupted; each name of ``labellers`` gets its own token (kept across
     restarts) and its own address."""
+    labellers = labellers or []
     tokens = add_labellers(run_dir, labellers)
     server = open_server(
         run_dir, host, port, new_token=new_token, certfile=certfile, keyfile=keyfile
@@ -210,6 +211,22 @@ def revoke_labellers(run_dir: str | Path, names: list[str]) -> list[str]:
         tokens.pop(name, None)
     _write_private(Path(run_dir) / LABELLERS_FILE, json.dumps(tokens, indent=2) + "\n")
     return unknown
+
+
+def labeller_report(run_dir: str | Path) -> str:
+    """Labels and median seconds per labeller, as a small table."""
+    if not (Path(run_dir) / QUEUE_FILE).exists():
+        raise UserError(f"{run_dir}: no {QUEUE_FILE} (not a --expert remote run)")
+    queue = LabelQueue(run_dir)
+    try:
+        rows = queue.labellers()
+    finally:
+        queue.close()
+    lines = [f"{'labeller':24} {'labels':>7} {'median s':>9}"]
+    for row in rows:
+        median = "-" if row["median_seconds"] is None else f"{row['median_seconds']:.2f}"
+        lines.append(f"{row['labeller'] or '(run token)':24} {row['labels']:>7} {median:>9}")
+    return "\n".join(lines)
 
 
 def task(run_dir: Path, from_env: object) -> dict:
