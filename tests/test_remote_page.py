@@ -159,6 +159,8 @@ def test_a_person_labels_an_iteration_by_tapping_on_a_tablet(tmp_path, browser):
         assert page.locator("#choices button").count() == 3 and page.locator("#frame").is_hidden()
         assert page.locator("#choices button").all_inner_texts() == ["0 left", "1 stay", "2 right"]
         assert "position" in page.locator("#obs").inner_text()  # a vector observation, named
+        box = page.locator("#submit").bounding_box()
+        assert box["x"] + box["width"] <= 768  # the controls fit the tablet's width
         expected, qid, k = {}, _qid(page), 0
         while qid:
             action = k % 3
@@ -169,8 +171,6 @@ def test_a_person_labels_an_iteration_by_tapping_on_a_tablet(tmp_path, browser):
             page.locator("#submit").tap()
             expected[qid], k = action, k + 1
             qid = _next(page, qid)
-        box = page.locator("#submit").bounding_box()
-        assert box["x"] + box["width"] <= 768  # the controls fit the tablet's width
     store = DatasetStore(run_dir / "dataset.h5")
     assert store["action"].tolist() == [
         expected[q] for q in sorted(expected, key=lambda q: int(q.split("-")[1]))
