@@ -129,6 +129,7 @@ def fill_queue(run_dir, n: int, *, space: dict = BOX2, task: dict | None = None,
     """A queue holding one iteration of ``n`` made-up queries (no loop): the page's tests."""
     from dadagger.remote.queue import LabelQueue, Query
 
+    os.makedirs(run_dir, exist_ok=True)
     queue = LabelQueue(run_dir)
     queue.bind({"run": 1}, space)
     queue.set_meta("task", task or {})

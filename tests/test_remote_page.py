@@ -275,23 +275,25 @@ def test_a_closed_tab_gives_its_queries_to_another_within_seconds_and_a_reload_k
         expect(c.locator("#qid")).not_to_have_text("", timeout=10_000)
 
 
-def test_a_tab_that_dies_without_a_word_frees_its_queries_when_its_lease_runs_out(
+def test_a_tab_gone_without_a_word_frees_its_queries_when_its_lease_runs_out(
     tmp_path, browser, monkeypatch
 ):
     from dadagger.remote import queue as queue_mod
 
-    monkeypatch.setattr(queue_mod, "LEASE_SECONDS", 4.0)
+    monkeypatch.setattr(queue_mod, "LEASE_SECONDS", 12.0)
     fill_queue(tmp_path, 1)
     with serving(tmp_path) as (base, token):
         a = _open(browser, base, token)
-        a.route("**/api/v1/release", lambda route: route.abort())
         held = _shown(a)
-        time.sleep(6)  # the heartbeat keeps the lease beyond its 4 s
         b = _open(browser, base, token)
-        time.sleep(3)
+        time.sleep(14)  # the heartbeat keeps the lease beyond its 12 s
         assert _qid(b) == ""
+        start = time.time()
+        a.context.set_offline(True)  # cut off: its release never arrives, nor its heartbeat
         a.context.close()
-        assert _shown(b) == held
+        time.sleep(6)
+        assert _qid(b) == ""  # not released: held until the lease runs out
+        assert _shown(b) == held and time.time() - start < 12 + 2 + 3
 
 
 def test_a_stopped_server_never_freezes_the_page_and_the_label_is_sent_again(tmp_path, browser):

@@ -19,6 +19,7 @@ Enter submits.
 from __future__ import annotations
 
 import argparse
+import base64
 import itertools
 import json
 import os
@@ -225,21 +226,22 @@ def presses(name: str, work: Path) -> dict:
 
 def lease(work: Path, block_release: bool) -> dict:
     """Tab A holds both queries of a batch, tab B waits; A closes (or, with ``block_release``,
-    dies without a word): seconds until B is shown one of them."""
+    loses the network first: no release arrives): seconds until B is shown one of them."""
     from playwright.sync_api import expect, sync_playwright
 
     from dadagger.remote.queue import LabelQueue, Query
 
     run_dir = work / ("lease-blocked" if block_release else "lease")
+    run_dir.mkdir()
     queue = LabelQueue(run_dir)
     queue.bind({"run": 1}, {"type": "discrete", "n": 3})
     queue.ask(1, [Query(j, f"{j:064x}", "[0.5, 0.5]", "null", "[]", "[]") for j in range(2)])
+    if hasattr(queue, "loop_seen"):
+        queue.loop_seen()  # as a live loop does
     server, url = serving(run_dir)
     with sync_playwright() as p:
         chromium = browser(p)
         a = chromium.new_context().new_page()
-        if block_release:
-            a.route("**/api/v1/release", lambda route: route.abort())
         a.goto(url)
         expect(a.locator("#qid")).not_to_have_text("", timeout=30_000)
         time.sleep(4)  # A has leased both (prefetch)
@@ -253,6 +255,8 @@ def lease(work: Path, block_release: bool) -> dict:
         )
         assert (b.locator("#qid").text_content() or "") == "", "B got a query while A held both"
         start = time.time()
+        if block_release:  # cut off, then gone: no release arrives, no heartbeat
+            a.context.set_offline(True)
         a.context.close()
         try:
             expect(b.locator("#qid")).not_to_have_text("", timeout=330_000)
@@ -263,7 +267,7 @@ def lease(work: Path, block_release: bool) -> dict:
     server.shutdown()
     server.server_close()
     return {
-        "closed_tab": "killed, no release sent" if block_release else "closed",
+        "closed_tab": "cut off, then closed: no release" if block_release else "closed",
         "seconds_until_offered_to_another_tab": seconds,
         "waiting_tab_said": (waiting_text or "").strip(),
     }
@@ -271,6 +275,7 @@ def lease(work: Path, block_release: bool) -> dict:
 
 def payload(work: Path) -> dict:
     """Bytes of one 96x96 Car Racing query as the page fetches it."""
+    import urllib.error
     import urllib.request
 
     spec = ENVS["car-racing"]
@@ -279,7 +284,7 @@ def payload(work: Path) -> dict:
     demo = work / "demo96"
     dadagger(
         "run", *common, "--expert", spec["expert"], "--initial-episodes", "1",
-        "--iterations", "0", "--out", str(demo),
+        "--iterations", "1", "--rollout-episodes", "1", "--method", "dagger", "--out", str(demo),
     )  # fmt: skip
     run_dir = work / "person96"
     server, url = serving(run_dir)
@@ -289,27 +294,40 @@ def payload(work: Path) -> dict:
         str(run_dir), background=True,
     )  # fmt: skip
     base, token = url.split("/?token=")
-    page_path = "/api/v1/queries?limit=1&context=1&view=page&holder=measure"
-    api_path = "/api/v1/queries?limit=1&context=1"
+    auth = {"Authorization": f"Bearer {token}"}
+
+    def get(path: str) -> bytes | None:
+        try:
+            with urllib.request.urlopen(urllib.request.Request(base + path, headers=auth)) as r:
+                return r.read()
+        except urllib.error.HTTPError:
+            return None
+
+    # the same queries in both forms (one holder), each form's bytes per query
+    forms = {
+        "api_with_context": "/api/v1/queries?limit=100&context=1&holder=measure",
+        "page": "/api/v1/queries?limit=100&context=1&view=page&holder=measure",
+    }
     deadline, sizes = time.time() + 600, {}
     while time.time() < deadline and not sizes:
         time.sleep(1)
-        for key, path in (("page", page_path), ("api_context", api_path)):
-            request = urllib.request.Request(
-                base + path, headers={"Authorization": f"Bearer {token}"}
-            )
-            try:
-                with urllib.request.urlopen(request) as r:
-                    body = r.read()
-            except Exception:
-                continue  # an old server: no view=page
-            if json.loads(body)["queries"]:
-                sizes[key] = len(body)
+        if not json.loads(get(forms["api_with_context"]) or b'{"queries": []}')["queries"]:
+            continue
+        for key, path in forms.items():
+            body = get(path)
+            if body is None:  # an older server: no page form
+                continue
+            queries = json.loads(body)["queries"]
+            sizes[key] = {"queries": len(queries), "bytes_per_query": len(body) // len(queries)}
+            if key == "page":
+                pngs = [len(base64.b64decode(q["picture"].split(",")[-1])) for q in queries]
+                sizes[key]["median_png_bytes"] = int(np.median(pngs))
+                sizes[key]["max_bytes_of_one_query"] = max(len(json.dumps(q)) for q in queries)
     loop.kill()
     loop.communicate()
     server.shutdown()
     server.server_close()
-    return {"env": "dadagger/CarRacing-v0 obs_size=96", "bytes_per_query": sizes}
+    return {"env": "dadagger/CarRacing-v0 obs_size=96", "forms": sizes}
 
 
 def main() -> None:
@@ -317,13 +335,18 @@ def main() -> None:
     parser.add_argument("what", choices=["presses", "lease", "payload"])
     parser.add_argument("--env", choices=list(ENVS), default="point-mass")
     parser.add_argument("--out", type=Path, required=True)
+    parser.add_argument(
+        "--closed-only", action="store_true", help="lease: only the closed tab (old code)"
+    )
     args = parser.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
         if args.what == "presses":
             result = presses(args.env, work)
         elif args.what == "lease":
-            result = {"closed": lease(work, False), "killed": lease(work, True)}
+            result = {"closed": lease(work, False)}
+            if not args.closed_only:
+                result["killed"] = lease(work, True)
         else:
             result = payload(work)
     args.out.parent.mkdir(parents=True, exist_ok=True)
