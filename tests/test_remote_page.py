@@ -121,7 +121,7 @@ def test_a_person_labels_an_iteration_with_the_keyboard(tmp_path, browser):
         undone = False
         while qid:
             presses = (presses + 3) % 8
-            shown = float(page.locator("#number-0").input_value())  # the learner's own action
+            shown = float(page.locator("#number-0").input_value())  # as filled in
             for _ in range(presses):
                 page.keyboard.press("ArrowRight")
             page.keyboard.press("ArrowLeft")
@@ -135,6 +135,8 @@ def test_a_person_labels_an_iteration_with_the_keyboard(tmp_path, browser):
                 page.keyboard.press("Enter")
                 expected[labelled], undone = max(-1.0, expected[labelled] - 0.2), True
                 qid = _next(page, labelled)
+            if not qid and len(expected) < total:  # the skipped one, back after 10 s
+                qid = _next(page, "")
         assert len(expected) == total >= 3 and undone  # the skip and the undo were tried
         from playwright.sync_api import expect
 
@@ -353,7 +355,7 @@ def test_the_page_says_what_to_do_and_prefills_the_learners_action(tmp_path, bro
     from playwright.sync_api import expect
 
     queue = fill_queue(tmp_path, 3, space=BOX1, task=CAR, learner=lambda j: [0.1 * (j + 1)])
-    queue.db.execute("UPDATE queries SET expert_input = '[0.5, -0.25]'")
+    queue.db.execute("UPDATE queries SET expert_input = '[' || position || '.5, -0.25]'")
     with serving(tmp_path) as (base, token):
         page = _open(browser, base, token)
         qid = _shown(page)
@@ -392,3 +394,23 @@ def test_a_point_mass_state_is_drawn_and_sliders_fit_a_tablet_in_portrait(tmp_pa
         assert len(widths) == 2 and min(widths) > 0.75 * 768  # 0.3% of the range a pixel
         assert "x velocity: - left, + right" in page.locator("#sliders").inner_text()
         assert page.locator("#obs").inner_text().split() == ["x", "0", "y", "-0.500"]
+
+
+def test_a_nearly_identical_state_is_filled_in_with_the_label_it_was_given(tmp_path, browser):
+    queue = fill_queue(tmp_path, 3, learner=lambda j: [0.0, 0.0])
+    queue.db.execute("UPDATE queries SET obs = '[0.5, -0.5]' WHERE position = 1")  # as 0's
+    queue.db.execute("UPDATE queries SET obs = '[0.501, -0.5]' WHERE position = 0")
+    with serving(tmp_path) as (base, token):
+        page = _open(browser, base, token)
+        qid = _shown(page)
+        for key in ["-", "0", ".", "7", "Enter"]:
+            page.keyboard.press(key)
+        nxt = _next(page, qid)
+        assert page.locator("#number-0").input_value() == "-0.7"  # its twin's label
+        assert "nearly identical" in page.locator("#sliders").inner_text()
+        page.keyboard.press("l")  # the learner's instead
+        assert page.locator("#number-0").input_value() == "0"
+        page.keyboard.press("Enter")
+        third = _next(page, nxt)
+        assert page.locator("#number-0").input_value() == "0"  # no twin: the learner's
+        assert third and _wait_stored(tmp_path, 2) == {qid: [-0.7, 0.0], nxt: [0.0, 0.0]}

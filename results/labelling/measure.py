@@ -318,6 +318,8 @@ def payload(work: Path) -> dict:
             if body is None:  # an older server: no page form
                 continue
             queries = json.loads(body)["queries"]
+            if not queries or ("picture" not in queries[0] and key == "page"):
+                continue  # an older server: "view" unknown, the queries leased already
             sizes[key] = {"queries": len(queries), "bytes_per_query": len(body) // len(queries)}
             if key == "page":
                 pngs = [len(base64.b64decode(q["picture"].split(",")[-1])) for q in queries]

@@ -19,6 +19,7 @@ import gymnasium as gym
 import numpy as np
 
 from dadagger.errors import UserError
+from dadagger.remote.similar import similar_labels
 
 QUEUE_FILE = "queries.db"
 # A leased query goes back to the queue this long after its holder was last heard of: a page
@@ -287,8 +288,18 @@ class LabelQueue:
                 "SELECT COUNT(*) FROM queries WHERE action IS NULL"
             ).fetchone()[0]
         space = json.dumps(self.meta("action_space"))
-        out = [(_page_json if page else _api_json)(row, space, context) for row in rows]
-        return out, int(remaining)
+        if not page:
+            return [_api_json(row, space, context) for row in rows], int(remaining)
+        similar: dict[str, object] = {}
+        for iteration in {row[1] for row in rows}:
+            batch = self.db.execute(
+                "SELECT id, expert_input, obs, action FROM queries WHERE iteration = ?",
+                (iteration,),
+            ).fetchall()
+            similar |= similar_labels(batch, [row[0] for row in rows if row[1] == iteration])
+        return [_page_json(row, space, context, similar.get(row[0])) for row in rows], int(
+            remaining
+        )
 
     def query(self, qid: str, *, context: bool) -> str:
         """One query as the API gives it (leasing nothing): a labeller's clip, a client's look."""
@@ -504,7 +515,7 @@ def _api_json(row: tuple, space: str, context: bool) -> str:
     )
 
 
-def _page_json(row: tuple, space: str, context: bool) -> str:
+def _page_json(row: tuple, space: str, context: bool, similar: object = None) -> str:
     """The page's form: an image observation as one PNG (the last frame), the frames before
     only counted (the page asks for them as a clip on demand), no context values of an image."""
     qid, iteration, obs, exp_in, ctx, frames, learner, is_image = row
@@ -516,7 +527,8 @@ def _page_json(row: tuple, space: str, context: bool) -> str:
         f'{{"id": {json.dumps(qid)}, "iteration": {iteration}, "obs": {shown}, '
         f'"obs_is_image": {json.dumps(bool(is_image))}, "expert_input": {exp_in}, '
         f'"learner_action": {learner}, "action_space": {space}, "picture": {picture}, '
-        f'"frames_before": {max(0, len(pictures) - 1)}, "context": {context_values}}}'
+        f'"frames_before": {max(0, len(pictures) - 1)}, "context": {context_values}, '
+        f'"similar_label": {json.dumps(similar)}}}'
     )
 
 
