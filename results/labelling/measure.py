@@ -311,10 +311,11 @@ def payload(work: Path) -> dict:
     deadline, sizes = time.time() + 600, {}
     while time.time() < deadline and not sizes:
         time.sleep(1)
-        if not json.loads(get(forms["api_with_context"]) or b'{"queries": []}')["queries"]:
+        first = get(forms["api_with_context"]) or b'{"queries": []}'
+        if not json.loads(first)["queries"]:
             continue
         for key, path in forms.items():
-            body = get(path)
+            body = first if key == "api_with_context" else get(path)
             if body is None:  # an older server: no page form
                 continue
             queries = json.loads(body)["queries"]
