@@ -15,11 +15,14 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 from dadagger.errors import UserError
+from dadagger.remote.actions import check_action, short_json, space_json
+from dadagger.remote.forms import COLUMNS, api_json, page_json
 from dadagger.remote.similar import similar_labels
+
+__all__ = ["LabelQueue", "Query", "Refused", "check_action", "space_json"]
 
 QUEUE_FILE = "queries.db"
 # A leased query goes back to the queue this long after its holder was last heard of: a page
@@ -84,71 +87,6 @@ class Query:
 
     def id(self, iteration: int) -> str:
         return f"{iteration}-{self.position}-{self.digest[:12]}"
-
-
-def space_json(space: gym.spaces.Space) -> dict:
-    """The action space as the API describes it."""
-    if isinstance(space, gym.spaces.Discrete):
-        return {
-            "type": "discrete",
-            "n": int(space.n),
-            **({"start": int(space.start)} if space.start else {}),
-        }
-    if isinstance(space, gym.spaces.Box):
-        return {
-            "type": "box",
-            "shape": list(space.shape),
-            "dtype": str(space.dtype),
-            "low": np.asarray(space.low, np.float64).tolist(),
-            "high": np.asarray(space.high, np.float64).tolist(),
-        }
-    raise UserError(f"--expert remote: action space {space} is neither Box nor Discrete")
-
-
-def check_action(space: dict, action: object) -> object:
-    """The label as stored, or ValueError saying what is wrong with it."""
-    if space["type"] == "discrete":
-        if isinstance(action, list) and len(action) == 1:
-            action = action[0]
-        if (
-            isinstance(action, bool)
-            or not isinstance(action, (int, float))
-            or (isinstance(action, float) and not action.is_integer())
-        ):  # NaN and inf too
-            raise ValueError(f"expected an integer action, got {_short(action)}")
-        low = space.get("start", 0)
-        if not low <= action < low + space["n"]:
-            raise ValueError(f"action {action} outside {low}..{low + space['n'] - 1}")
-        return int(action)
-    shape = tuple(space["shape"])
-    if not _is_array_of_numbers(action, shape):
-        raise ValueError(f"expected numbers of shape {list(shape)}, got {_short(action)}")
-    try:
-        arr = np.array(action, dtype=np.float64)
-    except OverflowError:
-        raise ValueError("action has a value too large for a float") from None
-    if not np.all(np.isfinite(arr)):
-        raise ValueError("action has a NaN or infinite value")
-    cast = arr.astype(space["dtype"])  # the stored value is the one the loop will see
-    low, high = np.array(space["low"]).reshape(shape), np.array(space["high"]).reshape(shape)
-    if np.any(cast < low) or np.any(cast > high):
-        raise ValueError(f"action {arr.tolist()} outside the box [{space['low']}, {space['high']}]")
-    return arr.tolist()
-
-
-def _is_array_of_numbers(value: object, shape: tuple[int, ...]) -> bool:
-    if not shape:
-        return isinstance(value, (int, float)) and not isinstance(value, bool)
-    return (
-        isinstance(value, list)
-        and len(value) == shape[0]
-        and all(_is_array_of_numbers(v, shape[1:]) for v in value)
-    )
-
-
-def _short(value: object) -> str:
-    text = json.dumps(value)
-    return text if len(text) <= 80 else text[:77] + "..."
 
 
 class LabelQueue:
@@ -267,12 +205,12 @@ class LabelQueue:
         """Up to ``limit`` unanswered queries leased to ``holder`` (those it holds already first,
         then free ones, the ones it skipped last) as JSON objects, and how many are unanswered.
         Without a holder each call is a holder of its own. ``page``: the page's form (the state's
-        picture once, no pixel array, see :func:`_page_json`)."""
+        picture once, no pixel array, see :func:`page_json`)."""
         now = time.time()
         holder = holder or "anonymous-" + secrets.token_hex(8)
         with self._tx():
             rows = self.db.execute(
-                f"SELECT {_COLUMNS} FROM queries WHERE action IS NULL "
+                f"SELECT {COLUMNS} FROM queries WHERE action IS NULL "
                 "AND (leased_until <= ? OR holder = ?) "
                 "AND NOT (COALESCE(skipped_by = ?, 0) AND skip_until > ?) "
                 "ORDER BY COALESCE(holder = ? AND leased_until > ?, 0) DESC, "
@@ -289,7 +227,7 @@ class LabelQueue:
             ).fetchone()[0]
         space = json.dumps(self.meta("action_space"))
         if not page:
-            return [_api_json(row, space, context) for row in rows], int(remaining)
+            return [api_json(row, space, context) for row in rows], int(remaining)
         similar: dict[str, object] = {}
         for iteration in {row[1] for row in rows}:
             batch = self.db.execute(
@@ -297,16 +235,14 @@ class LabelQueue:
                 (iteration,),
             ).fetchall()
             similar |= similar_labels(batch, [row[0] for row in rows if row[1] == iteration])
-        return [_page_json(row, space, context, similar.get(row[0])) for row in rows], int(
-            remaining
-        )
+        return [page_json(row, space, context, similar.get(row[0])) for row in rows], int(remaining)
 
     def query(self, qid: str, *, context: bool) -> str:
         """One query as the API gives it (leasing nothing): a labeller's clip, a client's look."""
-        row = self.db.execute(f"SELECT {_COLUMNS} FROM queries WHERE id = ?", (qid,)).fetchone()
+        row = self.db.execute(f"SELECT {COLUMNS} FROM queries WHERE id = ?", (qid,)).fetchone()
         if row is None:
             raise Refused(404, f"unknown query id {qid!r}")
-        return _api_json(row, json.dumps(self.meta("action_space")), context)
+        return api_json(row, json.dumps(self.meta("action_space")), context)
 
     def heartbeat(self, holder: str) -> int:
         """Renew every lease of ``holder``; how many it holds."""
@@ -499,39 +435,6 @@ class LabelQueue:
         )
 
 
-_COLUMNS = (
-    "id, iteration, obs, expert_input, context, frames, learner_action, "
-    "obs_is_image"  # the page's form sends an image observation as its picture only
-)
-
-
-def _api_json(row: tuple, space: str, context: bool) -> str:
-    qid, iteration, obs, exp_in, ctx, frames, learner, _ = row
-    extra = f', "context": {ctx}, "frames": {frames}' if context else ""
-    return (
-        f'{{"id": {json.dumps(qid)}, "iteration": {iteration}, "obs": {obs}, '
-        f'"expert_input": {exp_in}, "learner_action": {learner}, '
-        f'"action_space": {space}{extra}}}'
-    )
-
-
-def _page_json(row: tuple, space: str, context: bool, similar: object = None) -> str:
-    """The page's form: an image observation as one PNG (the last frame), the frames before
-    only counted (the page asks for them as a clip on demand), no context values of an image."""
-    qid, iteration, obs, exp_in, ctx, frames, learner, is_image = row
-    pictures = json.loads(frames)
-    picture = json.dumps(pictures[-1] if pictures else None)
-    shown = "null" if is_image else obs
-    context_values = "[]" if is_image or not context else ctx
-    return (
-        f'{{"id": {json.dumps(qid)}, "iteration": {iteration}, "obs": {shown}, '
-        f'"obs_is_image": {json.dumps(bool(is_image))}, "expert_input": {exp_in}, '
-        f'"learner_action": {learner}, "action_space": {space}, "picture": {picture}, '
-        f'"frames_before": {max(0, len(pictures) - 1)}, "context": {context_values}, '
-        f'"similar_label": {json.dumps(similar)}}}'
-    )
-
-
 def _label_problem(
     db, space: dict | None, label: object, qid: object, seen: set
 ) -> tuple[str | None, int, str | None]:
@@ -557,7 +460,9 @@ def _seconds(label: dict, db, qid: str, now: float) -> float | None:
     if "seconds" in label:
         s = label["seconds"]
         if isinstance(s, bool) or not isinstance(s, (int, float)) or not 0 <= s <= MAX_SECONDS:
-            raise ValueError(f"seconds must be a number in [0, {MAX_SECONDS:g}], got {_short(s)}")
+            raise ValueError(
+                f"seconds must be a number in [0, {MAX_SECONDS:g}], got {short_json(s)}"
+            )
         return float(s)
     leased_at = db.execute("SELECT leased_at FROM queries WHERE id = ?", (qid,)).fetchone()[0]
     return None if leased_at is None else now - leased_at
