@@ -20,7 +20,7 @@ import numpy as np
 from dadagger.errors import UserError
 from dadagger.remote.actions import check_action, short_json, space_json
 from dadagger.remote.forms import COLUMNS, api_json, page_json
-from dadagger.remote.similar import similar_labels
+from dadagger.remote.similar import BatchFeatures, batch_features, similar_labels
 
 __all__ = ["LabelQueue", "Query", "Refused", "check_action", "space_json"]
 
@@ -94,6 +94,7 @@ class LabelQueue:
 
     def __init__(self, run_dir: str | Path) -> None:
         self.path = Path(run_dir) / QUEUE_FILE
+        self._batch: dict[int, BatchFeatures] = {}
         try:
             self.db = sqlite3.connect(
                 self.path, timeout=60, isolation_level=None, check_same_thread=False
@@ -230,12 +231,23 @@ class LabelQueue:
             return [api_json(row, space, context) for row in rows], int(remaining)
         similar: dict[str, object] = {}
         for iteration in {row[1] for row in rows}:
-            batch = self.db.execute(
-                "SELECT id, expert_input, obs, action FROM queries WHERE iteration = ?",
+            wanted = [row[0] for row in rows if row[1] == iteration]
+            answered = self.db.execute(
+                "SELECT id, action FROM queries WHERE iteration = ? AND action IS NOT NULL",
                 (iteration,),
             ).fetchall()
-            similar |= similar_labels(batch, [row[0] for row in rows if row[1] == iteration])
+            similar |= similar_labels(self._features(iteration), answered, wanted)
         return [page_json(row, space, context, similar.get(row[0])) for row in rows], int(remaining)
+
+    def _features(self, iteration: int) -> BatchFeatures:
+        """The batch's features for :func:`similar_labels`, parsed once (a batch never changes
+        once asked); only the latest iteration's are kept."""
+        if iteration not in self._batch:
+            rows = self.db.execute(
+                "SELECT id, expert_input, obs FROM queries WHERE iteration = ?", (iteration,)
+            ).fetchall()
+            self._batch = {iteration: batch_features(rows)}
+        return self._batch[iteration]
 
     def query(self, qid: str, *, context: bool) -> str:
         """One query as the API gives it (leasing nothing): a labeller's clip, a client's look."""

@@ -5,44 +5,60 @@ pre-fills it instead of the learner's action, since near-duplicates are asked ag
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 
 import numpy as np
 
 RADIUS = 0.1  # "nearly identical": within this many standard deviations of the batch, per feature
 
 
-def similar_labels(rows: list[tuple[str, str, str, str | None]], wanted: list[str]) -> dict:
-    """``rows``: (id, expert_input, obs, action or None) of one batch, JSON as stored; for each
-    id of ``wanted``, the label of its nearest answered state when that one is within
-    ``RADIUS`` (the features: the privileged record when there is one, else the observation,
-    each scaled by its spread over the batch; RMS distance).
+@dataclass(frozen=True)
+class BatchFeatures:
+    """``table (n, d)``: each query's features (its privileged record when there is one, else its
+    observation) divided by their spread over the batch; ``index``: query id -> row."""
 
-    Examples:
-        >>> rows = [("a", "null", "[0.0, 1.0]", "[0.5]"), ("b", "null", "[0.01, 1.0]", None),
-        ...         ("c", "null", "[1.0, 0.0]", None)]
-        >>> similar_labels(rows, ["b", "c"])
-        {'b': [0.5]}
-    """
-    answered = [(r[0], r[3]) for r in rows if r[3] is not None]
-    if not answered or not wanted:
-        return {}
+    index: dict[str, int]
+    table: np.ndarray | None  # None: the batch's features are ragged or hold NaN
+
+
+def batch_features(rows: list[tuple[str, str, str]]) -> BatchFeatures:
+    """``rows``: (id, expert_input, obs) of one batch, JSON as stored."""
+    index = {qid: k for k, (qid, _, _) in enumerate(rows)}
     try:
-        features = {
-            qid: np.asarray(json.loads(exp_in if exp_in != "null" else obs), np.float64).ravel()
-            for qid, exp_in, obs, _ in rows
-        }
-        table = np.stack(list(features.values()))
-    except (ValueError, TypeError):  # ragged, or NaN as null: no neighbours
-        return {}
+        table = np.stack(
+            [
+                np.asarray(json.loads(exp_in if exp_in != "null" else obs), np.float64).ravel()
+                for _, exp_in, obs in rows
+            ]
+        )
+    except (ValueError, TypeError):  # ragged, or NaN stored as null: no neighbours
+        return BatchFeatures(index, None)
     spread = table.std(axis=0)
     spread[spread == 0] = 1.0
-    done = np.stack([features[r[0]] for r in answered]) / spread
-    out = {}
+    return BatchFeatures(index, table / spread)
+
+
+def similar_labels(
+    features: BatchFeatures, answered: list[tuple[str, str]], wanted: list[str]
+) -> dict[str, object]:
+    """For each id of ``wanted``, the label of its nearest answered state (``answered``: id,
+    action JSON) when that one is within ``RADIUS`` (RMS distance of the scaled features).
+
+    Examples:
+        >>> batch = batch_features([("a", "null", "[0.0, 1.0]"), ("b", "null", "[0.01, 1.0]"),
+        ...                         ("c", "null", "[1.0, 0.0]")])
+        >>> similar_labels(batch, [("a", "[0.5]")], ["b", "c"])
+        {'b': [0.5]}
+    """
+    done = [(qid, action) for qid, action in answered if qid in features.index]
+    if features.table is None or not done or not wanted:
+        return {}
+    labelled = features.table[[features.index[qid] for qid, _ in done]]
+    out: dict[str, object] = {}
     for qid in wanted:
-        if qid not in features:
-            continue
-        gaps = np.sqrt(np.mean((done - features[qid] / spread) ** 2, axis=1))
-        k = int(np.argmin(gaps))
-        if gaps[k] <= RADIUS:
-            out[qid] = json.loads(answered[k][1])
+        if qid in features.index:
+            gaps = np.sqrt(np.mean((labelled - features.table[features.index[qid]]) ** 2, axis=1))
+            k = int(np.argmin(gaps))
+            if gaps[k] <= RADIUS:
+                out[qid] = json.loads(done[k][1])
     return out
