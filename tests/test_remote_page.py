@@ -397,6 +397,8 @@ def test_a_point_mass_state_is_drawn_and_sliders_fit_a_tablet_in_portrait(tmp_pa
 
 
 def test_a_nearly_identical_state_is_filled_in_with_the_label_it_was_given(tmp_path, browser):
+    from playwright.sync_api import expect
+
     queue = fill_queue(tmp_path, 3, learner=lambda j: [0.0, 0.0])
     queue.db.execute("UPDATE queries SET obs = '[0.5, -0.5]' WHERE position = 1")  # as 0's
     queue.db.execute("UPDATE queries SET obs = '[0.501, -0.5]' WHERE position = 0")
@@ -406,7 +408,7 @@ def test_a_nearly_identical_state_is_filled_in_with_the_label_it_was_given(tmp_p
         for key in ["-", "0", ".", "7", "Enter"]:
             page.keyboard.press(key)
         nxt = _next(page, qid)
-        assert page.locator("#number-0").input_value() == "-0.7"  # its twin's label
+        expect(page.locator("#number-0")).to_have_value("-0.7")  # its twin's label
         assert "nearly identical" in page.locator("#sliders").inner_text()
         page.keyboard.press("l")  # the learner's instead
         assert page.locator("#number-0").input_value() == "0"
@@ -414,3 +416,22 @@ def test_a_nearly_identical_state_is_filled_in_with_the_label_it_was_given(tmp_p
         third = _next(page, nxt)
         assert page.locator("#number-0").input_value() == "0"  # no twin: the learner's
         assert third and _wait_stored(tmp_path, 2) == {qid: [-0.7, 0.0], nxt: [0.0, 0.0]}
+
+
+def test_an_idle_page_gives_its_queries_to_the_others_until_a_key(tmp_path, browser):
+    from playwright.sync_api import expect
+
+    fill_queue(tmp_path, 2)
+    with serving(tmp_path) as (base, token):
+        idle = browser.new_context().new_page()
+        idle.goto(f"{base}/?token={token}&idle=4")  # away after 4 s without input
+        _shown(idle)
+        active = _open(browser, base, token)
+        expect(active.locator("#qid")).not_to_have_text("", timeout=15_000)
+        expect(idle.locator("#runstate")).to_contain_text("Paused", timeout=10_000)
+        assert _qid(idle) == ""
+        first = _qid(active)
+        active.keyboard.press("Enter")  # the active labeller gets the idle one's share
+        _next(active, first)
+        active.keyboard.press("Enter")
+        assert len(_wait_stored(tmp_path, 2)) == 2

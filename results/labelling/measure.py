@@ -13,7 +13,7 @@ state: what a person who knows the task would want), then reaches it on the page
 inputs its controls allow: arrow presses (small step 1/40 of the range, Shift 1/10), or, where the
 page lets one type into the highlighted box without clicking it, typing the value; a value counts
 as reached within half a small step (1/80 of the range). Every key press, click or tap counts.
-Enter submits.
+Enter submits. It reads the page 0.3 s after a query shows (a quick person's reaction).
 """
 
 from __future__ import annotations
@@ -35,6 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
+REACTION = 0.3  # seconds from a query's showing to the first key: a person's, at the quickest
 FLAGS = ["--no-sandbox", "--disable-gpu", "--disable-dev-shm-usage", "--no-first-run"]
 ENVS = {
     "point-mass": {
@@ -188,6 +189,7 @@ def presses(name: str, work: Path) -> dict:
                     break
                 time.sleep(0.1)
                 continue
+            time.sleep(REACTION)
             boxes = page.locator(".dim input[type=number]")
             shown = [float(boxes.nth(k).input_value()) for k in range(boxes.count())]
             low = [float(boxes.nth(k).get_attribute("min")) for k in range(boxes.count())]
@@ -211,9 +213,11 @@ def presses(name: str, work: Path) -> dict:
         float(np.max(np.abs(np.array(json.loads(stored[r["id"]])) - r["target"]))) for r in records
     ]
     counts = [r["presses"] for r in records]
+    ids = [r["id"] for r in records]
     return {
         "env": name,
         "labels": len(records),
+        "shown_again": len(ids) - len(set(ids)),  # a page defect: a labelled query shown again
         "median_presses": statistics.median(counts),
         "mean_presses": round(statistics.mean(counts), 2),
         "max_presses": max(counts),
