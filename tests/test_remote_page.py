@@ -435,3 +435,31 @@ def test_an_idle_page_gives_its_queries_to_the_others_until_a_key(tmp_path, brow
         _next(active, first)
         active.keyboard.press("Enter")
         assert len(_wait_stored(tmp_path, 2)) == 2
+
+
+def test_undo_of_a_label_still_on_its_way_undoes_it_on_the_server(tmp_path, browser):
+    from playwright.sync_api import expect
+
+    fill_queue(tmp_path, 3)
+    with serving(tmp_path) as (base, token):
+        page = _open(browser, base, token)
+        qid = _shown(page)
+        time.sleep(2.5)  # the next one prefetched
+
+        held = []
+        page.route("**/api/v1/labels", held.append)  # the label's request waits, unanswered
+        page.keyboard.press("Enter")  # [0, 0] on its way
+        _next(page, qid)
+        page.keyboard.press("u")  # the label is still on its way
+        deadline = time.time() + 10
+        while not held and time.time() < deadline:
+            page.wait_for_timeout(50)
+        held[0].continue_()
+        expect(page.locator("#qid")).to_have_text(qid, timeout=10_000)
+        page.unroute("**/api/v1/labels")
+        page.keyboard.press("ArrowRight")
+        page.keyboard.press("Enter")
+        deadline = time.time() + 10
+        while _stored(tmp_path).get(qid) != [0.05, 0.0] and time.time() < deadline:
+            time.sleep(0.1)
+        assert _stored(tmp_path) == {qid: [0.05, 0.0]}
