@@ -207,6 +207,14 @@ def _open(browser, base, token, **kw):
     return page
 
 
+def _next_shown(page, previous: str, timeout: float = 20) -> str:
+    """The next query shown (not "nothing" in between)."""
+    deadline = time.time() + timeout
+    while _qid(page) in ("", previous) and time.time() < deadline:
+        page.wait_for_timeout(50)
+    return _qid(page)
+
+
 def _shown(page) -> str:
     from playwright.sync_api import expect
 
@@ -224,21 +232,23 @@ def test_the_label_stored_is_the_one_on_screen_from_box_keys_slider_and_touch(tm
         page.locator("#number-0").fill("0.5")
         page.keyboard.press("Enter")
         expected[qid] = [0.5, 0.0]
-        qid = _next(page, qid)  # 2. type without clicking: the highlighted box takes the keys
+        qid = _next_shown(page, qid)  # 2. type without clicking: the highlighted box takes the keys
         for key in ["ArrowDown", "-", "0", ".", "3", "Enter"]:
             page.keyboard.press(key)
         expected[qid] = [0.0, -0.3]
-        qid = _next(page, qid)  # 3. a typed value out of range is clamped on screen and stored so
+        qid = _next_shown(
+            page, qid
+        )  # 3. a typed value out of range is clamped on screen and stored so
         page.locator("#number-1").fill("7")
         page.keyboard.press("Enter")
         expected[qid] = [0.0, 1.0]
-        qid = _next(page, qid)  # 4. touch: tap the slider three quarters along, tap Submit
+        qid = _next_shown(page, qid)  # 4. touch: tap the slider three quarters along, tap Submit
         box = page.locator(".slider").first.bounding_box()
         page.touchscreen.tap(box["x"] + 0.75 * box["width"], box["y"] + box["height"] / 2)
         on_screen = float(page.locator("#number-0").input_value())
         page.locator("#submit").tap()
         expected[qid] = [on_screen, 0.0]
-        qid = _next(page, qid)  # 5. arrow keys
+        qid = _next_shown(page, qid)  # 5. arrow keys
         page.keyboard.press("Shift+ArrowLeft")
         page.keyboard.press("ArrowLeft")
         page.keyboard.press("Enter")
