@@ -8,19 +8,27 @@ label is committed (WAL, synchronous=FULL) before the server says so, so nothing
 from __future__ import annotations
 
 import json
+import secrets
 import sqlite3
 import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
-import gymnasium as gym
 import numpy as np
 
 from dadagger.errors import UserError
+from dadagger.remote.actions import check_action, short_json, space_json
+from dadagger.remote.forms import COLUMNS, api_json, page_json
+from dadagger.remote.similar import BatchFeatures, batch_features, similar_labels
+
+__all__ = ["LabelQueue", "Query", "Refused", "check_action", "space_json"]
 
 QUEUE_FILE = "queries.db"
-LEASE_SECONDS = 300.0  # a leased query goes back to the queue after this long without an answer
+# A leased query goes back to the queue this long after its holder was last heard of: a page
+# renews its leases every few seconds (heartbeat) and releases them when it closes.
+LEASE_SECONDS = 20.0
+SKIP_SECONDS = 10.0  # a skipped query goes to others; back to its skipper after this long
 UNDO_SECONDS = 2.0  # the loop takes a finished batch this long after its last answer: undo window
 MAX_SECONDS = 86_400.0  # the largest per-label time a client may report
 
@@ -45,6 +53,15 @@ CREATE TABLE IF NOT EXISTS queries (
     UNIQUE (iteration, position)
 );
 """
+# columns added after the first version; a queue of an older version gets them on opening
+_ADDED = {
+    "holder": "TEXT",  # the page (browser tab) or client the live lease belongs to
+    "skipped_by": "TEXT",  # the holder that skipped it last: offered to others first
+    "skip_until": "REAL NOT NULL DEFAULT 0",  # ... and not to that holder before this time
+    "learner_action": "TEXT NOT NULL DEFAULT 'null'",  # JSON: the action the learner took there
+    "labeller": "TEXT",  # the name of the token that answered it
+    "obs_is_image": "INTEGER NOT NULL DEFAULT 0",  # 1: the last frame is the observation itself
+}
 
 
 class Refused(Exception):
@@ -65,74 +82,11 @@ class Query:
     expert_input: str
     context: str
     frames: str
+    learner_action: str = "null"
+    obs_is_image: bool = False
 
     def id(self, iteration: int) -> str:
         return f"{iteration}-{self.position}-{self.digest[:12]}"
-
-
-def space_json(space: gym.spaces.Space) -> dict:
-    """The action space as the API describes it."""
-    if isinstance(space, gym.spaces.Discrete):
-        return {
-            "type": "discrete",
-            "n": int(space.n),
-            **({"start": int(space.start)} if space.start else {}),
-        }
-    if isinstance(space, gym.spaces.Box):
-        return {
-            "type": "box",
-            "shape": list(space.shape),
-            "dtype": str(space.dtype),
-            "low": np.asarray(space.low, np.float64).tolist(),
-            "high": np.asarray(space.high, np.float64).tolist(),
-        }
-    raise UserError(f"--expert remote: action space {space} is neither Box nor Discrete")
-
-
-def check_action(space: dict, action: object) -> object:
-    """The label as stored, or ValueError saying what is wrong with it."""
-    if space["type"] == "discrete":
-        if isinstance(action, list) and len(action) == 1:
-            action = action[0]
-        if (
-            isinstance(action, bool)
-            or not isinstance(action, (int, float))
-            or (isinstance(action, float) and not action.is_integer())
-        ):  # NaN and inf too
-            raise ValueError(f"expected an integer action, got {_short(action)}")
-        low = space.get("start", 0)
-        if not low <= action < low + space["n"]:
-            raise ValueError(f"action {action} outside {low}..{low + space['n'] - 1}")
-        return int(action)
-    shape = tuple(space["shape"])
-    if not _is_array_of_numbers(action, shape):
-        raise ValueError(f"expected numbers of shape {list(shape)}, got {_short(action)}")
-    try:
-        arr = np.array(action, dtype=np.float64)
-    except OverflowError:
-        raise ValueError("action has a value too large for a float") from None
-    if not np.all(np.isfinite(arr)):
-        raise ValueError("action has a NaN or infinite value")
-    cast = arr.astype(space["dtype"])  # the stored value is the one the loop will see
-    low, high = np.array(space["low"]).reshape(shape), np.array(space["high"]).reshape(shape)
-    if np.any(cast < low) or np.any(cast > high):
-        raise ValueError(f"action {arr.tolist()} outside the box [{space['low']}, {space['high']}]")
-    return arr.tolist()
-
-
-def _is_array_of_numbers(value: object, shape: tuple[int, ...]) -> bool:
-    if not shape:
-        return isinstance(value, (int, float)) and not isinstance(value, bool)
-    return (
-        isinstance(value, list)
-        and len(value) == shape[0]
-        and all(_is_array_of_numbers(v, shape[1:]) for v in value)
-    )
-
-
-def _short(value: object) -> str:
-    text = json.dumps(value)
-    return text if len(text) <= 80 else text[:77] + "..."
 
 
 class LabelQueue:
@@ -140,6 +94,7 @@ class LabelQueue:
 
     def __init__(self, run_dir: str | Path) -> None:
         self.path = Path(run_dir) / QUEUE_FILE
+        self._batch: dict[int, BatchFeatures] = {}
         try:
             self.db = sqlite3.connect(
                 self.path, timeout=60, isolation_level=None, check_same_thread=False
@@ -147,6 +102,10 @@ class LabelQueue:
             self.db.execute("PRAGMA journal_mode=WAL")
             self.db.execute("PRAGMA synchronous=FULL")
             self.db.executescript(_SCHEMA)
+            have = {row[1] for row in self.db.execute("PRAGMA table_info(queries)")}
+            for name, kind in _ADDED.items():
+                if name not in have:
+                    self.db.execute(f"ALTER TABLE queries ADD COLUMN {name} {kind}")
         except sqlite3.DatabaseError as exc:
             raise UserError(f"{self.path}: not a dadagger label queue ({exc})") from None
 
@@ -199,7 +158,8 @@ class LabelQueue:
                     continue
                 self.db.execute(
                     "INSERT INTO queries (id, iteration, position, digest, obs, expert_input, "
-                    "context, frames, asked_at) VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    "context, frames, learner_action, obs_is_image, asked_at) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     (
                         q.id(iteration),
                         iteration,
@@ -209,6 +169,8 @@ class LabelQueue:
                         q.expert_input,
                         q.context,
                         q.frames,
+                        q.learner_action,
+                        int(q.obs_is_image),
                         now,
                     ),
                 )
@@ -234,47 +196,125 @@ class LabelQueue:
                     f"iteration {iteration}: taking a batch that is not fully answered"
                 )
             self.db.execute("UPDATE queries SET consumed = 1 WHERE iteration = ?", (iteration,))
+            self._set("taken", iteration)
         return [(json.loads(a), s) for a, s in rows]
 
     # -- the labellers' side ----------------------------------------------------------------
-    def lease(self, limit: int, *, context: bool) -> tuple[list[str], int]:
-        """Up to ``limit`` unanswered, unleased queries as JSON objects (leased now), and how
-        many are unanswered in all."""
+    def lease(
+        self, limit: int, *, context: bool, holder: str | None = None, page: bool = False
+    ) -> tuple[list[str], int]:
+        """Up to ``limit`` unanswered queries leased to ``holder`` (those it holds already first,
+        then free ones, the ones it skipped last) as JSON objects, and how many are unanswered.
+        Without a holder each call is a holder of its own. ``page``: the page's form (the state's
+        picture once, no pixel array, see :func:`page_json`)."""
         now = time.time()
+        holder = holder or "anonymous-" + secrets.token_hex(8)
         with self._tx():
             rows = self.db.execute(
-                "SELECT id, obs, expert_input, context, frames FROM queries WHERE action IS NULL "
-                "AND leased_until <= ? ORDER BY iteration, position LIMIT ?",
-                (now, limit),
+                f"SELECT {COLUMNS} FROM queries WHERE action IS NULL "
+                "AND (leased_until <= ? OR holder = ?) "
+                "AND NOT (COALESCE(skipped_by = ?, 0) AND skip_until > ?) "
+                "ORDER BY COALESCE(holder = ? AND leased_until > ?, 0) DESC, "
+                "COALESCE(skipped_by = ?, 0), iteration, position LIMIT ?",
+                (now, holder, holder, now, holder, now, holder, limit),
             ).fetchall()
             self.db.executemany(
-                "UPDATE queries SET leased_at = ?, leased_until = ? WHERE id = ?",
-                [(now, now + LEASE_SECONDS, r[0]) for r in rows],
+                "UPDATE queries SET leased_at = CASE WHEN holder = ? AND leased_until > ? "
+                "THEN leased_at ELSE ? END, leased_until = ?, holder = ? WHERE id = ?",
+                [(holder, now, now, now + LEASE_SECONDS, holder, r[0]) for r in rows],
             )
             remaining = self.db.execute(
                 "SELECT COUNT(*) FROM queries WHERE action IS NULL"
             ).fetchone()[0]
         space = json.dumps(self.meta("action_space"))
-        out = []
-        for qid, obs, exp_in, ctx, frames in rows:
-            extra = f', "context": {ctx}, "frames": {frames}' if context else ""
-            out.append(
-                f'{{"id": {json.dumps(qid)}, "obs": {obs}, "expert_input": {exp_in}, '
-                f'"action_space": {space}{extra}}}'
-            )
-        return out, int(remaining)
+        if not page:
+            return [api_json(row, space, context) for row in rows], int(remaining)
+        similar: dict[str, object] = {}
+        for iteration in {row[1] for row in rows}:
+            wanted = [row[0] for row in rows if row[1] == iteration]
+            answered = self.db.execute(
+                "SELECT id, action FROM queries WHERE iteration = ? AND action IS NOT NULL",
+                (iteration,),
+            ).fetchall()
+            similar |= similar_labels(self._features(iteration), answered, wanted)
+        return [page_json(row, space, context, similar.get(row[0])) for row in rows], int(remaining)
 
-    def answer(self, labels: list[dict]) -> int:
-        """Store every label of a request, or none of them (Refused names each problem)."""
+    def _features(self, iteration: int) -> BatchFeatures:
+        """The batch's features for :func:`similar_labels`, parsed once (a batch never changes
+        once asked); only the latest iteration's are kept."""
+        if iteration not in self._batch:
+            rows = self.db.execute(
+                "SELECT id, expert_input, obs FROM queries WHERE iteration = ?", (iteration,)
+            ).fetchall()
+            self._batch = {iteration: batch_features(rows)}
+        return self._batch[iteration]
+
+    def query(self, qid: str, *, context: bool) -> str:
+        """One query as the API gives it (leasing nothing): a labeller's clip, a client's look."""
+        row = self.db.execute(f"SELECT {COLUMNS} FROM queries WHERE id = ?", (qid,)).fetchone()
+        if row is None:
+            raise Refused(404, f"unknown query id {qid!r}")
+        return api_json(row, json.dumps(self.meta("action_space")), context)
+
+    def heartbeat(self, holder: str) -> int:
+        """Renew every lease of ``holder``; how many it holds."""
+        now = time.time()
+        with self._tx():
+            cur = self.db.execute(
+                "UPDATE queries SET leased_until = ? WHERE holder = ? AND action IS NULL "
+                "AND leased_until > ?",
+                (now + LEASE_SECONDS, holder, now),
+            )
+        return cur.rowcount
+
+    def release(
+        self,
+        holder: str,
+        ids: list[str] | None = None,
+        *,
+        skipped: bool = False,
+        after: float = 0.0,
+    ) -> int:
+        """Give back the leases of ``holder`` (all, or those of ``ids``), ``after`` seconds (a
+        closing page: if it was a reload, the same page takes them back meanwhile); a skipped
+        query goes to others first."""
+        now = time.time()
+        where, args = "holder = ? AND action IS NULL AND leased_until > ?", [holder, now]
+        if ids is not None:
+            where += f" AND id IN ({', '.join('?' * len(ids))})"
+            args += ids
+        keep = after > 0
+        with self._tx():
+            cur = self.db.execute(
+                "UPDATE queries SET leased_until = MIN(leased_until, ?), "
+                "holder = CASE WHEN ? THEN holder END, "
+                f"skipped_by = CASE WHEN ? THEN holder ELSE skipped_by END, "
+                f"skip_until = CASE WHEN ? THEN ? ELSE skip_until END WHERE {where}",
+                [
+                    now + after if keep else 0.0,
+                    int(keep),
+                    int(skipped),
+                    int(skipped),
+                    now + SKIP_SECONDS,
+                    *args,
+                ],
+            )
+        return cur.rowcount
+
+    def answer(self, labels: list[dict], labeller: str | None = None) -> tuple[int, int]:
+        """Store every label of a request, or none of them (Refused names each problem);
+        (accepted, already): a label equal to the one stored for its id is accepted again, so a
+        client may resend a request whose answer it did not get."""
         now = time.time()
         problems: list[dict[str, Any]] = []
-        updates: list[tuple[str, float | None, float, str]] = []
+        updates: list[tuple[str, float | None, float, str | None, str]] = []
         seen: set[str] = set()
+        already = 0
         space = self.meta("action_space")
         with self._tx() as tx:
             for k, label in enumerate(labels):
                 qid = label.get("id") if isinstance(label, dict) else None
-                problem, status = _label_problem(self.db, space, label, qid, seen)
+                problem, status, stored = _label_problem(self.db, space, label, qid, seen)
                 if problem is None:
                     assert isinstance(qid, str)  # _label_problem found no problem with it
                     try:
@@ -284,8 +324,13 @@ class LabelQueue:
                         problem, status = str(exc), 400
                     else:
                         seen.add(qid)
-                        updates.append((json.dumps(action), seconds, now, qid))
-                        continue
+                        if stored is None:
+                            updates.append((json.dumps(action), seconds, now, labeller, qid))
+                            continue
+                        if json.loads(stored) == action:
+                            already += 1
+                            continue
+                        problem, status = "already answered, with another label", 409
                 problems.append(
                     {
                         "index": k,
@@ -306,12 +351,14 @@ class LabelQueue:
                     problems,
                 )
             self.db.executemany(
-                "UPDATE queries SET action = ?, seconds = ?, answered_at = ? WHERE id = ?", updates
+                "UPDATE queries SET action = ?, seconds = ?, answered_at = ?, labeller = ?, "
+                "holder = NULL, leased_until = 0 WHERE id = ?",
+                updates,
             )
-        return len(updates)
+        return len(updates), already
 
-    def retract(self, qid: str) -> None:
-        """Undo an answer the loop has not taken yet; the query stays leased to the undoer."""
+    def retract(self, qid: str, holder: str | None = None) -> None:
+        """Undo an answer the loop has not taken yet; the query is leased to the undoer."""
         now = time.time()
         with self._tx():
             row = self.db.execute(
@@ -327,24 +374,72 @@ class LabelQueue:
                 )
             self.db.execute(
                 "UPDATE queries SET action = NULL, seconds = NULL, answered_at = NULL, "
-                "leased_at = ?, leased_until = ? WHERE id = ?",
-                (now, now + LEASE_SECONDS, qid),
+                "labeller = NULL, leased_at = ?, leased_until = ?, holder = ? WHERE id = ?",
+                (now, now + LEASE_SECONDS, holder or "anonymous-" + secrets.token_hex(8), qid),
             )
 
-    def status(self) -> dict:
+    def status(self, holder: str | None = None) -> dict:
+        """The current batch (the latest iteration asked): its size, labelled and remaining
+        (leased ones included), who holds the leases, and the loop's state."""
         now = time.time()
-        labelled, remaining, leased = self.db.execute(
-            "SELECT COALESCE(SUM(action IS NOT NULL), 0), COALESCE(SUM(action IS NULL), 0), "
-            "COALESCE(SUM(action IS NULL AND leased_until > ?), 0) FROM queries",
-            (now,),
+        iteration = self.meta("iteration")
+        asked, labelled, leased, mine, free_at = self.db.execute(
+            "SELECT COUNT(*), COALESCE(SUM(action IS NOT NULL), 0), "
+            "COALESCE(SUM(action IS NULL AND leased_until > ?), 0), "
+            "COALESCE(SUM(action IS NULL AND leased_until > ? AND holder = ?), 0), "
+            "MIN(CASE WHEN action IS NULL AND leased_until > ? AND holder IS NOT ? "
+            "THEN leased_until END) FROM queries WHERE iteration = ?",
+            (now, now, holder, now, holder, iteration),
         ).fetchone()
+        total, remaining = self.db.execute(
+            "SELECT COALESCE(SUM(action IS NOT NULL), 0), COALESCE(SUM(action IS NULL), 0) "
+            "FROM queries"
+        ).fetchone()
+        seen = self.meta("loop_seen")
         return {
-            "iteration": self.meta("iteration"),
+            "iteration": iteration,
+            "asked": asked,
             "labelled": labelled,
-            "remaining": remaining,
+            "remaining": asked - labelled,
             "leased": leased,
+            "held_by_you": mine,
+            "held_by_others": leased - mine,
+            "free_in": None if free_at is None else round(max(0.0, free_at - now), 1),
+            "taken": self.meta("taken"),
+            "labelled_total": total,
+            "remaining_total": remaining,
+            "loop_seen": None if seen is None else round(max(0.0, now - seen), 1),
+            "loop_closed": bool(self.meta("loop_closed")),
             "lease_seconds": LEASE_SECONDS,
         }
+
+    def labellers(self) -> list[dict]:
+        """Labels and median seconds per labeller (None: the run's own token or an older
+        version), over every answered query."""
+        rows = self.db.execute(
+            "SELECT labeller, seconds FROM queries WHERE action IS NOT NULL"
+        ).fetchall()
+        by: dict[str | None, list[float]] = {}
+        for name, seconds in rows:
+            by.setdefault(name, []).append(np.nan if seconds is None else seconds)
+        return [
+            {
+                "labeller": name,
+                "labels": len(s),
+                "median_seconds": None if np.all(np.isnan(s)) else round(float(np.nanmedian(s)), 2),
+            }
+            for name, s in sorted(by.items(), key=lambda kv: (kv[0] is None, kv[0] or ""))
+        ]
+
+    def loop_seen(self, *, closed: bool = False) -> None:
+        """The loop is alive (called by its heartbeat thread), or ``closed``."""
+        with self._tx():
+            self._set("loop_seen", time.time())
+            self._set("loop_closed", closed)
+
+    def set_meta(self, key: str, value: object) -> None:
+        with self._tx():
+            self._set(key, value)
 
     def _set(self, key: str, value: object) -> None:
         self.db.execute(
@@ -354,22 +449,22 @@ class LabelQueue:
 
 def _label_problem(
     db, space: dict | None, label: object, qid: object, seen: set
-) -> tuple[str | None, int]:
+) -> tuple[str | None, int, str | None]:
+    """(problem or None, its status, the stored label's JSON or None)."""
     if not isinstance(label, dict) or not isinstance(qid, str) or "action" not in label:
-        return 'expected {"id": "...", "action": ...}', 400
+        return 'expected {"id": "...", "action": ...}', 400, None
     if set(label) - {"id", "action", "seconds"}:
         return (
             f"unknown field(s) {', '.join(sorted(set(label) - {'id', 'action', 'seconds'}))}",
             400,
+            None,
         )
     if qid in seen:
-        return "the same id twice in one request", 400
+        return "the same id twice in one request", 400, None
     row = db.execute("SELECT action FROM queries WHERE id = ?", (qid,)).fetchone()
     if row is None or space is None:
-        return "unknown query id", 404
-    if row[0] is not None:
-        return "already answered", 409
-    return None, 200
+        return "unknown query id", 404, None
+    return None, 200, row[0]
 
 
 def _seconds(label: dict, db, qid: str, now: float) -> float | None:
@@ -377,7 +472,9 @@ def _seconds(label: dict, db, qid: str, now: float) -> float | None:
     if "seconds" in label:
         s = label["seconds"]
         if isinstance(s, bool) or not isinstance(s, (int, float)) or not 0 <= s <= MAX_SECONDS:
-            raise ValueError(f"seconds must be a number in [0, {MAX_SECONDS:g}], got {_short(s)}")
+            raise ValueError(
+                f"seconds must be a number in [0, {MAX_SECONDS:g}], got {short_json(s)}"
+            )
         return float(s)
     leased_at = db.execute("SELECT leased_at FROM queries WHERE id = ?", (qid,)).fetchone()[0]
     return None if leased_at is None else now - leased_at
