@@ -473,3 +473,34 @@ def test_undo_of_a_label_still_on_its_way_undoes_it_on_the_server(tmp_path, brow
         while _stored(tmp_path).get(qid) != [0.05, 0.0] and time.time() < deadline:
             time.sleep(0.1)
         assert _stored(tmp_path) == {qid: [0.05, 0.0]}
+
+
+def test_playing_the_clip_keeps_the_value_set_and_says_it_plays(tmp_path, browser):
+    """The new-user walk-through's bug: arrows, then P, then Enter stored the learner's value
+    (the clip's end showed the query afresh, pre-fill and all)."""
+    import base64
+    import io
+
+    from PIL import Image
+    from playwright.sync_api import expect
+
+    queue = fill_queue(tmp_path, 2, space=BOX1, task=CAR, learner=lambda j: [0.1])
+    urls = []
+    for shade in (40, 120, 200):
+        png = io.BytesIO()
+        Image.new("RGB", (8, 8), (shade, shade, shade)).save(png, format="PNG")
+        urls.append("data:image/png;base64," + base64.b64encode(png.getvalue()).decode())
+    queue.db.execute("UPDATE queries SET frames = ?", (json.dumps(urls),))
+    with serving(tmp_path) as (base, token):
+        page = _open(browser, base, token)
+        qid = _shown(page)
+        page.keyboard.press("ArrowLeft")
+        page.keyboard.press("ArrowLeft")
+        set_value = page.locator("#number-0").input_value()
+        assert set_value != "0.1"
+        page.keyboard.press("p")
+        expect(page.locator("#clip")).to_contain_text("Playing: frame", timeout=5_000)
+        expect(page.locator("#clip")).to_have_text("Play the frames before (P)", timeout=5_000)
+        assert page.locator("#number-0").input_value() == set_value
+        page.keyboard.press("Enter")
+        assert _wait_stored(tmp_path, 1) == {qid: [pytest.approx(float(set_value))]}

@@ -85,7 +85,10 @@ class LabelServer(ThreadingHTTPServer):
 
     def server_close(self) -> None:
         super().server_close()
-        self.queue.close()
+        # a request thread (daemon) may still be on the connection: closing SQLite under a running
+        # statement crashes the process (seen: a segfault in lease), so wait for it
+        with self.lock:
+            self.queue.close()
 
 
 def open_server(
