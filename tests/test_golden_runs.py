@@ -79,7 +79,8 @@ def platform_fingerprint() -> str:
     ).hexdigest()
 
 
-def _columns_sha(columns: dict[str, np.ndarray]) -> str:
+def columns_sha(columns) -> str:
+    """One hash of the dataset's columns (``columns[name]``: a dict of arrays, or a store)."""
     h = hashlib.sha256()
     for k in COLUMNS:
         h.update(k.encode())
@@ -95,7 +96,7 @@ def run_case(case: str, out: Path) -> tuple[dict, dict[str, np.ndarray]]:
         "rows": len(store),
         "queries": [row["queries"] for row in result.metrics],
         "final_return": result.metrics[-1]["eval_return_mean"],
-        "columns_sha256": _columns_sha(columns),
+        "columns_sha256": columns_sha(columns),
     }
     return summary, columns
 

@@ -1,7 +1,6 @@
 """Query rules as objects: the registry, each rule's behaviour, budgets and start sets (the original
 rules' fixed-seed runs are pinned in test_golden_runs.py)."""
 
-import hashlib
 import math
 
 import numpy as np
@@ -12,14 +11,7 @@ from dadagger import rules, run, selection
 from dadagger.errors import UserError
 from dadagger.experiments.sweep import normalise
 from tests.conftest import tiny
-
-
-def _columns_sha(store) -> str:
-    h = hashlib.sha256()
-    for k in ("obs", "action", "iteration", "score", "source"):
-        h.update(k.encode())
-        h.update(np.ascontiguousarray(store[k]).tobytes())
-    return h.hexdigest()
+from tests.test_golden_runs import columns_sha
 
 
 def test_every_rule_is_listed_with_its_keys_and_one_is_recommended():
@@ -165,7 +157,7 @@ def test_missed_diagnostic_never_touches_the_dataset_and_dagger_misses_nothing(t
         DatasetStore(tmp_path / "plain" / "dataset.h5"),
         DatasetStore(tmp_path / "diag" / "dataset.h5"),
     )
-    assert _columns_sha(a) == _columns_sha(b)
+    assert columns_sha(a) == columns_sha(b)
     assert [r["queries"] for r in plain.metrics] == [r["queries"] for r in diag.metrics]
     rows = diag.metrics[1:]
     assert all(r["diagnostic_queries"] == r["visited_states"] for r in rows)

@@ -157,23 +157,31 @@ def plan(shown: list[float], target: np.ndarray, low, high, can_type: bool) -> l
     return best
 
 
-def presses(name: str, work: Path) -> dict:
-    from playwright.sync_api import sync_playwright
-
-    spec = ENVS[name]
-    demo = work / "demo"
-    common = ["--env", spec["env"], *spec["args"], "--quiet", "--eval-episodes", "1"]
+def remote_run(spec: dict, args: list[str], work: Path, suffix: str):
+    """One episode of the built-in expert as demonstrations (``work/demo{suffix}``), then a
+    remote run from it (``work/person{suffix}``) served and started in the background: the run
+    directory, the server, its URL and the loop's process."""
+    common = ["--env", spec["env"], *args, "--quiet", "--eval-episodes", "1"]
+    demo = work / f"demo{suffix}"
     dadagger(
         "run", *common, "--expert", spec["expert"], "--initial-episodes", "1",
         "--iterations", "1", "--rollout-episodes", "1", "--method", "dagger", "--out", str(demo),
     )  # fmt: skip
-    run_dir = work / "person"
+    run_dir = work / f"person{suffix}"
     server, url = serving(run_dir)
     loop = dadagger(
         "run", *common, "--expert", "remote", "--initial-data", str(demo / "dataset"),
         "--iterations", "1", "--rollout-episodes", "1", "--method", "dagger", "--out",
         str(run_dir), background=True,
     )  # fmt: skip
+    return run_dir, server, url, loop
+
+
+def presses(name: str, work: Path) -> dict:
+    from playwright.sync_api import sync_playwright
+
+    spec = ENVS[name]
+    run_dir, server, url, loop = remote_run(spec, spec["args"], work, "")
     db = run_dir / "queries.db"
     records, previous = [], ""
     with sync_playwright() as p:
@@ -284,19 +292,7 @@ def payload(work: Path) -> dict:
 
     spec = ENVS["car-racing"]
     args = [a if a != "obs_size=48" else "obs_size=96" for a in spec["args"]]
-    common = ["--env", spec["env"], *args, "--quiet", "--eval-episodes", "1"]
-    demo = work / "demo96"
-    dadagger(
-        "run", *common, "--expert", spec["expert"], "--initial-episodes", "1",
-        "--iterations", "1", "--rollout-episodes", "1", "--method", "dagger", "--out", str(demo),
-    )  # fmt: skip
-    run_dir = work / "person96"
-    server, url = serving(run_dir)
-    loop = dadagger(
-        "run", *common, "--expert", "remote", "--initial-data", str(demo / "dataset"),
-        "--iterations", "1", "--rollout-episodes", "1", "--method", "dagger", "--out",
-        str(run_dir), background=True,
-    )  # fmt: skip
+    _, server, url, loop = remote_run(spec, args, work, "96")
     base, token = url.split("/?token=")
     auth = {"Authorization": f"Bearer {token}"}
 
