@@ -84,3 +84,41 @@ def test_eval_mode_skips_dropout_exactly_and_train_mode_keeps_it():
         assert torch.equal(net.eval()(obs), net.layers(x))  # the identity dropouts, skipped
         net.train()
         assert not torch.equal(net(obs), net(obs))  # dropout on while training
+
+
+def test_single_net_eval_fast_path_equals_the_layers_and_follows_every_update():
+    """A roll-out's forward (views of the parameters, taken once per switch to eval mode) is the
+    layers' output bitwise, and stays so through an optimiser step, a load_state_dict, a move
+    and a copy, without a switch of mode in between."""
+    import copy
+
+    torch.manual_seed(0)
+    net = mlp(obs_dim=3, out_dim=2, hidden=[8, 8], dropout=0.5).eval()
+    obs = torch.randn(4, 3)
+
+    def layers():  # the generic path: every eval layer as a module call on (1, B, F)
+        x = net.preprocess(obs).unsqueeze(0)
+        for layer in net._eval_layers:
+            x = layer(x)
+        return x
+
+    before = net(obs)
+    assert torch.equal(before, layers())
+    opt = torch.optim.SGD(net.parameters(), lr=0.1)
+    net.layers(net.preprocess(obs).unsqueeze(0)).sum().backward()
+    opt.step()  # in place, in eval mode: no train() call clears the views
+    assert not torch.equal(net(obs), before) and torch.equal(net(obs), layers())
+    net.load_state_dict({k: v + 1 for k, v in net.state_dict().items()})
+    assert torch.equal(net(obs), layers())
+    net.obs_mean.copy_(torch.full((3,), 0.5))  # as a fit sets the normalisation
+    assert torch.equal(net(obs), layers())
+    net.double()  # new tensors, changed, then new ones again
+    with torch.no_grad():
+        net.layers[0].weight.add_(1.0)
+    net.float()
+    assert torch.equal(net(obs), layers())
+    twin = copy.deepcopy(net)
+    with torch.no_grad():
+        twin.layers[0].weight.add_(1.0)
+    assert not torch.equal(twin(obs), net(obs))
+    assert torch.equal(net(obs), layers())

@@ -236,7 +236,9 @@ class _EnvClock(gym.Wrapper):
 
 
 def iteration_over_floor(name: str, cfg) -> dict[str, float]:
-    """The last iteration's wall time over (its simulator-only time + its fit time).
+    """The last iteration's wall time over (its simulator-only time + its fit time), and the time
+    its roll-out and evaluation spend outside the envs over the time inside them (the learner's
+    forward passes and the stepping around them, against the physics).
 
     Simulator time is measured inside env.step/reset during that iteration's roll-out and
     evaluation; iteration 1 has the smallest dataset and so the shortest fit: the worst case."""
@@ -258,11 +260,13 @@ def iteration_over_floor(name: str, cfg) -> dict[str, float]:
     sim = _EnvClock.seconds
     floor = sim + phases["fit"]
     total = sum(phases.values())
+    driving = phases["rollout"] + phases["eval"]  # the only phases that step the envs
     return {
         f"{name}_iteration_seconds": total,
         f"{name}_floor_seconds": floor,
         f"{name}_simulator_seconds": sim,
         f"{name}_iteration_over_floor": total / floor,
+        f"{name}_outside_over_inside_env": (driving - sim) / sim,
         **{f"{name}_{k}_seconds": v for k, v in phases.items()},
     }
 

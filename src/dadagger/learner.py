@@ -111,7 +111,9 @@ class ActionCoding:
         pred = self.split(outputs)
         if self.classes == 0:
             flat = (pred[0] if len(pred) == 1 else pred.mean(dim=0)).cpu().numpy()
-            return np.clip(flat.reshape(-1, *self.action_shape), self.box.low, self.box.high)
+            # np.clip's own overhead is several times this at a roll-out step's batch size
+            low, high = self.box.low, self.box.high
+            return np.minimum(np.maximum(flat.reshape(-1, *low.shape), low), high)
         idx = pred.softmax(dim=-1).mean(dim=0).argmax(dim=-1).cpu().numpy()  # (N, D)
         if isinstance(self.space, gym.spaces.Discrete):
             return idx[:, 0] + self.space.start

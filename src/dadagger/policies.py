@@ -86,6 +86,8 @@ class Policy(nn.Module):
         # sizes; a tuple is not registered, so state_dict is unchanged
         self._eval_layers = tuple(m for m in layers if not isinstance(m, nn.Dropout))
         self.members, self.image = members, image
+        self._flat: tuple | None = None
+        self._flat_norm: tuple[torch.Tensor, torch.Tensor] = (torch.zeros(0), torch.ones(0))
         self.register_buffer("obs_mean", torch.zeros(obs_shape))
         self.register_buffer("obs_std", torch.ones(obs_shape))
 
@@ -95,6 +97,8 @@ class Policy(nn.Module):
         return (obs.float() - self.obs_mean) / self.obs_std
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        if not self.training and self.members == 1 and not self.image:
+            return self._forward_flat(obs)
         x = self.preprocess(obs)
         x = x.unsqueeze(0).expand(self.members, *x.shape)
         if self.training:
@@ -102,6 +106,38 @@ class Policy(nn.Module):
         for layer in self._eval_layers:
             x = layer(x)
         return x
+
+    def _forward_flat(self, obs: torch.Tensor) -> torch.Tensor:
+        """A single vector net with dropout off, as a roll-out calls it once per step: at batch
+        sizes of a few states the module calls and parameter look-ups, not the arithmetic, are
+        the cost. The same kernels on the same numbers as the layers (addmm on ``(B, F)``), from
+        views of the parameters taken once per switch to eval mode (optimisers and
+        ``load_state_dict`` update those tensors in place)."""
+        if self._flat is None:
+            with torch.no_grad():
+                self._flat = tuple(
+                    (layer.bias.detach()[0], layer.weight.detach()[0])
+                    if isinstance(layer, EnsembleLinear)
+                    else layer.forward
+                    for layer in self._eval_layers
+                )
+                self._flat_norm = (self.obs_mean.detach(), self.obs_std.detach())
+        mean, std = self._flat_norm
+        x = (obs.float() - mean) / std
+        for step in self._flat:
+            x = torch.addmm(step[0], x, step[1]) if isinstance(step, tuple) else step(x)
+        return x.unsqueeze(0)
+
+    def train(self, mode: bool = True) -> Policy:
+        self._flat = None  # rebuilt on the next eval-mode forward
+        return super().train(mode)
+
+    def _apply(self, fn, recurse=True):  # .to(), .float(), ...: the tensors may be new ones
+        self._flat = None
+        return super()._apply(fn, recurse)
+
+    def __getstate__(self) -> dict:  # a copy must not share the original's parameter views
+        return {**self.__dict__, "_flat": None}
 
     def sample(self, obs: torch.Tensor, samples: int) -> torch.Tensor:
         """``samples`` dropout-on outputs of a single net ``(samples, B, out)``, in one pass.
