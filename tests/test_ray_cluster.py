@@ -1,6 +1,6 @@
 """A sweep on a real multi-process Ray cluster (`ray start --head` plus workers on this machine):
-it runs when every node sees the sweep directory, and refuses to start, naming the node, when a
-worker sees another filesystem there (its own mount namespace, a tmpfs over the directory)."""
+in place when every node sees the sweep directory, and shipping its commits when a worker sees
+another filesystem there (its own mount namespace, a tmpfs over the directory)."""
 
 import contextlib
 import os
@@ -67,7 +67,9 @@ def _free_ports(n: int) -> list[int]:
             s.close()
 
 
-def _start(*args: str, temp: str, namespace_over: Path | None = None) -> None:
+def _start(
+    *args: str, temp: str, namespace_over: Path | None = None, env: dict | None = None
+) -> None:
     """`ray start` with this test's own ports and temp dir; a port taken between the probe and
     the start (another process on the machine) gets one retry with fresh ports."""
     for attempt in range(2):
@@ -79,7 +81,9 @@ def _start(*args: str, temp: str, namespace_over: Path | None = None) -> None:
         if namespace_over is not None:  # a worker whose view of `namespace_over` is an empty tmpfs
             mount = f"mount -t tmpfs tmpfs {namespace_over} && exec " + " ".join(cmd)
             cmd = ["unshare", "--mount", "--propagation", "private", "sh", "-c", mount]
-        done = subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=120)
+        done = subprocess.run(
+            cmd, env=ENV | (env or {}), capture_output=True, text=True, timeout=120
+        )
         if done.returncode == 0:
             return
         if attempt == 1:
@@ -115,27 +119,61 @@ def _sweep(tmp_path: Path, out: Path, address: str) -> subprocess.CompletedProce
     return subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=300)
 
 
-def test_a_sweep_needs_every_node_to_see_its_directory(tmp_path):
-    shared = tmp_path / "shared"
-    shared.mkdir()
+@contextlib.contextmanager
+def _cluster(*workers: dict):
+    """A head without CPUs and one 1-CPU worker per ``workers`` entry (``_start``'s keywords);
+    yields the address."""
     temp = tempfile.mkdtemp(prefix="ray", dir="/tmp")  # short socket paths
     (port,) = _free_ports(1)
     address = f"127.0.0.1:{port}"
     try:
         _start("--head", f"--port={port}", "--num-cpus=0", temp=temp)
-        _start(f"--address={address}", "--num-cpus=1", temp=temp)
-        seen = _sweep(tmp_path, shared / "ok", address)
-        assert seen.returncode == 0, seen.stderr
-        assert (shared / "ok" / "runs" / "dagger-s0" / "state.json").exists()
-
-        _start(f"--address={address}", "--num-cpus=1", temp=temp, namespace_over=shared)
-        blind = _sweep(tmp_path, shared / "blind", address)
-        assert blind.returncode != 0
-        assert "--backend ray: the sweep directory" in blind.stderr, blind.stderr
-        assert "every node sees" in blind.stderr and "FileNotFoundError" in blind.stderr
-        assert "Traceback" not in blind.stderr
-        assert not (shared / "blind" / "runs").exists()  # nothing started
-        assert not list((shared / "blind").glob(".ray-probe-*"))  # the probe file removed
+        for worker in workers:
+            _start(f"--address={address}", "--num-cpus=1", temp=temp, **worker)
+        yield address
     finally:
         _stop(temp)
         shutil.rmtree(temp, ignore_errors=True)
+
+
+def _state(out: Path) -> dict:
+    import json
+
+    return json.loads((out / "runs" / "dagger-s0" / "state.json").read_text())
+
+
+def test_a_sweep_runs_whether_or_not_its_nodes_share_its_directory(tmp_path):
+    """On shared storage each run runs in place. On a worker that sees another filesystem
+    there, each run runs in a scratch directory and ships its commits to the sweep directory:
+    a worker killed at its second commit is resumed from the first, and the run ends with the
+    same dataset as the run in place; report reads it as any other."""
+    shared = tmp_path / "shared"
+    shared.mkdir()
+    with _cluster({}) as address:
+        seen = _sweep(tmp_path, shared / "ok", address)
+    assert seen.returncode == 0, seen.stderr
+    assert "ships every commit" not in seen.stderr
+    in_place = _state(shared / "ok")
+    assert in_place["completed"] == 1
+
+    blind_worker = {"namespace_over": shared, "env": {"DADAGGER_CRASH_AT": "commit:2"}}
+    with _cluster(blind_worker) as address:
+        shipped = _sweep(tmp_path, shared / "blind", address)
+    assert shipped.returncode == 0, shipped.stderr
+    assert "not every node sees" in shipped.stderr and "FileNotFoundError" in shipped.stderr
+    assert "ships every commit here" in shipped.stderr
+    assert "resumes after iteration 0, elsewhere" in shipped.stderr, shipped.stderr  # killed once
+    assert "Traceback" not in shipped.stderr
+    state = _state(shared / "blind")
+    assert state["completed"] == 1
+    assert state["dataset_sha256"] == in_place["dataset_sha256"]
+    assert state["metrics"][-1]["eval_return_mean"] == in_place["metrics"][-1]["eval_return_mean"]
+    assert not list((shared / "blind").glob(".ray-probe-*"))  # the probe file removed
+    report = subprocess.run(
+        [sys.executable, "-m", "dadagger.cli", "report", str(shared / "blind")],
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert report.returncode == 0, report.stderr

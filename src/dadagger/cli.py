@@ -402,8 +402,8 @@ def sweep_cmd(
         str,
         typer.Option(
             help=(
-                "local (a process pool here) or ray (tasks on a Ray cluster; --out must be on a "
-                "filesystem every node sees)."
+                "local (a process pool here) or ray (tasks on a Ray cluster; nodes that do not "
+                "see --out ship each commit back)."
             )
         ),
     ] = "local",

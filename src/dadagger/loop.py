@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import json
 import time
+from collections.abc import Callable
 from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -53,10 +54,16 @@ class RunResult:
 
 
 def run(
-    cfg: RunConfig, out: str | Path, *, resume: bool = False, progress: bool = True
+    cfg: RunConfig,
+    out: str | Path,
+    *,
+    resume: bool = False,
+    progress: bool = True,
+    on_commit: Callable[[], None] | None = None,
 ) -> RunResult:
-    """Run (or, with ``resume``, continue) the loop of ``cfg`` in the directory ``out``."""
-    run_dir, loop, failed = RunDir(out), None, True
+    """Run (or, with ``resume``, continue) the loop of ``cfg`` in the directory ``out``;
+    ``on_commit()`` is called after each commit of ``out/state.json``."""
+    run_dir, loop, failed = RunDir(out, on_commit=on_commit), None, True
     try:
         loop = Loop(cfg, run_dir, resume)
         bar = tqdm(

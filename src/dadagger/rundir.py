@@ -14,6 +14,7 @@ import hashlib
 import io
 import json
 import shutil
+from collections.abc import Callable
 from pathlib import Path
 from typing import Any
 
@@ -68,8 +69,9 @@ def sha256_file(path: Path) -> str:
 class RunDir:
     """Owns one run directory while the run holds its lock."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, *, on_commit: Callable[[], None] | None = None) -> None:
         self.path = Path(path)
+        self.on_commit = on_commit  # called after each commit (a sweep ships it from there)
         check_dir_path(self.path, "--out")
         # what this call creates, so that a run failing before it records anything can take it away
         self._made_dirs = [p for p in (self.path, *self.path.parents) if not p.exists()][::-1]
@@ -124,6 +126,8 @@ class RunDir:
     def commit(self, state: dict[str, Any]) -> None:
         atomic_write_json(self.path / "state.json", state)
         self.write_metrics(state["metrics"])
+        if self.on_commit is not None:
+            self.on_commit()
 
     def write_metrics(self, rows: list[dict[str, Any]]) -> None:
         buf = io.StringIO()

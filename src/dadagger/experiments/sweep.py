@@ -25,7 +25,6 @@ import json
 import math
 import os
 import re
-import secrets
 import sys
 import time
 import traceback
@@ -370,9 +369,9 @@ def run_sweep(
             say(f"{name}: queued" + (f" (resumes after iteration {done})" if done >= 0 else ""))
     bar.update(len(outcome.skipped))
     if todo:
-        engine = (_LocalBackend if backend == "local" else _RayBackend)(workers, ray_address)
+        engine = _engine(backend, workers, ray_address)
         try:
-            engine.check_sees(out)
+            engine.prepare(out, say)
             _drive(engine, todo, out, outcome, say, bar)
         except KeyboardInterrupt:
             raise UserError(
@@ -384,18 +383,33 @@ def run_sweep(
     return outcome
 
 
+def _engine(backend: str, workers: int | None, ray_address: str | None):
+    if backend == "local":
+        return _LocalBackend(workers)
+    from dadagger.experiments.ray_backend import RayBackend
+
+    return RayBackend(workers, ray_address)
+
+
 def _drive(engine, todo: deque, out: Path, outcome: SweepOutcome, say, bar) -> None:
     # At most `engine.slots` runs in flight, so "started" means started, not merely enqueued.
-    in_flight: dict[Any, tuple[str, float]] = {}
+    in_flight: dict[Any, tuple[str, RunConfig, float]] = {}
+    lost: dict[str, int] = {}
     while todo or in_flight:
         while todo and len(in_flight) < engine.slots:
             name, cfg, _ = todo.popleft()
             handle = engine.submit(cfg.to_dict(), str((out / "runs" / name).resolve()))
-            in_flight[handle] = (name, time.monotonic())
+            in_flight[handle] = (name, cfg, time.monotonic())
             say(f"{name}: started")
         for handle in engine.wait(list(in_flight)):
-            name, start = in_flight.pop(handle)
+            name, cfg, start = in_flight.pop(handle)
             result = engine.result(handle)
+            if result.get("lost") and lost.get(name, 0) < engine.retries:
+                lost[name] = lost.get(name, 0) + 1
+                done = completed_iteration(out / "runs" / name)
+                say(f"{name}: {result['error']}; resumes after iteration {done}, elsewhere")
+                todo.appendleft((name, cfg, done))
+                continue
             if result["ok"]:
                 outcome.finished.append(name)
                 say(
@@ -424,12 +438,14 @@ def _fmt(x: float | None) -> str:
     return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.4g}"
 
 
-def run_one(cfg_dict: dict, path: str) -> dict:
+def run_one(cfg_dict: dict, path: str, on_commit: Callable[[], None] | None = None) -> dict:
     """Run or resume one run; never raises for a run's own failure (the result says so)."""
     from dadagger.loop import run
 
     try:
-        result = run(RunConfig.from_dict(cfg_dict), path, resume=True, progress=False)
+        result = run(
+            RunConfig.from_dict(cfg_dict), path, resume=True, progress=False, on_commit=on_commit
+        )
     except UserError as exc:
         return {"ok": False, "error": str(exc)}
     except Exception as exc:  # any other failure of one run must not stop the sweep
@@ -459,22 +475,10 @@ def _die_with_parent(parent: int) -> None:
         os._exit(1)
 
 
-def _sees(probe: str, token: str) -> str:
-    """Empty if this process reads ``probe`` holding ``token`` and may write beside it; else why."""
-    path = Path(probe)
-    try:
-        if path.read_text() != token:
-            return f"{path} holds something else there"
-        check = path.with_name(path.name + f".{os.getpid()}")
-        check.write_text(token)
-        check.unlink()
-    except OSError as exc:
-        return f"{type(exc).__name__}: {exc.strerror or exc}"
-    return ""
-
-
 class _LocalBackend:
-    def __init__(self, workers: int | None, ray_address: str | None) -> None:
+    retries = 0  # a worker that died (killed, out of memory) would die again
+
+    def __init__(self, workers: int | None) -> None:
         self.slots = workers or os.cpu_count() or 1
         self._pool_of: dict = {}  # future -> the pool that ran it
         self._make_pool()
@@ -522,77 +526,8 @@ class _LocalBackend:
                 "memory?); run the sweep again to resume this run",
             }
 
-    def check_sees(self, out: Path) -> None:
+    def prepare(self, out: Path, say: Callable[[str], None]) -> None:
         """Local workers share this machine's filesystem."""
 
     def close(self) -> None:
         self.pool.shutdown(wait=True, cancel_futures=True)
-
-
-class _RayBackend:
-    def __init__(self, workers: int | None, ray_address: str | None) -> None:
-        try:
-            import ray
-        except ImportError:
-            raise UserError("--backend ray needs Ray: pip install 'dadagger[ray]'") from None
-        self.ray, self._owns = ray, not ray.is_initialized()
-        if self._owns:
-            if ray_address:
-                ray.init(address=ray_address)
-            else:
-                ray.init(num_cpus=workers or os.cpu_count() or 1, include_dashboard=False)
-        self.slots = workers or max(1, int(ray.cluster_resources().get("CPU", 1)))
-        # a crashed worker is reported like any failure; rerunning the sweep resumes the run
-        self._task = ray.remote(num_cpus=1, max_retries=0)(run_one)
-
-    def check_sees(self, out: Path) -> None:
-        """Refuse to start unless every node with CPUs reads and writes ``out`` as this process
-        does: each run writes its directory where its task lands, and the report reads them here.
-        A probe file with a fresh token is read back by one task pinned to each node."""
-        from ray.util.scheduling_strategies import NodeAffinitySchedulingStrategy
-
-        probe = out.resolve() / f".ray-probe-{secrets.token_hex(8)}"
-        token = secrets.token_hex(16)
-        atomic_write_bytes(probe, token.encode())
-        nodes = [
-            n for n in self.ray.nodes() if n.get("Alive") and n.get("Resources", {}).get("CPU")
-        ]
-        task = self.ray.remote(num_cpus=0, max_retries=0)(_sees)
-        try:
-            answers = self.ray.get(
-                [
-                    task.options(
-                        scheduling_strategy=NodeAffinitySchedulingStrategy(n["NodeID"], soft=False)
-                    ).remote(str(probe), token)
-                    for n in nodes
-                ]
-            )
-        finally:
-            probe.unlink(missing_ok=True)
-        blind = [
-            f"node {n['NodeManagerAddress']} ({n['NodeID'][:8]}): {why}"
-            for n, why in zip(nodes, answers, strict=True)
-            if why
-        ]
-        if blind:
-            raise UserError(
-                f"--backend ray: the sweep directory {out} must be on a filesystem every node "
-                "sees at the same path (each run writes its directory where it runs, and the "
-                "report reads them here); not so on " + "; ".join(blind)
-            )
-
-    def submit(self, cfg_dict: dict, path: str):
-        return self._task.remote(cfg_dict, path)
-
-    def wait(self, handles: list) -> list:
-        return self.ray.wait(handles, num_returns=1)[0]
-
-    def result(self, handle) -> dict:
-        try:
-            return self.ray.get(handle)
-        except Exception as exc:  # the task's worker or node died; run_one itself never raises
-            return {"ok": False, "error": f"Ray: {type(exc).__name__}: {exc}"}
-
-    def close(self) -> None:
-        if self._owns:
-            self.ray.shutdown()
