@@ -2,6 +2,7 @@
 labelled through the API equal to the same run labelled directly, and crashes on either side."""
 
 import base64
+import dataclasses
 import io
 import json
 import os
@@ -450,7 +451,7 @@ def test_initial_data_must_carry_what_the_expert_reads(tmp_path, demos):
     assert done.returncode == 2 and "--initial-data" in done.stderr, done.stderr
 
 
-def test_a_vector_state_travels_with_its_replayed_picture_and_the_frames_before(tmp_path):
+def test_a_vector_state_travels_with_its_replayed_picture_and_the_frames_around_it(tmp_path):
     from matplotlib.image import imread
 
     from dadagger import RunConfig
@@ -475,21 +476,31 @@ def test_a_vector_state_travels_with_its_replayed_picture_and_the_frames_before(
         make_env=lambda **kw: make_env("Pendulum-v1", max_episode_steps=12, **kw),
     )
     assert not remote.uses_privileged  # Pendulum gives no expert_input
-    picked = np.array([2, 12 + 7])  # episode 0, step 2; episode 1, step 7
+    picked = np.array([2, 11, 12 + 7])  # episode 0, steps 2 and 11 (its last); episode 1, step 7
     remote.describe(1, eps, picked, np.array([5, 6]))
     _, queries = remote._asked
     frames = [json.loads(q.frames) for q in queries]
-    assert [len(f) for f in frames] == [3, 5]  # the state and up to 4 before it, within its episode
-    assert json.loads(queries[1].context) == eps.obs[12 + 3 : 12 + 7].tolist()
+    after = [json.loads(q.frames_after) for q in queries]
+    # the state and up to 4 before it, up to 4 after it, within its episode
+    assert [len(f) for f in frames] == [3, 5, 5] and [len(f) for f in after] == [4, 0, 4]
+    assert json.loads(queries[2].context) == eps.obs[12 + 3 : 12 + 7].tolist()
     env = make_env("Pendulum-v1", render_mode="rgb_array", max_episode_steps=12)
     env.reset(seed=6)
-    for t in range(7):
-        env.step(eps.actions[12 + t])
-    picture = imread(io.BytesIO(base64.b64decode(frames[1][-1].split(",", 1)[1])), format="png")
     stride = -(-500 // MAX_SIDE)
-    assert np.array_equal(
-        (picture * 255).round().astype(np.uint8), env.render()[::stride, ::stride]
-    )
+    renders = {}
+    for t in range(12):
+        renders[t] = env.render()[::stride, ::stride]
+        env.step(eps.actions[12 + t])
+    for t, url in [(7, frames[2][-1]), (8, after[2][0]), (11, after[2][-1])]:
+        picture = imread(io.BytesIO(base64.b64decode(url.split(",", 1)[1])), format="png")
+        assert np.array_equal((picture * 255).round().astype(np.uint8), renders[t]), t
+    # a replay that leaves the recorded states before the state: no picture at all, rather than
+    # an earlier state's shown as its own
+    obs = eps.obs.copy()
+    obs[12 + 5] += 1.0
+    remote.describe(1, dataclasses.replace(eps, obs=obs), picked[2:], np.array([5, 6]))
+    assert [(q.frames, q.frames_after) for q in remote._asked[1]] == [("[]", "[]")]
+    remote.close()
 
 
 OUTSIDE = '''

@@ -15,6 +15,7 @@ import numpy as np
 import pytest
 
 from dadagger.remote import queue as queue_mod
+from dadagger.remote import schema
 from dadagger.remote.expert import _png_url
 from dadagger.remote.queue import LabelQueue, Query
 from dadagger.remote.server import (
@@ -160,37 +161,48 @@ def test_serve_over_tls(tmp_path):
 
 def test_an_image_query_reaches_the_page_as_one_png_not_a_pixel_array(tmp_path):
     rng = np.random.default_rng(0)
-    frames = [rng.integers(0, 256, (96, 96, 3), dtype=np.uint8) for _ in range(5)]
+    frames = [rng.integers(0, 256, (96, 96, 3), dtype=np.uint8) for _ in range(7)]
     queue = LabelQueue(tmp_path)
     queue.bind({"run": 1}, {"type": "discrete", "n": 3})
-    obs = json.dumps(frames[-1].tolist())
-    urls = json.dumps([_png_url(f) for f in frames])
-    queue.ask(1, [Query(0, "0" * 64, obs, "[0.5]", "[]", urls, "2", obs_is_image=True)])
+    obs = json.dumps(frames[4].tolist())  # 4 before the state, 2 after
+    urls = [_png_url(f) for f in frames]
+    before, after = json.dumps(urls[:5]), json.dumps(urls[5:])
+    query = Query(0, "0" * 64, obs, "[0.5]", "[]", before, "2", True, frames_after=after)
+    queue.ask(1, [query])
     with serving(tmp_path) as (base, token):
         status, body = call(base, "GET", "/api/v1/queries?view=page&context=1&holder=p", token)
         query = body["queries"][0]
-        assert query["obs"] is None and query["obs_is_image"] and query["frames_before"] == 4
+        assert query["obs"] is None and query["obs_is_image"] and query["picture"] == urls[4]
+        assert query["frames_before"] == 4 and query["frames_after"] == 2
         assert query["learner_action"] == 2 and query["context"] == []
         png = base64.b64decode(query["picture"].split(",")[1])
         assert png.startswith(b"\x89PNG") and len(png) < 96 * 96 * 3 + 1000  # noise: raw-sized
         status, full = call(base, "GET", f"/api/v1/queries/{query['id']}?context=1", token)
-        assert (
-            status == 200
-            and full["frames"] == json.loads(urls)
-            and full["obs"][0][0] == list(frames[-1][0, 0])
+        assert status == 200 and full["frames"] == urls[:5] and full["frames_after"] == urls[5:]
+        assert full["obs"][0][0] == list(frames[4][0, 0])
+        # the clip the page plays: the frames only, no pixel array
+        status, clip = call(base, "GET", f"/api/v1/queries/{query['id']}?view=clip", token)
+        assert (status, clip) == (
+            200,
+            {"id": query["id"], "frames": urls[:5], "frames_after": urls[5:]},
         )
         assert call(base, "GET", "/api/v1/queries/nope", token)[0] == 404
+        assert call(base, "GET", f"/api/v1/queries/{query['id']}?view=page", token)[0] == 400
         assert call(base, "GET", "/api/v1/queries?view=huge", token)[0] == 400
 
 
 def test_a_queue_of_the_first_version_opens_with_its_answers(tmp_path):
+    frame = "data:image/png;base64,iVBORw0KGgo="
     with sqlite3.connect(tmp_path / "queries.db") as con:
-        con.executescript(queue_mod._SCHEMA)
+        con.executescript(schema.SCHEMA)
         con.execute(
             "INSERT INTO queries (id, iteration, position, digest, obs, expert_input, context, "
-            "frames, asked_at, action) VALUES ('1-0-x', 1, 0, 'x', '[0]', 'null', '[]', '[]', 0, "
-            "'1')"
+            "frames, asked_at, action) VALUES ('1-0-x', 1, 0, 'x', '[0]', 'null', '[]', ?, 0, "
+            "'1')",
+            (json.dumps([frame]),),
         )
     queue = LabelQueue(tmp_path)
     assert queue.status()["labelled_total"] == 1
     assert queue.labellers() == [{"labeller": None, "labels": 1, "median_seconds": None}]
+    clip = json.loads(queue.query("1-0-x", context=False, clip=True))
+    assert clip == {"id": "1-0-x", "frames": [frame], "frames_after": []}  # none recorded then

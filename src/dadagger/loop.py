@@ -182,7 +182,7 @@ class Loop:
             picked = self._select(scores, eps, i) if i > 0 else np.arange(len(eps.obs))
         with phase("query"):
             if paid is None and len(picked):
-                if self.remote and i > 0:  # what a person sees: the state, the frames before it
+                if self.remote and i > 0:  # what a person sees: the state, the frames around it
                     self.remote.describe(i, eps, picked, self._rollout_seeds(i))
                 labels = (
                     eps.actions  # the start set was labelled as it was driven (or loaded)

@@ -28,6 +28,7 @@ from dadagger.remote.queue import UNDO_SECONDS, LabelQueue, Query, space_json
 from dadagger.rollout import Episodes
 
 CONTEXT = 4  # observations before each queried state that travel with it
+AFTER = 4  # states after it whose pictures travel with it: the page's clip plays on past it
 MAX_SIDE = 320  # rendered pictures larger than this are downsampled by an integer stride
 ALIVE_SECONDS = 2.0  # how often the loop tells the page it is alive
 
@@ -123,7 +124,11 @@ class RemoteExpert:
             np.arange(max(int(starts[e]), int(p) - CONTEXT), int(p))
             for p, e in zip(picked, episode, strict=True)
         ]
-        pictures = self._pictures(eps, picked, episode, starts, seeds, before)
+        after = [
+            np.arange(int(p) + 1, min(int(ends[e]), int(p) + 1 + AFTER))
+            for p, e in zip(picked, episode, strict=True)
+        ]
+        pictures = self._pictures(eps, picked, episode, starts, seeds, before, after)
         image = _is_image(eps.obs[0])
         queries = []
         for j, (p, ctx) in enumerate(zip(picked, before, strict=True)):
@@ -136,7 +141,8 @@ class RemoteExpert:
                     obs=_json(obs),
                     expert_input=_json(exp_in),
                     context=_json(eps.obs[ctx]),
-                    frames=json.dumps(pictures[j]),
+                    frames=json.dumps(pictures[j][0]),
+                    frames_after=json.dumps(pictures[j][1]),
                     learner_action=_json(eps.actions[p]),  # the learner drove: its own action
                     obs_is_image=image,
                 )
@@ -183,26 +189,35 @@ class RemoteExpert:
                 shown, shown_at = left, time.time()
             time.sleep(self.poll)
 
-    def _pictures(self, eps: Episodes, picked, episode, starts, seeds, before) -> list[list[str]]:
-        """PNG data URLs of each state's context and itself: the observation when it is an
-        image, else the environment's rendering, replayed from the episode's seed and actions."""
+    def _pictures(
+        self, eps: Episodes, picked, episode, starts, seeds, before, after
+    ) -> list[tuple[list[str], list[str]]]:
+        """PNG data URLs of each state's context and itself, and of the states after it: the
+        observation when it is an image, else the environment's rendering, replayed from the
+        episode's seed and actions (none where the replay does not reach the state itself)."""
         if _is_image(eps.obs[0]):
             return [
-                [_png_url(eps.obs[t]) for t in [*ctx, p]]
-                for p, ctx in zip(picked, before, strict=True)
+                ([_png_url(eps.obs[t]) for t in [*ctx, p]], [_png_url(eps.obs[t]) for t in nxt])
+                for p, ctx, nxt in zip(picked, before, after, strict=True)
             ]
         env = self._renderer()
         if env is None:
-            return [[] for _ in picked]
+            return [([], []) for _ in picked]
         wanted: dict[int, set[int]] = {}
-        for p, e, ctx in zip(picked, episode, before, strict=True):
-            wanted.setdefault(int(e), set()).update(int(t) for t in [*ctx, p])
+        for p, e, ctx, nxt in zip(picked, episode, before, after, strict=True):
+            wanted.setdefault(int(e), set()).update(int(t) for t in [*ctx, p, *nxt])
         rendered: dict[int, str] = {}
         for e, steps in wanted.items():
             rendered |= _replay(env, int(seeds[e]), eps, int(starts[e]), steps)
+        # the replay renders a prefix of the episode: without the state's own picture, none
         return [
-            [rendered[t] for t in [*ctx, p] if t in rendered]
-            for p, ctx in zip(picked, before, strict=True)
+            (
+                [rendered[t] for t in [*ctx, p] if t in rendered],
+                [rendered[t] for t in nxt if t in rendered],
+            )
+            if int(p) in rendered
+            else ([], [])
+            for p, ctx, nxt in zip(picked, before, after, strict=True)
         ]
 
     def _renderer(self) -> gym.Env | None:

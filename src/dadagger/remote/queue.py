@@ -11,15 +11,16 @@ import json
 import secrets
 import sqlite3
 import time
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from dadagger.errors import UserError
+from dadagger.remote import schema
 from dadagger.remote.actions import check_action, short_json, space_json
-from dadagger.remote.forms import COLUMNS, api_json, page_json
+from dadagger.remote.forms import COLUMNS, api_json, clip_json, page_json
+from dadagger.remote.schema import Query
 from dadagger.remote.similar import BatchFeatures, batch_features, similar_labels
 
 __all__ = ["LabelQueue", "Query", "Refused", "check_action", "space_json"]
@@ -32,37 +33,6 @@ SKIP_SECONDS = 10.0  # a skipped query goes to others; back to its skipper after
 UNDO_SECONDS = 2.0  # the loop takes a finished batch this long after its last answer: undo window
 MAX_SECONDS = 86_400.0  # the largest per-label time a client may report
 
-_SCHEMA = """
-CREATE TABLE IF NOT EXISTS meta (key TEXT PRIMARY KEY, value TEXT NOT NULL);
-CREATE TABLE IF NOT EXISTS queries (
-    id TEXT PRIMARY KEY,
-    iteration INTEGER NOT NULL,
-    position INTEGER NOT NULL,
-    digest TEXT NOT NULL,
-    obs TEXT NOT NULL,            -- JSON
-    expert_input TEXT NOT NULL,   -- JSON (null when the env gives none)
-    context TEXT NOT NULL,        -- JSON list: the observations just before, oldest first
-    frames TEXT NOT NULL,         -- JSON list of PNG data URLs, the last one this state's
-    asked_at REAL NOT NULL,
-    leased_at REAL,
-    leased_until REAL NOT NULL DEFAULT 0,
-    action TEXT,                  -- JSON of the accepted label; NULL while outstanding
-    seconds REAL,
-    answered_at REAL,
-    consumed INTEGER NOT NULL DEFAULT 0,  -- 1 once the loop took it: no undo after that
-    UNIQUE (iteration, position)
-);
-"""
-# columns added after the first version; a queue of an older version gets them on opening
-_ADDED = {
-    "holder": "TEXT",  # the page (browser tab) or client the live lease belongs to
-    "skipped_by": "TEXT",  # the holder that skipped it last: offered to others first
-    "skip_until": "REAL NOT NULL DEFAULT 0",  # ... and not to that holder before this time
-    "learner_action": "TEXT NOT NULL DEFAULT 'null'",  # JSON: the action the learner took there
-    "labeller": "TEXT",  # the name of the token that answered it
-    "obs_is_image": "INTEGER NOT NULL DEFAULT 0",  # 1: the last frame is the observation itself
-}
-
 
 class Refused(Exception):
     """A request the queue will not carry out; ``status`` is its HTTP status code."""
@@ -70,23 +40,6 @@ class Refused(Exception):
     def __init__(self, status: int, message: str, problems: list[dict] | None = None) -> None:
         super().__init__(message)
         self.status, self.message, self.problems = status, message, problems or []
-
-
-@dataclass(frozen=True)
-class Query:
-    """One state to label; the JSON fields are stored and served as they are."""
-
-    position: int
-    digest: str
-    obs: str
-    expert_input: str
-    context: str
-    frames: str
-    learner_action: str = "null"
-    obs_is_image: bool = False
-
-    def id(self, iteration: int) -> str:
-        return f"{iteration}-{self.position}-{self.digest[:12]}"
 
 
 class LabelQueue:
@@ -101,11 +54,7 @@ class LabelQueue:
             )
             self.db.execute("PRAGMA journal_mode=WAL")
             self.db.execute("PRAGMA synchronous=FULL")
-            self.db.executescript(_SCHEMA)
-            have = {row[1] for row in self.db.execute("PRAGMA table_info(queries)")}
-            for name, kind in _ADDED.items():
-                if name not in have:
-                    self.db.execute(f"ALTER TABLE queries ADD COLUMN {name} {kind}")
+            schema.create(self.db)
         except sqlite3.DatabaseError as exc:
             raise UserError(f"{self.path}: not a dadagger label queue ({exc})") from None
 
@@ -158,8 +107,8 @@ class LabelQueue:
                     continue
                 self.db.execute(
                     "INSERT INTO queries (id, iteration, position, digest, obs, expert_input, "
-                    "context, frames, learner_action, obs_is_image, asked_at) "
-                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
+                    "context, frames, frames_after, learner_action, obs_is_image, asked_at) "
+                    "VALUES (?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?, ?)",
                     (
                         q.id(iteration),
                         iteration,
@@ -169,6 +118,7 @@ class LabelQueue:
                         q.expert_input,
                         q.context,
                         q.frames,
+                        q.frames_after,
                         q.learner_action,
                         int(q.obs_is_image),
                         now,
@@ -249,11 +199,14 @@ class LabelQueue:
             self._batch = {iteration: batch_features(rows)}
         return self._batch[iteration]
 
-    def query(self, qid: str, *, context: bool) -> str:
-        """One query as the API gives it (leasing nothing): a labeller's clip, a client's look."""
+    def query(self, qid: str, *, context: bool, clip: bool = False) -> str:
+        """One query as the API gives it (leasing nothing): a client's look; ``clip``: only its
+        frames, which the page plays on demand (see :func:`clip_json`)."""
         row = self.db.execute(f"SELECT {COLUMNS} FROM queries WHERE id = ?", (qid,)).fetchone()
         if row is None:
             raise Refused(404, f"unknown query id {qid!r}")
+        if clip:
+            return clip_json(row)
         return api_json(row, json.dumps(self.meta("action_space")), context)
 
     def heartbeat(self, holder: str) -> int:

@@ -323,7 +323,9 @@ class _Handler(BaseHTTPRequestHandler):
                 with lock:
                     if allowed == "GET":
                         context = bool(_int_param(query, "context", 0, 0, 1))
-                        return self._send(200, queue.query(qid, context=context).encode())
+                        clip = _view(query, ("api", "clip")) == "clip"
+                        one = queue.query(qid, context=context, clip=clip)
+                        return self._send(200, one.encode())
                     queue.retract(qid, _holder(query))
                 return self._json(200, {"retracted": 1})
         routes = {
@@ -356,9 +358,7 @@ class _Handler(BaseHTTPRequestHandler):
         if path == "/api/v1/queries":
             limit = _int_param(query, "limit", 10, 1, MAX_LIMIT)
             with_context = _int_param(query, "context", 0, 0, 1)
-            view = (query.get("view") or ["api"])[0]
-            if view not in ("api", "page"):
-                raise _Error(400, f"view must be api or page, got {view[:20]!r}")
+            view = _view(query, ("api", "page"))
             with lock:
                 items, remaining = queue.lease(
                     limit, context=bool(with_context), holder=_holder(query), page=view == "page"
@@ -474,6 +474,13 @@ def _field_holder(body: dict) -> str:
     if not isinstance(holder, str) or not _HOLDER.fullmatch(holder):
         raise _Error(400, "holder must be 1 to 64 letters, digits, - or _")
     return holder
+
+
+def _view(query: dict[str, list[str]], views: tuple[str, ...]) -> str:
+    view = (query.get("view") or [views[0]])[0]
+    if view not in views:
+        raise _Error(400, f"view must be {' or '.join(views)}, got {view[:20]!r}")
+    return view
 
 
 def _int_param(query: dict[str, list[str]], name: str, default: int, low: int, high: int) -> int:
