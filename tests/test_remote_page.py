@@ -3,7 +3,9 @@ keyboard on a laptop-sized window (PixelPoint: a picture, a slider) and by tappi
 tablet-sized one (Chain: buttons), skipping and undoing on the way; the run completes. Then each
 promise of the page on a queue filled by hand (no loop): the label stored is the one on screen
 from any input, leases of a closed tab come back, a stopped server never freezes the page, the
-run's state, the task's words, the pre-fill and multi-level undo, a tablet in portrait."""
+run's state, the task's words, the pre-fill and multi-level undo, a tablet in portrait, the clip
+before and after the state, a new batch's clean slate and why Undo is off, a reload's count and
+a duplicated tab's own leases, a PointMass drawing that hides nothing."""
 
 import json
 import shutil
@@ -475,32 +477,168 @@ def test_undo_of_a_label_still_on_its_way_undoes_it_on_the_server(tmp_path, brow
         assert _stored(tmp_path) == {qid: [0.05, 0.0]}
 
 
-def test_playing_the_clip_keeps_the_value_set_and_says_it_plays(tmp_path, browser):
-    """The new-user walk-through's bug: arrows, then P, then Enter stored the learner's value
-    (the clip's end showed the query afresh, pre-fill and all)."""
-    import base64
-    import io
+# records each picture the page shows (src, caption, mark) as it changes: the clip's 300 ms frames
+# are too quick to poll for on a busy machine
+RECORD_FRAMES = """
+window.__frames = [];
+new MutationObserver(() => {
+  const img = document.getElementById("frame"), caption = document.getElementById("frame-caption");
+  if (!img || !caption || img.hidden) return;
+  const now = [img.getAttribute("src"), caption.textContent, img.className];
+  const last = window.__frames[window.__frames.length - 1];
+  if (!last || last.join("|") !== now.join("|")) window.__frames.push(now);
+}).observe(document, {subtree: true, childList: true, characterData: true, attributes: true});
+"""
 
-    from PIL import Image
+
+def test_the_clip_plays_before_the_state_and_after_and_ends_on_it_keeping_the_value(
+    tmp_path, browser
+):
+    """Before, the state, after, then the state again, each frame said; and the walk-through's
+    bug: arrows, then P, then Enter stored the learner's value (the clip's end showed the query
+    afresh, pre-fill and all)."""
     from playwright.sync_api import expect
 
+    from dadagger.remote.expert import _png_url
+
     queue = fill_queue(tmp_path, 2, space=BOX1, task=CAR, learner=lambda j: [0.1])
-    urls = []
-    for shade in (40, 120, 200):
-        png = io.BytesIO()
-        Image.new("RGB", (8, 8), (shade, shade, shade)).save(png, format="PNG")
-        urls.append("data:image/png;base64," + base64.b64encode(png.getvalue()).decode())
-    queue.db.execute("UPDATE queries SET frames = ?", (json.dumps(urls),))
+    urls = [_png_url(np.full((8, 8, 3), shade, np.uint8)) for shade in (40, 80, 120, 160, 200)]
+    queue.db.execute(  # two before the state, the state, two after it
+        "UPDATE queries SET frames = ?, frames_after = ?",
+        (json.dumps(urls[:3]), json.dumps(urls[3:])),
+    )
     with serving(tmp_path) as (base, token):
-        page = _open(browser, base, token)
+        page = browser.new_context().new_page()
+        page.add_init_script(RECORD_FRAMES)
+        page.goto(f"{base}/?token={token}")
         qid = _shown(page)
+        expect(page.locator("#frame-caption")).to_have_text("the state being labelled")
         page.keyboard.press("ArrowLeft")
         page.keyboard.press("ArrowLeft")
         set_value = page.locator("#number-0").input_value()
         assert set_value != "0.1"
         page.keyboard.press("p")
         expect(page.locator("#clip")).to_contain_text("Playing: frame", timeout=5_000)
-        expect(page.locator("#clip")).to_have_text("Play the frames before (P)", timeout=5_000)
+        expect(page.locator("#clip")).to_have_text(
+            "Play the frames before and after (P)", timeout=5_000
+        )
+        expect(page.locator("#frame-caption")).to_have_text(
+            "the state being labelled (frame 3 of 5)"
+        )
+        shown = page.evaluate("() => window.__frames")
         assert page.locator("#number-0").input_value() == set_value
         page.keyboard.press("Enter")
         assert _wait_stored(tmp_path, 1) == {qid: [pytest.approx(float(set_value))]}
+    assert shown == [
+        [urls[2], "the state being labelled", "state"],
+        [urls[0], "frame 1 of 5: 2 before the state", "other"],
+        [urls[1], "frame 2 of 5: 1 before the state", "other"],
+        [urls[2], "frame 3 of 5: the state being labelled", "state"],
+        [urls[3], "frame 4 of 5: 1 after the state", "other"],
+        [urls[4], "frame 5 of 5: 2 after the state", "other"],
+        [urls[2], "the state being labelled (frame 3 of 5)", "state"],
+    ]
+
+
+def test_a_new_batch_clears_the_last_message_and_undo_says_why_it_is_off(tmp_path, browser):
+    from playwright.sync_api import expect
+
+    from dadagger.remote.queue import Query
+
+    queue = fill_queue(tmp_path, 1)
+    with serving(tmp_path) as (base, token):
+        page = _open(browser, base, token)
+        first = _shown(page)
+        page.keyboard.press("Enter")
+        expect(page.locator("#message")).to_contain_text("stored", timeout=10_000)
+        queue.take(1)  # the loop takes the batch and asks the next at once
+        queue.ask(
+            2, [Query(j, f"{j + 1:064x}", f"[0.{j}, 0.3]", "null", "[]", "[]") for j in (0, 1)]
+        )
+        second = _next_shown(page, first)
+        assert second.startswith("2-")
+        assert page.locator("#message").inner_text() == ""  # the last batch's "stored" went with it
+        note = "the loop has taken iteration 1's labels into its dataset"
+        assert page.locator("#undo").is_disabled()
+        assert note in page.locator("#undo-note").inner_text()
+        page.keyboard.press("u")
+        expect(page.locator("#message")).to_contain_text("can no longer be undone")
+        page.keyboard.press("Enter")  # a label of this batch: Undo on again, the note gone
+        _next_shown(page, second)
+        assert page.locator("#undo").is_enabled() and page.locator("#undo-note").is_hidden()
+
+
+def test_a_reload_keeps_the_tabs_count_and_a_duplicated_tab_gets_leases_of_its_own(
+    tmp_path, browser
+):
+    from playwright.sync_api import expect
+
+    fill_queue(tmp_path, 6)
+    with serving(tmp_path) as (base, token):
+        context = browser.new_context()
+        a = context.new_page()
+        a.goto(f"{base}/?token={token}")
+        qid = _shown(a)
+        for _ in range(2):
+            a.keyboard.press("Enter")
+            qid = _next_shown(a, qid)
+        expect(a.locator("#progress")).to_contain_text("by you 2", timeout=10_000)
+        a.reload()
+        assert _shown(a) == qid  # the same tab: its holder, its leases
+        expect(a.locator("#progress")).to_contain_text("by you 2", timeout=10_000)
+        # a duplicated tab starts with a copy of the tab's sessionStorage, its holder included
+        storage = a.evaluate("() => JSON.stringify(Object.assign({}, sessionStorage))")
+        b = context.new_page()
+        b.add_init_script(
+            f"try {{ for (const [k, v] of Object.entries({storage})) "
+            "sessionStorage.setItem(k, v); } catch (e) {}"  # about:blank has no storage
+        )
+        b.goto(f"{base}/?token={token}")
+        theirs = _shown(b)
+        holders = [p.evaluate("() => sessionStorage.getItem('dadagger-holder')") for p in (a, b)]
+        assert theirs != qid and holders[0] != holders[1] and holders[0] in storage
+        expect(b.locator("#progress")).to_contain_text("by you 0", timeout=10_000)
+        held = [  # disjoint leases: the 4 left, some each
+            call(base, "GET", f"/api/v1/status?holder={h}", token)[1]["held_by_you"]
+            for h in holders
+        ]
+        assert sum(held) == 4 and min(held) > 0
+        assert _qid(a) == qid
+        a.keyboard.press("Enter")
+        b.keyboard.press("Enter")
+        assert _wait_stored(tmp_path, 4).keys() >= {qid, theirs}
+
+
+def test_a_point_on_its_target_and_a_tiny_action_stay_visible(tmp_path, browser):
+    import base64
+    import io
+
+    from PIL import Image
+    from playwright.sync_api import expect
+
+    from dadagger.remote.describe import BUILT_IN
+
+    queue = fill_queue(
+        tmp_path, 1, task=BUILT_IN["dadagger/PointMass-v0"], learner=lambda j: [0.0, 0.0]
+    )
+    queue.db.execute("UPDATE queries SET obs = '[0.0, 0.0]'")  # on the target
+
+    def drawn():
+        """The plot's green (the target) and red (the action) pixels; the point is at 160, 160."""
+        url = page.locator("#plot").evaluate("canvas => canvas.toDataURL()")
+        rgb = np.asarray(Image.open(io.BytesIO(base64.b64decode(url.split(",")[1]))).convert("RGB"))
+        r, g, b = (rgb[..., k].astype(int) for k in range(3))
+        return (g > r + 40) & (g > b + 20), (r > 150) & (g < 110) & (b < 110)
+
+    with serving(tmp_path) as (base, token):
+        page = _open(browser, base, token)
+        _shown(page)
+        green, red = drawn()
+        assert green.sum() > 60 and red.sum() > 60  # the target around the point; a zero action
+        assert "green ring: the target" in page.locator("#plot-legend").inner_text()
+        page.keyboard.press("ArrowRight")
+        page.keyboard.press("ArrowRight")
+        expect(page.locator("#number-0")).to_have_value("0.1")  # 4 px: inside the point itself
+        green, red = drawn()
+        x = np.nonzero(red)[1]
+        assert green.sum() > 60 and (x > 176).sum() > (x < 144).sum() + 3  # its head: to the right

@@ -13,7 +13,7 @@ KEYS = ("task", "actions", "observation", "expert_input", "plot")
 
 BUILT_IN: dict[str, dict] = {
     "dadagger/PointMass-v0": {
-        "task": "Push the point to the origin (the cross): set its velocity.",
+        "task": "Push the point to the origin (the green ring): set its velocity.",
         "actions": [
             {"name": "x velocity", "minus": "left", "plus": "right"},
             {"name": "y velocity", "minus": "down", "plus": "up"},
