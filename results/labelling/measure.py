@@ -1,7 +1,7 @@
 """The labelling page measured in headless Chromium: key presses per label of a scripted labeller
 that answers like the built-in expert, how long the queries of a closed tab stay locked, and
-the bytes of a query as the page gets it. Runs against whichever dadagger is first on the path
-(so that the code before a change can be measured with the same script).
+the bytes of a query as the page gets it, and of its clip. Runs against whichever dadagger is
+first on the path (so that the code before a change can be measured with the same script).
 
     PYTHONPATH=src python results/labelling/measure.py presses --env point-mass --out X.json
     PYTHONPATH=src python results/labelling/measure.py presses --env car-racing --out X.json
@@ -286,7 +286,7 @@ def lease(work: Path, block_release: bool) -> dict:
 
 
 def payload(work: Path) -> dict:
-    """Bytes of one 96x96 Car Racing query as the page fetches it."""
+    """Bytes of one 96x96 Car Racing query as the page fetches it, and of its clip."""
     import urllib.error
     import urllib.request
 
@@ -326,11 +326,33 @@ def payload(work: Path) -> dict:
                 pngs = [len(base64.b64decode(q["picture"].split(",")[-1])) for q in queries]
                 sizes[key]["median_png_bytes"] = int(np.median(pngs))
                 sizes[key]["max_bytes_of_one_query"] = max(len(json.dumps(q)) for q in queries)
+                sizes["clip"] = clip_sizes(get, [q["id"] for q in queries])
     loop.kill()
     loop.communicate()
     server.shutdown()
     server.server_close()
     return {"env": "dadagger/CarRacing-v0 obs_size=96", "forms": sizes}
+
+
+def clip_sizes(get, ids: list[str]) -> dict:
+    """Bytes the page fetches to play each query's clip (P): ``view=clip``, or, from a server
+    without it (the code before the frames after the state), the API's form with context, as
+    that page fetched it."""
+    sizes, frames = [], []
+    for qid in ids:
+        body = get(f"/api/v1/queries/{qid}?view=clip") or b"{}"
+        if b'"frames_after"' not in body:
+            body = get(f"/api/v1/queries/{qid}?context=1") or b"{}"
+        clip = json.loads(body)
+        sizes.append(len(body))
+        frames.append(len(clip.get("frames", [])) + len(clip.get("frames_after", [])))
+    return {
+        "form": "view=clip" if b'"frames_after"' in body else "context=1",
+        "queries": len(ids),
+        "bytes_per_clip": int(np.mean(sizes)),
+        "max_bytes_of_one_clip": max(sizes),
+        "frames_per_clip": round(float(np.mean(frames)), 2),
+    }
 
 
 def main() -> None:
