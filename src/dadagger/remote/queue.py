@@ -23,7 +23,7 @@ from dadagger.remote.forms import COLUMNS, api_json, clip_json, page_json
 from dadagger.remote.schema import Query
 from dadagger.remote.similar import BatchFeatures, batch_features, similar_labels
 
-__all__ = ["LabelQueue", "Query", "Refused", "check_action", "space_json"]
+__all__ = ["LabelQueue", "Refused", "check_action", "space_json"]
 
 QUEUE_FILE = "queries.db"
 # A leased query goes back to the queue this long after its holder was last heard of: a page
