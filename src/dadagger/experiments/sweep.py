@@ -39,6 +39,7 @@ from typing import Any
 import yaml
 
 from dadagger.atomic import atomic_write_bytes
+from dadagger.children import die_with_parent
 from dadagger.config import RunConfig, parse_mapping, read_mapping_file, resume_refusals
 from dadagger.errors import UserError
 from dadagger.rules import get, neutral
@@ -446,19 +447,6 @@ def run_one(cfg_dict: dict, path: str) -> dict:
     }
 
 
-def _die_with_parent(parent: int) -> None:
-    # A worker must not outlive a killed sweep: it would hold its run's lock and race the rerun.
-    if sys.platform.startswith("linux"):
-        import contextlib
-        import ctypes
-        import signal
-
-        with contextlib.suppress(OSError, AttributeError):
-            ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    if os.getppid() != parent:
-        os._exit(1)
-
-
 def _sees(probe: str, token: str) -> str:
     """Empty if this process reads ``probe`` holding ``token`` and may write beside it; else why."""
     path = Path(probe)
@@ -486,7 +474,7 @@ class _LocalBackend:
         self.pool = ProcessPoolExecutor(
             self.slots,
             mp_context=multiprocessing.get_context("spawn"),
-            initializer=_die_with_parent,
+            initializer=die_with_parent,  # else a killed sweep's worker holds its run's lock
             initargs=(os.getpid(),),
         )
 

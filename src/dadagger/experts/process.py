@@ -21,6 +21,7 @@ from typing import Any
 
 import numpy as np
 
+from dadagger.children import die_with_parent
 from dadagger.errors import UserError
 
 _LENGTH = struct.Struct("<Q")
@@ -256,17 +257,7 @@ def _reply(resp: int, header: dict[str, Any], payload: bytes = b"") -> None:
     _write_all(resp, payload)
 
 
-def _die_with(parent: int) -> None:
-    if sys.platform.startswith("linux"):
-        import ctypes
-
-        with contextlib.suppress(OSError, AttributeError):
-            ctypes.CDLL(None).prctl(1, signal.SIGKILL)  # PR_SET_PDEATHSIG
-    if os.getppid() != parent:
-        os._exit(1)
-
-
 if __name__ == "__main__":
-    _die_with(int(sys.argv[3]))
+    die_with_parent(int(sys.argv[3]))
     with contextlib.suppress(BrokenPipeError):  # the parent went away mid-answer
         _serve(int(sys.argv[1]), int(sys.argv[2]))
