@@ -185,7 +185,7 @@ def test_config_file_and_flags_compose_and_flags_win(capsys, captured, tmp_path)
     assert code == 0 and (captured["cfg"].act, captured["cfg"].seed) == ("sample", 3)
 
 
-def test_old_set_form_still_works_and_names_the_flag(capsys, captured, tmp_path):
+def test_the_retired_set_form_is_one_line_naming_the_flags(capsys, captured, tmp_path):
     code, _, err = invoke(
         capsys,
         "run",
@@ -194,21 +194,24 @@ def test_old_set_form_still_works_and_names_the_flag(capsys, captured, tmp_path)
         "--set",
         'act="sample"',
         "--set",
-        "hidden=[8]",
+        "hidden=[8, 8]",
+        "--set",
+        "normalize_obs=false",
+        "--set",
+        'env_kwargs={"a": 1}',
         "--out",
         str(tmp_path / "r"),
     )
-    assert code == 0, err
-    assert (captured["cfg"].epochs, captured["cfg"].act, captured["cfg"].hidden) == (
-        3,
-        "sample",
-        [8],
+    assert code == 2 and "cfg" not in captured and not (tmp_path / "r").exists()
+    assert err == (
+        "error: --set is retired: give --epochs 3 --act sample --hidden 8 8 --no-normalize-obs "
+        """--env-kwargs '{"a": 1}' instead (dadagger run --help)\n"""
     )
-    assert "--epochs" in err and "--act" in err  # the note says which flag to use
-    code, _, err = invoke(
-        capsys, "run", "--set", "epochs=3", "--epochs", "4", "--out", str(tmp_path / "r")
+    code, _, err = invoke(capsys, "run", "--epochs", "3", "--set", "nosuchkey=1")
+    assert code == 2 and err == (
+        "error: --set is retired: give each config key as its own flag, e.g. --epochs 3 instead "
+        "of --set epochs=3 (dadagger run --help lists them)\n"
     )
-    assert code == 2 and err.startswith("error: --epochs given both")
 
 
 def test_help_shows_every_key_with_its_type_choices_and_default():
@@ -220,7 +223,7 @@ def test_help_shows_every_key_with_its_type_choices_and_default():
             assert "{" + ",".join(get_args(kind)) + "}" in text, name
     assert "--alpha FLOAT" in text and "--hidden INT ..." in text and "[default: 0.1]" in text
     assert "--threshold FLOAT|none" in text and "--normalize-obs / --no-normalize-obs" in text
-    assert "--set" not in text  # the old form works but is not advertised
+    assert "--set" not in text  # retired: it only says what replaces it
 
 
 # --- end to end -------------------------------------------------------------------------------
@@ -264,6 +267,70 @@ def test_checkpoints_load_with_weights_only(tmp_path):
     assert cli("run", *TINY, "--out", str(tmp_path)).returncode == 0
     state = torch.load(tmp_path / "checkpoints" / "iter_0001.pt", weights_only=True)
     assert all(isinstance(v, torch.Tensor) for v in state.values())
+
+
+EVAL_KEYS = ("env", "expert", "env_kwargs", "num_envs", "expert_timeout", "trust_pickle")
+
+
+def test_expert_eval_takes_the_run_options_in_the_same_syntax(capsys, monkeypatch):
+    seen: list[dict] = []
+    monkeypatch.setattr(
+        "dadagger.evaluation.evaluate_expert",
+        lambda env, expert, **kw: seen.append({"env": env, "expert": expert, **kw}) or {},
+    )
+    assert invoke(capsys, "expert", "eval")[0] == 0
+    defaults = RunConfig()
+    assert seen[-1] == {
+        "env": defaults.env,
+        "expert": defaults.expert,
+        "episodes": 10,
+        "seed": 0,
+        "num_envs": defaults.num_envs,
+        "env_kwargs": defaults.env_kwargs,
+        "timeout": defaults.expert_timeout,
+        "trust_pickle": defaults.trust_pickle,
+    }
+    for words in (["obs_size=48", "continuous=false"], ['{"obs_size": 48, "continuous": false}']):
+        code, _, err = invoke(
+            capsys,
+            "expert",
+            "eval",
+            "--env",
+            "dadagger/Chain-v0",
+            "--env-kwargs",
+            *words,
+            "--num-envs",
+            "2",
+            "--expert-timeout",
+            "5",
+            "--trust-pickle",
+        )
+        assert code == 0, err
+        assert seen[-1]["env_kwargs"] == {"obs_size": 48, "continuous": False}
+        assert (seen[-1]["env"], seen[-1]["num_envs"], seen[-1]["timeout"]) == (
+            "dadagger/Chain-v0",
+            2,
+            5.0,
+        )
+        assert seen[-1]["trust_pickle"] is True
+
+
+def test_shared_options_are_declared_once():
+    """`expert eval`'s env and expert options are `dadagger run`'s: the same help, default
+    and metavar, from RunConfig's fields."""
+    run_help, eval_help = cli("run", "--help").stdout, cli("expert", "eval", "--help").stdout
+
+    def entry(text: str, name: str) -> str:
+        flag = "--" + name.replace("_", "-")
+        lines = text.splitlines()
+        start = next(i for i, line in enumerate(lines) if line.strip().startswith(flag + " "))
+        rest = [line.strip() for line in lines[start + 1 :]]
+        end = next(i for i, line in enumerate(rest) if not line or line.startswith("--"))
+        return " ".join([lines[start].split(None, 2)[-1], *rest[:end]])
+
+    for name in EVAL_KEYS:
+        assert entry(run_help, name) == entry(eval_help, name), name
+        assert FIELDS[name].metadata["help"].split()[0] in entry(eval_help, name)
 
 
 def test_expert_eval_json():
@@ -338,9 +405,10 @@ BAD_RUNS = [  # (args; {T} is the test's directory), words the one error line ho
     (["--config", "{T}/bad.yaml"], "--config {T}/bad.yaml: cannot parse"),
     (["--config", "{T}/unknown.yaml"], "--config {T}/unknown.yaml: unknown key(s) not_a_key"),
     (["--config", "{T}/types.yaml"], "members must be int, got [1, 2]"),
-    (["--set", "nosuchkey=1"], "unknown key(s) nosuchkey"),
-    (["--set", "epochs=many"], "--set epochs: 'many' is not an integer"),
-    (["--set", "epochs"], "expected KEY=VALUE"),
+    (["--set", "epochs=3"], "--set is retired: give --epochs 3 instead"),
+    (["--set", "epochs"], "--set is retired: give each config key as its own flag"),
+    (["--env-kwargs", "[1]"], "'[1]': expected KEY=VALUE or a JSON object"),
+    (["--env-kwargs", "{1"], "--env-kwargs': not a JSON object"),
 ]
 
 
@@ -362,7 +430,14 @@ def test_bad_run_input_is_one_clear_message_and_leaves_nothing(capsys, tmp_path,
 BAD_COMMANDS = [
     (["sweep", "smoke", "--out", "{T}/afile"], "--out {T}/afile: exists and is not a directory"),
     (["sweep", "smoke", "--out", "{T}/sw", "--workers", "0"], "--workers must be >= 1, got 0"),
-    (["sweep", "smoke", "--out", "{T}/sw", "--backend", "bogus"], "--backend must be local or ray"),
+    (
+        ["sweep", "smoke", "--out", "{T}/sw", "--backend", "bogus"],
+        "Invalid value for '--backend': 'bogus' is not one of local, ray",
+    ),
+    (
+        ["export", "{T}/empty", "--format", "csv", "--out", "{T}/x"],
+        "Invalid value for '--format': 'csv' is not one of parquet, minari",
+    ),
     (["sweep", "no-such-preset"], "neither a preset"),
     (["sweep", "{T}/bad.yaml", "--dry-run"], "sweep {T}/bad.yaml: cannot parse"),
     (["sweep", "{T}/list.yaml", "--dry-run"], "sweep {T}/list.yaml: expected a mapping"),
@@ -392,7 +467,7 @@ BAD_COMMANDS = [
             "--num-envs",
             "0",
         ],
-        "--num-envs must be >= 1",
+        "num_envs must be >= 1, got 0",  # the check and message of `dadagger run`
     ),
     (
         [
@@ -405,7 +480,15 @@ BAD_COMMANDS = [
             "--env-kwargs",
             "[1]",
         ],
-        "--env-kwargs: expected a JSON object",
+        "Invalid value for '--env-kwargs': '[1]': expected KEY=VALUE or a JSON object",
+    ),
+    (
+        ["expert", "eval", "--expert-timeout", "0"],
+        "expert_timeout must be > 0, got 0.0",
+    ),
+    (
+        ["expert", "eval", "--method", "dagger"],
+        "No such option: --method",
     ),
     (
         ["expert", "eval", "--env", "dadagger/PointMass-v0", "--expert", "sb3:{T}/m.zip"],

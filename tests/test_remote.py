@@ -32,12 +32,12 @@ BASE = [
     "0.2",
     "--members",
     "4",
-    "--set",
-    "epochs=3",
-    "--set",
-    "hidden=[16]",
-    "--set",
-    "num_envs=2",
+    "--epochs",
+    "3",
+    "--hidden",
+    "16",
+    "--num-envs",
+    "2",
 ]
 ENVS = {
     "point-mass": "dadagger/PointMass-v0",
@@ -47,7 +47,7 @@ ENVS = {
 
 
 def _args(expert: str, label_with: str, *extra: str) -> list[str]:
-    pixels = ["--set", "cnn_channels=[4, 4]"] if label_with == "pixel-point" else []
+    pixels = ["--cnn-channels", "4", "4"] if label_with == "pixel-point" else []
     return BASE + pixels + ["--env", ENVS[label_with], "--expert", expert, *extra]
 
 

@@ -32,14 +32,14 @@ ARGS = [
     "0",
     "--method",
     "dagger",
-    "--set",
-    "epochs=2",
-    "--set",
-    "hidden=[8]",
-    "--set",
-    "num_envs=1",
-    "--set",
-    "max_episode_steps=6",
+    "--epochs",
+    "2",
+    "--hidden",
+    "8",
+    "--num-envs",
+    "1",
+    "--max-episode-steps",
+    "6",
     "--expert",
     "remote",
 ]
@@ -100,7 +100,7 @@ def labelling(tmp_path, env: str, *extra: str):
 
 
 def test_a_person_labels_an_iteration_with_the_keyboard(tmp_path, browser):
-    with labelling(tmp_path, "dadagger/PixelPoint-v0", "--set", "cnn_channels=[4, 4]") as (
+    with labelling(tmp_path, "dadagger/PixelPoint-v0", "--cnn-channels", "4", "4") as (
         run_dir,
         base,
         token,

@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import dataclasses
 import fnmatch
-import inspect
 import json
 import sys
 from pathlib import Path
@@ -23,30 +22,36 @@ app = typer.Typer(
     add_completion=False,
     no_args_is_help=True,
     pretty_exceptions_enable=False,
+    rich_markup_mode=None,  # plain help, as every command's (flags.ConfigCommand)
     help="Query-efficient interactive imitation learning: DADAgger, DAgger, random querying.",
 )
-expert_app = typer.Typer(no_args_is_help=True, help="Inspect and measure experts.")
+expert_app = typer.Typer(
+    no_args_is_help=True, rich_markup_mode=None, help="Inspect and measure experts."
+)
 app.add_typer(expert_app, name="expert")
 
 _FIELDS = flags.FIELDS
 _help = flags.help_of
 _CONFIG_PANEL = "Config keys (also the keys of a --config file)"
-_RUN_OPTIONS = [
-    (
-        "out",
+_BACKENDS = ("local", "ray")  # experiments.sweep.run_sweep's (it checks them for library callers)
+_EXPORT_FORMATS = ("parquet", "minari")
+
+
+@app.command("run", cls=flags.ConfigCommand)
+@flags.config_options(panel=_CONFIG_PANEL)
+def run_cmd(
+    ctx: typer.Context,
+    out: Annotated[
         Path,
-        Path("runs/demo"),
         typer.Option(
             "--out",
             metavar="DIR",
             rich_help_panel="Run",
             help="Run directory (config.json, metrics.csv, dataset, checkpoints/).",
         ),
-    ),
-    (
-        "config",
+    ] = Path("runs/demo"),
+    config: Annotated[
         Path | None,
-        None,
         typer.Option(
             "--config",
             metavar="FILE",
@@ -54,11 +59,9 @@ _RUN_OPTIONS = [
             rich_help_panel="Run",
             help="JSON, YAML or TOML file of config keys; flags given here win over it.",
         ),
-    ),
-    (
-        "resume",
+    ] = None,
+    resume: Annotated[
         bool,
-        False,
         typer.Option(
             "--resume",
             help=(
@@ -68,26 +71,14 @@ _RUN_OPTIONS = [
             ),
             rich_help_panel="Run",
         ),
-    ),
-    ("quiet", bool, False, typer.Option("--quiet", help="No progress bar.", rich_help_panel="Run")),
-    (
-        "set_",
+    ] = False,
+    quiet: Annotated[
+        bool, typer.Option("--quiet", help="No progress bar.", rich_help_panel="Run")
+    ] = False,
+    set_: Annotated[
         list[str] | None,
-        None,
-        typer.Option(
-            "--set", hidden=True, help="The old form KEY=VALUE of a config key's flag; repeatable."
-        ),
-    ),
-]
-
-
-def run_cmd(
-    ctx: typer.Context,
-    out: Path,
-    config: Path | None,
-    resume: bool,
-    quiet: bool,
-    set_: list[str] | None,
+        typer.Option("--set", hidden=True, help="Retired: each key is its own flag."),
+    ] = None,
     **keys: Any,
 ) -> None:
     """Run DADAgger (or DAgger / random querying) and write a run directory.
@@ -95,16 +86,9 @@ def run_cmd(
     Every config key is a flag (choices and defaults below); --config FILE sets keys from a
     file and the flags given here win over it.
     """
-    old = flags.parse_sets(set_ or [])
-    given = flags.given(ctx, keys)
-    twice = sorted(old.keys() & given.keys())
-    if twice:
-        raise UserError(
-            f"{', '.join(flags.flag(k) for k in twice)} given both as a flag and with --set"
-        )
-    for key in old:
-        typer.echo(f"note: --set {key}=... is the old form of {flags.flag(key)}", err=True)
-    cfg = _resolve_config(out, config, old | given, resume)
+    if set_:
+        raise UserError(flags.retired_set(set_))
+    cfg = _resolve_config(out, config, flags.given(ctx, keys), resume)
     from dadagger.loop import run
 
     result = run(cfg, out, resume=resume, progress=not quiet)
@@ -114,28 +98,6 @@ def run_cmd(
         f"queries, final eval return {last.get('eval_return_mean')}, "
         f"best iteration {result.best_iteration}"
     )
-
-
-def _run_signature() -> inspect.Signature:
-    own = [
-        inspect.Parameter(
-            name,
-            inspect.Parameter.KEYWORD_ONLY,
-            annotation=Annotated[hint, option],
-            default=default,
-        )
-        for name, hint, default, option in _RUN_OPTIONS
-    ]
-    ctx = inspect.Parameter("ctx", inspect.Parameter.KEYWORD_ONLY, annotation=typer.Context)
-    taken = {"ctx", "out", "config", "resume", "quiet", "set", "set_"}
-    keys = flags.config_parameters(_CONFIG_PANEL, taken=taken)
-    return inspect.Signature([ctx, *own, *keys])
-
-
-_SIGNATURE = _run_signature()
-run_cmd.__signature__ = _SIGNATURE  # type: ignore[attr-defined]
-run_cmd.__annotations__ = {p.name: p.annotation for p in _SIGNATURE.parameters.values()}
-app.command("run", cls=flags.RunCommand)(run_cmd)
 
 
 def _resolve_config(
@@ -189,14 +151,14 @@ def _holds_labels(out: Path) -> bool:
     return out.is_dir() and DatasetStore.exists(out / "dataset")
 
 
-@app.command("config-keys")
+@app.command("config-keys", cls=flags.ConfigCommand)
 def config_keys() -> None:
     """List every config key with its default and meaning."""
     for name in _FIELDS:
         typer.echo(f"{name}: {_help(name)}")
 
 
-@expert_app.command("list")
+@expert_app.command("list", cls=flags.ConfigCommand)
 def expert_list() -> None:
     """List the built-in experts."""
     from dadagger.experts import BUILTINS
@@ -205,50 +167,33 @@ def expert_list() -> None:
         typer.echo(f"{name:18} {text}")
 
 
-@expert_app.command("eval")
+@expert_app.command("eval", cls=flags.ConfigCommand)
+@flags.config_options(("env", "expert", "env_kwargs", "num_envs", "expert_timeout", "trust_pickle"))
 def expert_eval(
-    env: Annotated[str, typer.Option(help="Gymnasium environment id.")],
-    expert: Annotated[str, typer.Option(help=_FIELDS["expert"].metadata["help"])],
-    episodes: Annotated[int, typer.Option(help="Number of episodes.")] = 10,
-    seed: Annotated[int, typer.Option(help="First reset seed; episodes use seed, seed+1, ...")] = 0,
-    num_envs: Annotated[int, typer.Option(help="Environments stepped together.")] = 4,
-    env_kwargs: Annotated[
-        str,
-        typer.Option(
-            help="JSON object of gymnasium.make keyword arguments, e.g. a preset's env_kwargs."
-        ),
-    ] = "{}",
+    episodes: Annotated[int, typer.Option(metavar="INT", help="Number of episodes.")] = 10,
+    seed: Annotated[
+        int,
+        typer.Option(metavar="INT", help="First reset seed; episodes use seed, seed+1, ..."),
+    ] = 0,
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON object.")] = False,
-    timeout: Annotated[
-        float, typer.Option(help=_FIELDS["expert_timeout"].metadata["help"])
-    ] = 600.0,
-    trust_pickle: Annotated[
-        bool, typer.Option("--trust-pickle", help=_FIELDS["trust_pickle"].metadata["help"])
-    ] = False,
+    **keys: Any,
 ) -> None:
-    """Measure an expert alone: return mean/std and success rate over seeded episodes."""
+    """Measure an expert alone: return mean/std and success rate over seeded episodes (the env
+    and expert options are `dadagger run`'s, with its defaults)."""
     from dadagger.evaluation import evaluate_expert
 
-    for name, value in (("--episodes", episodes), ("--num-envs", num_envs)):
-        if value < 1:
-            raise UserError(f"{name} must be >= 1, got {value}")
-    if not timeout > 0 or timeout == float("inf"):
-        raise UserError(f"--timeout must be a finite number > 0, got {timeout}")
-    try:
-        kwargs = json.loads(env_kwargs)
-    except ValueError as exc:
-        raise UserError(f"--env-kwargs: not JSON ({exc})") from None
-    if not isinstance(kwargs, dict):
-        raise UserError("--env-kwargs: expected a JSON object")
+    if episodes < 1:
+        raise UserError(f"--episodes must be >= 1, got {episodes}")
+    cfg = RunConfig.from_dict(keys, source="options")  # the checks of `dadagger run`
     report = evaluate_expert(
-        env,
-        expert,
+        cfg.env,
+        cfg.expert,
         episodes=episodes,
         seed=seed,
-        num_envs=num_envs,
-        env_kwargs=kwargs,
-        timeout=timeout,
-        trust_pickle=trust_pickle,
+        num_envs=cfg.num_envs,
+        env_kwargs=cfg.env_kwargs,
+        timeout=cfg.expert_timeout,
+        trust_pickle=cfg.trust_pickle,
     )
     if as_json:
         typer.echo(json.dumps(report))
@@ -257,7 +202,7 @@ def expert_eval(
             typer.echo(f"{key}: {value}")
 
 
-@app.command("demo")
+@app.command("demo", cls=flags.ConfigCommand)
 def demo_cmd(
     out: Annotated[
         Path, typer.Option(help="Sweep directory of the demo (rerun to resume).")
@@ -287,7 +232,7 @@ def demo_cmd(
     run_demo(out, workers=workers, seeds=parse_seeds(seeds), echo=typer.echo, methods=chosen)
 
 
-@app.command("methods")
+@app.command("methods", cls=flags.ConfigCommand)
 def methods_cmd(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON list.")] = False,
 ) -> None:
@@ -304,7 +249,7 @@ def methods_cmd(
         typer.echo(f"{d['name']:19} {d['description']}{mark}\n{'':19} keys: {keys}")
 
 
-@app.command("serve")
+@app.command("serve", cls=flags.ConfigCommand)
 def serve_cmd(
     run_dir: Annotated[
         Path,
@@ -323,7 +268,10 @@ def serve_cmd(
     ] = "127.0.0.1",
     port: Annotated[int, typer.Option(help="Port (0: any free one).")] = 8765,
     new_token: Annotated[
-        bool, typer.Option(help="A new access token instead of the one in RUN_DIR/serve.json.")
+        bool,
+        typer.Option(
+            "--new-token", help="A new access token instead of the one in RUN_DIR/serve.json."
+        ),
     ] = False,
     labeller: Annotated[
         list[str] | None,
@@ -337,7 +285,8 @@ def serve_cmd(
         typer.Option(help="Remove a labeller's token (refused from the next request) and exit."),
     ] = None,
     report: Annotated[
-        bool, typer.Option(help="Print labels and median seconds per labeller, and exit.")
+        bool,
+        typer.Option("--report", help="Print labels and median seconds per labeller, and exit."),
     ] = False,
     certfile: Annotated[
         Path | None, typer.Option(help="Serve HTTPS with this certificate (PEM).")
@@ -370,7 +319,7 @@ def serve_cmd(
     )
 
 
-@app.command("verify")
+@app.command("verify", cls=flags.ConfigCommand)
 def verify_cmd(run_dir: Annotated[Path, typer.Argument(help="A run directory.")]) -> None:
     """Check a run directory's integrity (dataset against metrics, checkpoint checksums)."""
     from dadagger.verify import verify
@@ -383,7 +332,7 @@ def verify_cmd(run_dir: Annotated[Path, typer.Argument(help="A run directory.")]
     typer.echo(f"{run_dir}: consistent")
 
 
-@app.command("sweep")
+@app.command("sweep", cls=flags.ConfigCommand)
 def sweep_cmd(
     sweep: Annotated[
         str | None,
@@ -400,11 +349,13 @@ def sweep_cmd(
     ] = None,
     backend: Annotated[
         str,
-        typer.Option(
+        flags.choice_option(
+            "--backend",
+            choices=_BACKENDS,
             help=(
                 "local (a process pool here) or ray (tasks on a Ray cluster; --out must be on a "
                 "filesystem every node sees)."
-            )
+            ),
         ),
     ] = "local",
     workers: Annotated[
@@ -435,10 +386,10 @@ def sweep_cmd(
         ),
     ] = None,
     dry_run: Annotated[
-        bool, typer.Option(help="Print the run names and exit; runs nothing.")
+        bool, typer.Option("--dry-run", help="Print the run names and exit; runs nothing.")
     ] = False,
     quiet: Annotated[
-        bool, typer.Option(help="No overall progress bar (run state lines stay).")
+        bool, typer.Option("--quiet", help="No overall progress bar (run state lines stay).")
     ] = False,
 ) -> None:
     """Run a grid of runs (finished runs skipped, unfinished ones resumed); exit 1 if any failed."""
@@ -475,7 +426,7 @@ def sweep_cmd(
         raise typer.Exit(1)
 
 
-@app.command("report")
+@app.command("report", cls=flags.ConfigCommand)
 def report_cmd(
     sweep_dir: Annotated[
         Path,
@@ -510,13 +461,14 @@ def report_cmd(
     typer.echo("wrote " + ", ".join(str(p) for p in written))
 
 
-@app.command("export")
+@app.command("export", cls=flags.ConfigCommand)
 def export_cmd(
     run_dir: Annotated[Path, typer.Argument(help="A run directory.", show_default=False)],
     format_: Annotated[
         str,
-        typer.Option(
+        flags.choice_option(
             "--format",
+            choices=_EXPORT_FORMATS,
             help=(
                 "parquet (the labelled states with their provenance) or minari (the recorded "
                 "roll-out episodes with the expert's labels; needs record_rollouts)."
@@ -546,14 +498,12 @@ def export_cmd(
 
     if format_ == "parquet":
         typer.echo(f"wrote {export.export_parquet(run_dir, out)}")
-    elif format_ == "minari":
+    else:
         dataset_id = export.export_minari(run_dir, out, dataset_id)
         typer.echo(
             f"wrote Minari dataset {dataset_id} in {out}; load it with MINARI_DATASETS_PATH={out} "
             f"and minari.load_dataset({dataset_id!r})"
         )
-    else:
-        raise UserError(f"--format {format_!r}: expected parquet or minari")
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -1,8 +1,12 @@
 """Command-line flags generated from RunConfig's fields: every config key is a typed ``--flag``
 with its choices, help and default, so a key added to the config is a flag with no CLI change.
 
-A list or mapping key takes JSON or a natural form: ``--hidden 64 64``, ``--hidden 64,64``,
-``--env-kwargs lap_complete_percent=0.95 continuous=false``; an optional key takes ``none``.
+A list or mapping key takes a natural form or JSON: ``--hidden 64 64``, ``--hidden 64,64`` or
+``--hidden [64,64]``; ``--env-kwargs lap_complete_percent=0.95 continuous=false`` (each VALUE read
+as JSON, else as text) or ``--env-kwargs '{"lap_complete_percent": 0.95}'``; an optional key takes
+``none``. Every command that takes a config key (``run``, ``expert eval``) gets its flag from here
+(``config_options``), and a command's other choice-valued options are checked the same way
+(``choice_option``).
 """
 
 from __future__ import annotations
@@ -10,18 +14,18 @@ from __future__ import annotations
 import dataclasses
 import inspect
 import json
-from collections.abc import Callable
+import shlex
+from collections.abc import Callable, Iterable
 from typing import Annotated, Any, Literal, get_args, get_origin, get_type_hints
 
 import typer
 from typer.core import TyperCommand
 
 from dadagger.config import RunConfig, hint_alternatives
-from dadagger.errors import UserError
 
 FIELDS = {f.name: f for f in dataclasses.fields(RunConfig)}
 HINTS = get_type_hints(RunConfig)
-_MANY = "\x00many:"  # marks the tokens of ``--hidden 64 64`` gathered by RunCommand
+_MANY = "\x00many:"  # marks the tokens of ``--hidden 64 64`` gathered by ConfigCommand
 
 
 def flag(name: str) -> str:
@@ -40,13 +44,16 @@ def help_of(name: str) -> str:
     return f"{FIELDS[name].metadata['help']} (default: {json.dumps(default_of(name))})"
 
 
-def config_parameters(panel: str, taken: set[str]) -> list[inspect.Parameter]:
-    """One keyword parameter per config key, annotated for typer (``taken``: names the
-    command already uses for its own options; a config key may not shadow one)."""
+def config_parameters(
+    panel: str, taken: set[str], names: Iterable[str] | None = None
+) -> list[inspect.Parameter]:
+    """One keyword parameter per config key (``names``: these keys only), annotated for typer
+    (``taken``: names the command already uses for its own options; a config key may not
+    shadow one)."""
     params = []
-    for name in FIELDS:
+    for name in FIELDS if names is None else names:
         if name in taken:
-            raise RuntimeError(f"config key {name!r} clashes with an option of `dadagger run`")
+            raise RuntimeError(f"config key {name!r} clashes with an option of the command")
         hint = HINTS[name]
         if hint is bool:
             option = typer.Option(
@@ -77,6 +84,36 @@ def config_parameters(panel: str, taken: set[str]) -> list[inspect.Parameter]:
     return params
 
 
+def config_options(
+    names: Iterable[str] | None = None, *, panel: str | None = None
+) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
+    """A command's decorator (under ``app.command(cls=ConfigCommand)``): the config keys
+    ``names`` (all if None) become its flags, each declared once, here, from RunConfig's field
+    (type, choices, help, default), and reach the command in its ``**keys``."""
+
+    def decorate(command: Callable[..., Any]) -> Callable[..., Any]:
+        own = [
+            p
+            for p in inspect.signature(command, eval_str=True).parameters.values()
+            if p.kind is not inspect.Parameter.VAR_KEYWORD
+        ]
+        keys = config_parameters(panel or "Options", {p.name for p in own}, names)
+        signature = inspect.Signature([*own, *keys])
+        command.__signature__ = signature  # type: ignore[attr-defined]
+        command.__annotations__ = {p.name: p.annotation for p in signature.parameters.values()}
+        return command
+
+    return decorate
+
+
+def choice_option(*decls: str, choices: Iterable[str], **kwargs: Any) -> Any:
+    """A ``typer.Option`` whose value must be one of ``choices``, checked as a config key's
+    choices are: shown as ``{a,b}``, and a bad value is one line (``Invalid value for
+    '--format': 'x' is not one of parquet, minari``)."""
+    hint = Literal[tuple(choices)]  # type: ignore[valid-type]
+    return typer.Option(*decls, parser=parser_for(decls[0], hint), metavar=_metavar(hint), **kwargs)
+
+
 def _help(name: str) -> str:
     default = default_of(name)
     shown = (
@@ -100,19 +137,30 @@ def given(ctx: typer.Context, values: dict[str, Any]) -> dict[str, Any]:
     }
 
 
-class RunCommand(TyperCommand):
-    """Gathers the values after a list or mapping flag (``--hidden 64 64``) into one token, and
-    prints its help as argparse and tyro do (a table of 40 flags does not fit a terminal)."""
+class ConfigCommand(TyperCommand):
+    """Gathers the values after one of its list or mapping flags (``--hidden 64 64``) into one
+    token, and prints its help as argparse and tyro do (a table of 40 flags does not fit a
+    terminal)."""
 
     def __init__(self, *args: Any, **kwargs: Any) -> None:
         super().__init__(*args, **kwargs)
         self.rich_markup_mode = None
+        for param in self.params:  # one style of metavar: the config keys' (INT, not <int>)
+            if param.param_type_name == "argument":
+                param.metavar = str(param.name).upper()
+            elif param.metavar is None:
+                bare = param.bare_type()  # type: ignore[attr-defined]
+                param.metavar = _METAVARS.get(bare.removeprefix("list[").rstrip("]"))
 
     def format_options(self, ctx: Any, formatter: Any) -> None:
         sections: dict[str, list[tuple[str, str]]] = {}
         for param in self.get_params(ctx):
             record = param.get_help_record(ctx)
-            if record is not None:
+            if record is None:
+                continue
+            if param.param_type_name == "argument":
+                sections.setdefault("Arguments", []).append((str(param.metavar), record[1]))
+            else:
                 panel = getattr(param, "rich_help_panel", None) or "Options"
                 sections.setdefault(panel, []).append(record)
         for panel, rows in sections.items():
@@ -120,11 +168,16 @@ class RunCommand(TyperCommand):
                 formatter.write_dl(rows)
 
     def parse_args(self, ctx: Any, args: list[str]) -> list[str]:
-        return super().parse_args(ctx, gather_many(args))
+        many = {flag(p.name) for p in self.params if p.name in FIELDS and _container(HINTS[p.name])}
+        return super().parse_args(ctx, gather_many(args, many))
 
 
-def gather_many(args: list[str]) -> list[str]:
-    many = {flag(n) for n in FIELDS if _container(HINTS[n])}
+_METAVARS = {"int": "INT", "float": "FLOAT", "str": "TEXT", "Path": "PATH"}
+
+
+def gather_many(args: list[str], many: set[str]) -> list[str]:
+    """``args`` with the values after each flag in ``many`` (up to the next ``-`` token) as one
+    token when there are two or more."""
     out, i = [], 0
     while i < len(args):
         out.append(args[i])
@@ -140,23 +193,30 @@ def gather_many(args: list[str]) -> list[str]:
     return out
 
 
-def parse_sets(items: list[str]) -> dict[str, Any]:
-    """The old ``--set KEY=VALUE`` form: VALUE read as the key's flag reads it (JSON also)."""
-    out: dict[str, Any] = {}
-    for item in items:
-        key, sep, raw = item.partition("=")
-        key = key.strip().replace("-", "_")
-        if not sep:
-            raise UserError(
-                f"--set {item!r}: expected KEY=VALUE (or use the key's own flag, e.g. --epochs 3)"
-            )
-        if key not in FIELDS:
-            raise UserError(f"--set {item!r}: unknown key(s) {key} (keys: `dadagger config-keys`)")
-        try:
-            out[key] = _parse_text(raw, HINTS[key], legacy=True)
-        except ValueError as exc:
-            raise UserError(f"--set {key}: {exc} (the same as {flag(key)})") from None
-    return out
+def retired_set(items: list[str]) -> str:
+    """The error for the retired ``--set KEY=VALUE``: it names the flags that replace it."""
+    flags = [_as_flag(item) for item in items]
+    if all(flags):
+        return f"--set is retired: give {' '.join(map(str, flags))} instead (dadagger run --help)"
+    return (
+        "--set is retired: give each config key as its own flag, e.g. --epochs 3 instead of "
+        "--set epochs=3 (dadagger run --help lists them)"
+    )
+
+
+def _as_flag(item: str) -> str | None:
+    """``--set`` ``item`` as its key's flag, or None if ``item`` names no key."""
+    key, sep, raw = item.partition("=")
+    key = key.strip().replace("-", "_")
+    if not sep or key not in FIELDS:
+        return None
+    if HINTS[key] is bool:
+        on = raw.strip().lower() in ("true", "1", "yes")
+        return flag(key) if on else f"--no-{key.replace('_', '-')}"
+    value = _json_or_text(raw)
+    if isinstance(value, list) and value and all(isinstance(v, (int, float, str)) for v in value):
+        return " ".join([flag(key), *(shlex.quote(str(v)) for v in value)])
+    return f"{flag(key)} {shlex.quote(value if isinstance(value, str) else raw)}"
 
 
 def parser_for(name: str, hint: Any) -> Callable[[Any], Any]:
@@ -193,7 +253,7 @@ def _container(hint: Any) -> bool:
     return any(o in (list, dict) or get_origin(o) in (list, dict) for o in hint_alternatives(hint))
 
 
-def _parse_text(text: str, hint: Any, legacy: bool = False) -> Any:
+def _parse_text(text: str, hint: Any) -> Any:
     """``text`` as a value of ``hint``; ValueError says what was expected."""
     parts = json.loads(text[len(_MANY) :]) if text.startswith(_MANY) else None
     options = hint_alternatives(hint)
@@ -206,8 +266,6 @@ def _parse_text(text: str, hint: Any, legacy: bool = False) -> Any:
         return _parse_dict(text, parts)
     if parts is not None:
         raise ValueError(f"takes one value, got {len(parts)}: {' '.join(parts)}")
-    if legacy and len(text) >= 2 and text[0] == text[-1] == '"':
-        text = json.loads(text)  # --set act="sample": the old JSON-quoted string
     return _scalar(text, kind)
 
 

@@ -209,7 +209,7 @@ class Learner:
         if len(self.obs_space.shape) == 3:
             if min(self.obs_space.shape[:2]) < 2 ** (len(c.cnn_channels) + 1):
                 raise UserError(
-                    f"--set cnn_channels: {len(c.cnn_channels)} stride-2 convolutions need "
+                    f"cnn_channels: {len(c.cnn_channels)} stride-2 convolutions need "
                     f"images larger than {self.obs_space.shape}"
                 )
             net = cnn(
