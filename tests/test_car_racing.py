@@ -9,11 +9,11 @@ from gymnasium.envs.box2d.car_racing import TRACK_DETAIL_STEP, TRACK_TURN_RATE
 
 from dadagger.envs import make_env
 from dadagger.envs.car_racing import EXPERT_INPUT_FIELDS, make_car_racing
-from dadagger.envs.car_racing.bench import classify, speed_holder_run_up, tracks
 from dadagger.envs.car_racing.raster import fill_convex
 from dadagger.envs.car_racing.reference import gymnasium_frame
 from dadagger.experts.base import Expert
 from dadagger.experts.car_racing_pid import CarRacingPID
+from scripts.bench_car_racing import classify, speed_holder_run_up, tracks
 
 
 def drive(env, steer, seed: int, max_steps: int) -> tuple[list, dict, float]:

@@ -2,8 +2,8 @@
 
 import torch
 
-from dadagger.bench import naive_samples
 from dadagger.policies import cnn, mlp
+from scripts.bench import naive_samples
 
 
 def _split_member(net, k):

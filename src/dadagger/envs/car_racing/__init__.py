@@ -35,7 +35,7 @@ def make_car_racing(
 ) -> gym.Env:
     """The ``dadagger/CarRacing-v0`` chain; its keywords are ``gym.make``'s ``env_kwargs``.
 
-    The figures named here come from ``python -m dadagger.envs.car_racing.bench``
+    The figures named here come from ``python -m scripts.bench_car_racing``
     (``results/bench.md``); the expert's lap success from ``results/car-racing-expert/``.
 
     - ``target_speed=30`` units/s (the authors' value) for ``HoldSpeed``: no bend within a lap is

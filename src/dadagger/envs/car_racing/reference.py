@@ -8,8 +8,9 @@ from gymnasium.envs.box2d.car_racing import STATE_H, STATE_W, WINDOW_H, WINDOW_W
 
 from dadagger.envs.car_racing.raster import ZOOM_PX
 
-# Used by the fidelity test (tests/test_car_racing.py), the benchmark (``bench.py`` here) and
-# ``renderer="gymnasium"``; a Gymnasium release that renames these private methods breaks only them.
+# Used by the fidelity test (tests/test_car_racing.py), the benchmark
+# (scripts/bench_car_racing.py) and ``renderer="gymnasium"``; a Gymnasium release that renames
+# these private methods breaks only them.
 
 
 def gymnasium_frame(sim: CarRacing) -> np.ndarray:

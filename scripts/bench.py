@@ -1,14 +1,13 @@
 """Benchmarks: the cost of disagreement scoring, ensembles, the Car Racing renderer, the CNN's fit,
 a dataset append at 1k and 100k rows, and one loop iteration against its floor.
-``python -m dadagger.bench [--json] [--quick]``; ratios come from one run on one machine, so they
-compare like with like.
+``python -m scripts.bench [--json] [--quick]`` from the repository's root; ratios come from one
+run on one machine, so they compare like with like.
 """
 
 from __future__ import annotations
 
 import argparse
 import functools
-import json
 import platform
 import tempfile
 import time
@@ -20,6 +19,7 @@ import numpy as np
 import torch
 
 from dadagger.policies import Policy, mlp
+from scripts.output import print_results
 
 
 def naive_samples(net: Policy, obs: torch.Tensor, samples: int) -> torch.Tensor:
@@ -317,11 +317,7 @@ def main() -> None:
         results |= iteration_over_floor(
             "car_racing", _preset_run("car-racing-paper", "dadagger-M25-a0.1-s0", args.quick)
         )
-    if args.json:
-        print(json.dumps(results, indent=2))
-    else:
-        for key, value in results.items():
-            print(f"{key:48} {value:.4g}" if isinstance(value, float) else f"{key:48} {value}")
+    print_results(results, as_json=args.json)
 
 
 if __name__ == "__main__":

@@ -4,7 +4,7 @@ reported whole and without the fit: each fit passes over the whole dataset, whic
 over the run by design (``dataset_rows_first`` / ``_last``, means of the first and last 20
 iterations).
 
-    python -m dadagger.soak --iterations 200 --crash-every 10 --json > results/soak.json
+    python -m scripts.soak --iterations 200 --crash-every 10 --json > results/soak.json
 
 A benchmark, not a test: the figures are ratios measured in one run of this command.
 """

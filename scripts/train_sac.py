@@ -4,7 +4,7 @@ Every ``--checkpoint-every`` steps it saves the model and its replay buffer (tem
 a deterministic evaluation and exports the actor as a state dict (``actor_last.pt``; the best so
 far is ``actor_best.pt``). Started again on the same folder it carries on from the last checkpoint.
 
-    python -m dadagger.experts.train_sac --env HalfCheetah-v5 --out ~/.cache/dadagger/sac \
+    python -m scripts.train_sac --env HalfCheetah-v5 --out ~/.cache/dadagger/sac \
         --steps 1000000
 """
 

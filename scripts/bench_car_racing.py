@@ -1,10 +1,10 @@
 """The figures behind ``dadagger/CarRacing-v0``'s design: step cost, renderer fidelity, the speed
-holder's run-up, track lengths and bends. ``python -m dadagger.envs.car_racing.bench [--json]``."""
+holder's run-up, track lengths and bends. ``python -m scripts.bench_car_racing [--json]`` from the
+repository's root."""
 
 from __future__ import annotations
 
 import argparse
-import json
 import platform
 import time
 from collections.abc import Callable
@@ -20,6 +20,7 @@ from dadagger.envs.car_racing.raster import FastRenderer
 from dadagger.envs.car_racing.reference import gymnasium_frame
 from dadagger.envs.car_racing.wrappers import HoldSpeed
 from dadagger.experts.car_racing_pid import CarRacingPID
+from scripts.output import print_results
 
 # Nearest-colour classes for comparing frames: road greys, the two grass greens, the red of the
 # car body and kerbs, the kerbs' white, black (wheels, beyond the playfield).
@@ -230,11 +231,7 @@ def main() -> None:
     results |= renderer_fidelity()
     results |= speed_holder_run_up(range(1000, 1002 if quick else 1010))
     results |= tracks(range(1000, 1005 if quick else 1100))
-    if args.json:
-        print(json.dumps(results, indent=2))
-    else:
-        for key, value in results.items():
-            print(f"{key:40} {value:.4g}" if isinstance(value, float) else f"{key:40} {value}")
+    print_results(results, as_json=args.json)
 
 
 if __name__ == "__main__":
