@@ -137,6 +137,9 @@ def given(ctx: typer.Context, values: dict[str, Any]) -> dict[str, Any]:
     }
 
 
+_METAVARS = {"int": "INT", "float": "FLOAT", "str": "TEXT", "Path": "PATH"}  # typer's type names
+
+
 class ConfigCommand(TyperCommand):
     """Gathers the values after one of its list or mapping flags (``--hidden 64 64``) into one
     token, and prints its help as argparse and tyro do (a table of 40 flags does not fit a
@@ -170,9 +173,6 @@ class ConfigCommand(TyperCommand):
     def parse_args(self, ctx: Any, args: list[str]) -> list[str]:
         many = {flag(p.name) for p in self.params if p.name in FIELDS and _container(HINTS[p.name])}
         return super().parse_args(ctx, gather_many(args, many))
-
-
-_METAVARS = {"int": "INT", "float": "FLOAT", "str": "TEXT", "Path": "PATH"}
 
 
 def gather_many(args: list[str], many: set[str]) -> list[str]:
