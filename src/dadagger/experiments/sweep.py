@@ -463,8 +463,6 @@ def run_one(cfg_dict: dict, path: str, on_commit: Callable[[], None] | None = No
     }
 
 
-
-
 class _LocalBackend:
     retries = 0  # a worker that died (killed, out of memory) would die again
 
