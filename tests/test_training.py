@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import itertools
+
 import gymnasium as gym
 import numpy as np
 import pytest
@@ -244,3 +246,66 @@ def test_a_member_fits_only_the_samples_its_resample_holds():
     grad = outputs.grad
     assert grad is not None and torch.equal(grad[0, 1], torch.zeros(2))
     assert torch.equal(grad[1, 0], torch.zeros(2)) and grad[1, 1].abs().sum() > 0
+
+
+def _steps(monkeypatch) -> list[float]:
+    """The learning rate at every optimiser step of the fits that follow."""
+    lrs, real = [], torch.optim.Adam.step
+
+    def step(self, *args, **kwargs):
+        lrs.append(self.param_groups[0]["lr"])
+        return real(self, *args, **kwargs)
+
+    monkeypatch.setattr(torch.optim.Adam, "step", step)
+    return lrs
+
+
+def test_fit_steps_fixes_a_fits_gradient_steps_whatever_the_dataset_size(monkeypatch):
+    lrs = _steps(monkeypatch)
+    counts = []
+    for n in (100, 1000):
+        obs, actions = _data(n)
+        cfg = tiny(fit_steps=40, batch_size=32, val_fraction=0.0)
+        training.fit(Learner(cfg, OBS, ACT), obs, actions, cfg, np.random.default_rng(0))
+        counts.append(len(lrs))
+        lrs.clear()
+    # whole epochs: 100 rows are 4 minibatches (10 epochs), 1000 rows 32 (2 epochs)
+    assert counts == [40, 64]
+
+
+def test_a_cosine_schedule_anneals_the_learning_rate_to_zero_over_the_fit(monkeypatch):
+    lrs = _steps(monkeypatch)
+    cfg = tiny(epochs=5, lr=0.01, lr_schedule="cosine", batch_size=32, val_fraction=0.0)
+    obs, actions = _data(128)
+    training.fit(Learner(cfg, OBS, ACT), obs, actions, cfg, np.random.default_rng(0))
+    assert len(lrs) == 20 and lrs[0] == pytest.approx(0.01)
+    assert all(a > b for a, b in itertools.pairwise(lrs)) and lrs[-1] < 1e-3
+    lrs.clear()
+    training.fit(
+        Learner(tiny(epochs=2), OBS, ACT), obs, actions, tiny(epochs=2), np.random.default_rng(0)
+    )
+    assert set(lrs) == {tiny().lr}  # constant by default
+
+
+def test_a_tanh_output_keeps_every_action_and_prediction_inside_the_bounds():
+    space = gym.spaces.Box(np.array([-2.0, 0.0]), np.array([2.0, 1.0]), dtype=np.float32)
+    learner = Learner(tiny(output="tanh", members=4), OBS, space)
+    with torch.no_grad():
+        for p in learner.net.parameters():
+            p.mul_(100.0)  # raw outputs far outside the bounds
+    obs = np.random.default_rng(0).normal(size=(64, 3))
+    values = learner.coding.split(learner.net.sample(torch.as_tensor(obs), 4))
+    assert (values >= torch.tensor([-2.0, 0.0])).all() and (
+        values <= torch.tensor([2.0, 1.0])
+    ).all()
+    zero = learner.coding.split(torch.zeros(1, 1, 2))
+    assert torch.equal(zero, torch.tensor([[[0.0, 0.5]]]))  # the bounds' midpoint
+    with pytest.raises(Exception, match="finite Box bounds"):
+        Learner(tiny(output="tanh"), OBS, gym.spaces.Box(-np.inf, np.inf, (2,), np.float32))
+
+
+def test_zero_iterations_is_behaviour_cloning_on_the_start_set(tmp_path):
+    result = run(tiny(iterations=0, initial_steps=60), tmp_path / "bc", progress=False)
+    (row,) = result.metrics
+    assert row["iteration"] == 0 and row["cumulative_queries"] == row["dataset_size"] == 60
+    assert row["eval_return_mean"] is not None

@@ -93,7 +93,9 @@ class RunConfig:
         "auto",
         "auto (variance for regression, entropy of votes for classes), variance, or entropy.",
     )
-    iterations: int = _f(5, "Number of roll-out/query/fit iterations.")
+    iterations: int = _f(
+        5, "Number of roll-out/query/fit iterations after the start set's (0: behaviour cloning)."
+    )
     initial_episodes: int = _f(
         2,
         "Expert episodes labelled before the first iteration (0: empty start); ignored when "
@@ -151,6 +153,11 @@ class RunConfig:
         "auto", "auto (regression for Box, classes for Discrete), regression, or classification."
     )
     bins: int = _f(20, "Classes per action dimension when a Box action is classified.")
+    output: Literal["linear", "tanh"] = _f(
+        "linear",
+        "A regression head's output: linear (clipped to the action bounds when acting), or tanh "
+        "scaled to the bounds (finite Box bounds only; the loss is then on the scaled values).",
+    )
     hidden: list[int] = _f(
         [256, 128], "Hidden widths of the MLP, or of the CNN's fully connected head."
     )
@@ -180,8 +187,17 @@ class RunConfig:
         "weights and optimiser; faster for the CNN on CPUs with AMX, see results/bench.md; not "
         "bitwise equal to fp32).",
     )
+    fit_steps: int | None = _f(
+        None,
+        "Gradient steps of a fit, whatever the dataset's size, in place of epochs: the fit's "
+        "epochs become ceil(fit_steps / minibatches per epoch) (None: epochs; a warm-started "
+        "fit with finetune_epochs set keeps those).",
+    )
     batch_size: int = _f(64, "Minibatch size.")
     lr: float = _f(1e-3, "Learning rate.")
+    lr_schedule: Literal["constant", "cosine"] = _f(
+        "constant", "Learning rate over a fit's minibatches: constant, or cosine-annealed to 0."
+    )
     optimizer: Literal["adam", "sgd"] = _f("adam", "adam or sgd.")
     weight_decay: float = _f(0.0, "L2 weight decay.")
     class_weighting: bool = _f(
@@ -372,10 +388,12 @@ def _problems(c: RunConfig):
             yield f"{name} must be >= 0, got {getattr(c, name)}"
     if not 0.0 <= c.dropout < 1.0:
         yield f"dropout must be in [0, 1), got {c.dropout}"
-    for name in ("iterations", "num_envs", "epochs", "batch_size", "bins", "threads", "eval_every"):
+    if c.iterations < 0:
+        yield f"iterations must be >= 0 (0: behaviour cloning on the start set), got {c.iterations}"
+    for name in ("num_envs", "epochs", "batch_size", "bins", "threads", "eval_every"):
         if getattr(c, name) < 1:
             yield f"{name} must be >= 1, got {getattr(c, name)}"
-    for name in ("finetune_epochs", "patience"):
+    for name in ("finetune_epochs", "patience", "fit_steps"):
         if getattr(c, name) is not None and getattr(c, name) < 1:
             yield f"{name} must be >= 1 (or null), got {getattr(c, name)}"
     for name in ("initial_episodes", "rollout_episodes", "eval_episodes", "test_episodes"):

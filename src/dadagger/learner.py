@@ -21,20 +21,27 @@ from dadagger.policies import Policy, cnn, mlp
 
 @dataclass(frozen=True)
 class ActionCoding:
-    """Targets, decoding and loss for one action space; ``classes == 0`` means regression."""
+    """Targets, decoding and loss for one action space; ``classes == 0`` means regression, whose
+    values are the raw outputs, or with ``squash`` tanh of them scaled to the Box bounds."""
 
     space: gym.spaces.Box | gym.spaces.Discrete
     classes: int
+    squash: bool = False
 
     @classmethod
-    def for_space(cls, space: gym.spaces.Space, head: str, bins: int) -> ActionCoding:
+    def for_space(
+        cls, space: gym.spaces.Space, head: str, bins: int, output: str = "linear"
+    ) -> ActionCoding:
         if isinstance(space, gym.spaces.Discrete):
             if head == "regression":
                 raise UserError("--head regression: a Discrete action space needs a class head")
             return cls(space, int(space.n))
         if isinstance(space, gym.spaces.Box):
             if head != "classification":
-                return cls(space, 0)
+                bounded = np.isfinite(space.low).all() and np.isfinite(space.high).all()
+                if output == "tanh" and not bounded:
+                    raise UserError("--output tanh needs finite Box bounds")
+                return cls(space, 0, squash=output == "tanh")
             if not (np.isfinite(space.low).all() and np.isfinite(space.high).all()) or bins < 2:
                 raise UserError("--head classification needs finite Box bounds and --bins >= 2")
             return cls(space, bins)
@@ -78,11 +85,15 @@ class ActionCoding:
 
     def split(self, outputs: torch.Tensor) -> torch.Tensor:
         """Raw outputs ``(G, N, out)`` -> values ``(G, N, D)`` or logits ``(G, N, D, K)``."""
-        return (
-            outputs
-            if self.classes == 0
-            else outputs.reshape(*outputs.shape[:2], self.dims, self.classes)
+        if self.classes:
+            return outputs.reshape(*outputs.shape[:2], self.dims, self.classes)
+        if not self.squash:
+            return outputs
+        low, high = (
+            torch.as_tensor(b.reshape(-1), dtype=outputs.dtype, device=outputs.device)
+            for b in (self.box.low, self.box.high)
         )
+        return low + (torch.tanh(outputs) + 1) * (0.5 * (high - low))
 
     def loss(
         self,
@@ -199,7 +210,7 @@ class Learner:
         ):
             raise UserError("--disagreement variance: Discrete actions are unordered; use entropy")
         self.cfg, self.obs_space = cfg, obs_space
-        self.coding = ActionCoding.for_space(action_space, cfg.head, cfg.bins)
+        self.coding = ActionCoding.for_space(action_space, cfg.head, cfg.bins, cfg.output)
         self.rule = cfg.disagreement
         self.members = cfg.members if cfg.uncertainty != "dropout" else 1
         self.device = resolve_device(cfg.device)

@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import contextlib
 import copy
+import math
 from collections.abc import Callable
 from typing import Protocol
 
@@ -48,7 +49,6 @@ def fit(
     warm = cfg.fit == "finetune" and learner.fitted
     if not warm:
         learner.net = learner.new_net()
-    epochs = cfg.finetune_epochs if warm and cfg.finetune_epochs is not None else cfg.epochs
     net, coding, device = learner.net, learner.coding, learner.device
     n = len(obs)
     if n == 0:
@@ -56,6 +56,13 @@ def fit(
     perm = rng.permutation(n)
     n_val = round(cfg.val_fraction * n) if n >= 10 else 0
     val_idx, train_idx = perm[:n_val], perm[n_val:]
+    batches = math.ceil(len(train_idx) / cfg.batch_size)
+    if warm and cfg.finetune_epochs is not None:
+        epochs = cfg.finetune_epochs
+    elif cfg.fit_steps is not None:
+        epochs = math.ceil(cfg.fit_steps / batches)
+    else:
+        epochs = cfg.epochs
     rows = _rows(obs, device)
     targets = coding.targets(actions).to(device)
     if not net.image and cfg.normalize_obs:
@@ -79,6 +86,11 @@ def fit(
     opt = (torch.optim.Adam if cfg.optimizer == "adam" else torch.optim.SGD)(
         net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay
     )
+    schedule = (
+        torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=epochs * batches)
+        if cfg.lr_schedule == "cosine"
+        else None
+    )
     best, stale = (float("inf"), float("nan"), copy.deepcopy(net.state_dict())), 0
     val_idx_t = torch.as_tensor(val_idx, device=device)
     for _ in range(epochs):
@@ -98,6 +110,8 @@ def fit(
             opt.zero_grad(set_to_none=True)
             loss.backward()
             opt.step()
+            if schedule is not None:
+                schedule.step()
             total += loss.detach().double() * len(batch)
         train_loss = float(total) / len(order) / net.members
         val_loss = (
