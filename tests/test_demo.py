@@ -6,12 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dadagger import rules
 from dadagger.cli import main
 from dadagger.errors import UserError
 from dadagger.experiments import demo
 from dadagger.experiments.efficiency import return_curve, value_at
-from dadagger.experiments.records import configurations, read_sweep_dir
+from dadagger.experiments.records import RECOMMENDED, configurations, read_sweep_dir
 
 TINY = {
     "iterations": 1,
@@ -41,7 +40,7 @@ def test_demo_runs_end_to_end_and_resumes(tmp_path, capsys, monkeypatch):
     assert lines[0].split()[:4] == ["rule", "seeds", "labels", "return"]
     # rule name, then seeds, labels, return, return at equal labels, labels to reach (2 words)
     rows = {line.split()[0]: line.split()[-6:] for line in lines[1:4]}
-    assert set(rows) == {rules.RECOMMENDED, "random", "dagger"}, printed
+    assert set(rows) == {RECOMMENDED, "random", "dagger"}, printed
     assert all(row[0] == "2" for row in rows.values()), printed
     for name in ("report.md", "label_efficiency.png", "return.png", "summary.csv"):
         assert (out / name).is_file(), name
@@ -50,7 +49,7 @@ def test_demo_runs_end_to_end_and_resumes(tmp_path, capsys, monkeypatch):
     assert f"Produced by `dadagger demo --seeds 2 --out {out}` then `dadagger report {out}`" in md
     # DAgger labels every state it visits, the others alpha of them: it bought the most
     labels = {name: int(row[1].replace(",", "")) for name, row in rows.items()}
-    assert labels["dagger"] > max(labels[rules.RECOMMENDED], labels["random"]), labels
+    assert labels["dagger"] > max(labels[RECOMMENDED], labels["random"]), labels
     metrics = sorted(out.glob("runs/*/metrics.csv"))
     assert len(metrics) == 6
     stamps = [p.stat().st_mtime_ns for p in metrics]
@@ -103,7 +102,7 @@ def test_on_the_demo_task_the_recommended_rule_beats_random_at_equal_labels(tmp_
     _, runs = read_sweep_dir(tmp_path)
     by_rule = {c.config["method"]: c.runs for c in configurations(runs)}
     assert {len(r) for r in by_rule.values()} == {3}
-    mine, random = by_rule[rules.RECOMMENDED], by_rule["random"]
+    mine, random = by_rule[RECOMMENDED], by_rule["random"]
     equal = min(r["metrics"][-1]["cumulative_queries"] for r in (*mine, *random))
     at = {
         name: np.mean([value_at(*return_curve(r), equal) for r in group])

@@ -19,9 +19,10 @@ import gymnasium as gym
 import numpy as np
 import pytest
 
-from dadagger import RunConfig, rules, run
+from dadagger import RunConfig, run
 from dadagger.envs import make_env
 from dadagger.evaluation import evaluate_expert
+from dadagger.experiments.records import RECOMMENDED
 from dadagger.rollout import run_episodes
 
 pytestmark = pytest.mark.learning
@@ -100,7 +101,7 @@ def _do_nothing(space: gym.spaces.Space):
     return lambda obs, _: np.zeros((len(obs), *space.shape), space.dtype)
 
 
-@pytest.mark.parametrize("method", ["dagger", rules.RECOMMENDED])
+@pytest.mark.parametrize("method", ["dagger", RECOMMENDED])
 @pytest.mark.parametrize("family", list(FAMILIES))
 def test_the_learner_reaches_the_bar(family, method):
     cfg, bar = FAMILIES[family]

@@ -642,7 +642,8 @@ def _two_env_runs() -> list[dict]:
 
 
 def test_label_efficiency_per_env_with_seed_level_errors(monkeypatch):
-    monkeypatch.setattr("dadagger.rules.RECOMMENDED", "sliced")  # the rows marked recommended
+    # the rows marked recommended
+    monkeypatch.setattr("dadagger.experiments.records.RECOMMENDED", "sliced")
     rows = summarise(_two_env_runs(), {"Hopper-v5": 1000.0, "HalfCheetah-v5": 100.0})
     by = {(r["env"], r["method"]): r for r in rows}
     ours, rnd, dagger = (
@@ -650,7 +651,7 @@ def test_label_efficiency_per_env_with_seed_level_errors(monkeypatch):
         by["Hopper-v5", "random"],
         by["Hopper-v5", "dagger"],
     )
-    assert ours["recommended"] is True and rnd["recommended"] is False  # rules.RECOMMENDED
+    assert ours["recommended"] is True and rnd["recommended"] is False  # records.RECOMMENDED
     assert (
         ours["label_horizon"] == 300.0 == dagger["label_horizon"]
     )  # Hopper's smallest final count
@@ -702,7 +703,8 @@ def test_expert_return_and_horizon_are_one_number_or_one_per_env():
 
 
 def test_report_of_a_multi_env_sweep_has_the_label_efficiency_section(tmp_path, monkeypatch):
-    monkeypatch.setattr("dadagger.rules.RECOMMENDED", "sliced")  # the rows marked recommended
+    # the rows marked recommended
+    monkeypatch.setattr("dadagger.experiments.records.RECOMMENDED", "sliced")
     for run in _two_env_runs():
         _write_run(tmp_path, run)
     (tmp_path / "sweep.yaml").write_text(
@@ -927,7 +929,7 @@ def test_every_figure_recomputes_from_curves_csv_and_runs_csv(tmp_path, monkeypa
     """curves.csv (one row per run and iteration) with runs.csv is enough to recompute the
     report's numbers: each run's final figures, summary.csv's AUC and the return at equal
     labels that report.md prints, here with numpy alone."""
-    monkeypatch.setattr("dadagger.rules.RECOMMENDED", "sliced")
+    monkeypatch.setattr("dadagger.experiments.records.RECOMMENDED", "sliced")
     for run in _two_env_runs():
         _write_run(tmp_path, run)
     (tmp_path / "sweep.yaml").write_text(

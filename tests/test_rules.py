@@ -1,6 +1,7 @@
 """Query rules as objects: the registry, each rule's behaviour, budgets and start sets (the original
 rules' fixed-seed runs are pinned in test_golden_runs.py)."""
 
+import json
 import math
 
 import numpy as np
@@ -9,19 +10,71 @@ import torch
 
 from dadagger import rules, run, selection
 from dadagger.errors import UserError
+from dadagger.experiments.records import RECOMMENDED, describe_rule, parse_metrics
 from dadagger.experiments.sweep import normalise
 from tests.conftest import tiny
 from tests.test_golden_runs import columns_sha
 
 
 def test_every_rule_is_listed_with_its_keys_and_one_is_recommended():
-    listed = [rules.describe(name) for name in rules.RULES]
+    listed = [describe_rule(name) for name in rules.RULES]
     assert {d["name"] for d in listed} >= {"dadagger", "random", "dagger", "threshold"}
     assert sum(d["recommended"] for d in listed) == 1
-    assert rules.RECOMMENDED in rules.RULES
-    assert rules.describe("dadagger")["keys"] == ["alpha", "members", "disagreement"]
-    assert rules.describe("dagger")["keys"] == []
+    assert RECOMMENDED in rules.RULES
+    assert describe_rule("dadagger")["keys"] == ["alpha", "members", "disagreement"]
+    assert describe_rule("dagger")["keys"] == []
     assert all(d["description"] for d in listed)
+
+
+def test_a_rule_is_built_with_its_parameters_from_the_config():
+    assert rules.KCenter(alpha=0.1).get_params() == {"alpha": 0.1}
+    assert rules.from_config(tiny(method="kcenter", alpha=0.3)) == rules.KCenter(alpha=0.3)
+    assert rules.from_config(tiny(method="dagger", alpha=0.3)) == rules.Dagger()
+    assert rules.from_config(tiny(method="threshold", threshold=0.5)) == rules.Threshold(
+        threshold=0.5
+    )
+    with pytest.raises(UserError, match="method=threshold needs --threshold"):
+        tiny(method="threshold")
+    with pytest.raises(ValueError, match=r"alpha must be in \(0, 1\]"):
+        rules.TopAlpha(alpha=0.0)
+    with pytest.raises(UserError, match="method=kcenter takes no window"):
+        tiny(method="kcenter", rule_kwargs={"window": 3})
+    with pytest.raises(UserError, match="alpha is a config key of its own"):
+        tiny(method="kcenter", rule_kwargs={"alpha": 0.3})
+
+
+def test_the_base_class_checks_every_answer_and_requires_a_name():
+    class Answers(rules.Rule):
+        name = "answers"
+        needs_scores = False
+
+        def __init__(self, answer):
+            self.answer = answer
+
+        def _select(self, scores, context, rng):
+            return self.answer
+
+    ctx = rules.Context(iteration=1, episode=np.zeros(4, int))
+    assert Answers([3, 0]).select(np.zeros(4), ctx, None).tolist() == [3, 0]
+    assert Answers([]).select(np.zeros(4), ctx, None).dtype == int
+    for bad, why in [([4], "outside"), ([1, 1], "repeated"), ([-1], "outside")]:
+        with pytest.raises(UserError, match=f"rule answers: .*{why}"):
+            Answers(bad).select(np.zeros(4), ctx, None)
+    with pytest.raises(UserError, match="1-D array of indices"):
+        Answers([0.5]).select(np.zeros(4), ctx, None)
+    with pytest.raises(TypeError, match="a rule needs a name"):
+
+        class Nameless(rules.Rule):
+            def _select(self, scores, context, rng):
+                return []
+
+    with pytest.raises(TypeError, match="implement _select"):
+
+        class Unchecked(rules.Rule):
+            name = "unchecked"
+
+            def select(self, scores, context, rng):
+                return []
 
 
 @pytest.mark.parametrize("method", sorted(rules.RULES))
@@ -45,22 +98,37 @@ def test_a_users_rule_loads_from_a_file_and_a_bad_answer_is_refused(tmp_path, sp
     path = tmp_path / "my_rule.py"
     path.write_text(
         "import numpy as np\n"
-        "class Last:\n"
-        "    description = 'the last state of the roll-out'\n"
-        "    keys = ()\n"
+        "from dadagger.rules import Rule\n"
+        "class Last(Rule):\n"
+        "    name = 'last'\n"
         "    needs_scores = False\n"
-        "    def select(self, scores, context, rng):\n"
+        "    def _select(self, scores, context, rng):\n"
         "        return np.array([len(scores) - 1])\n"
         "class Broken(Last):\n"
-        "    def select(self, scores, context, rng):\n"
+        "    def _select(self, scores, context, rng):\n"
         "        return np.array([len(scores) + 5])\n"
+        "class OldStyle:\n"
+        "    name = 'old'\n"
+        "    def select(self, scores, context, rng):\n"
+        "        return np.array([0])\n"
     )
     result = run(tiny(method=f"{path}:Last"), tmp_path / "ok", progress=False)
     assert [r["queries"] for r in result.metrics[1:]] == [1, 1]
-    with pytest.raises(UserError, match="outside"):
+    with pytest.raises(UserError, match=r"rule last: select.* outside"):
         run(tiny(method=f"{path}:Broken"), tmp_path / "bad", progress=False)
     with pytest.raises(UserError, match="not a built-in rule"):
         tiny(method="no-such-rule")
+    with pytest.raises(UserError, match=r"not a rule \(a subclass of dadagger\.rules\.Rule"):
+        tiny(method=f"{path}:OldStyle")
+    nameless = tmp_path / "nameless.py"
+    nameless.write_text(
+        "from dadagger.rules import Rule\n"
+        "class Nameless(Rule):\n"
+        "    def _select(self, scores, context, rng):\n"
+        "        return [0]\n"
+    )
+    with pytest.raises(UserError, match="Nameless: a rule needs a name"):
+        tiny(method=f"{nameless}:Nameless")
 
 
 def test_sweep_normalisation_asks_the_rule():
@@ -93,18 +161,12 @@ def test_weighted_k_center_spreads_and_prefers_uncertain_states():
 
 def test_calibrated_rate_follows_the_target_then_falls_as_scores_drop():
     rng = np.random.default_rng(0)
-    rule = rules.get("calibrated")
+    rule = rules.Calibrated(alpha=0.1)
     first = rng.uniform(0, 1, 1000)
-    ctx = rules.Context(iteration=1, alpha=0.1, threshold=None, episode=np.zeros(1000, int))
+    ctx = rules.Context(iteration=1, episode=np.zeros(1000, int))
     assert abs(len(rule.select(first, ctx, rng)) - 100) <= 2
     confident = first * 0.5  # the learner became twice as sure everywhere
-    ctx2 = rules.Context(
-        iteration=2,
-        alpha=0.1,
-        threshold=None,
-        episode=np.zeros(1000, int),
-        past_scores=lambda: first,
-    )
+    ctx2 = rules.Context(iteration=2, episode=np.zeros(1000, int), past_scores=lambda: first)
     assert len(rule.select(confident, ctx2, rng)) < 10
 
 
@@ -113,14 +175,12 @@ def test_novelty_picks_states_far_from_the_labelled_set():
     visited = np.array([[0.0], [0.1], [3.0], [0.05]])
     ctx = rules.Context(
         iteration=1,
-        alpha=0.25,
-        threshold=None,
         episode=np.zeros(4, int),
         features=lambda: visited,
         labelled_features=lambda: np.array([[0.0]]),
     )
-    assert rules.get("novelty").select(np.full(4, np.nan), ctx, rng).tolist() == [2]
-    both = rules.get("novel-disagreement").select(np.array([0.9, 0.1, 0.5, 0.2]), ctx, rng)
+    assert rules.Novelty(alpha=0.25).select(np.full(4, np.nan), ctx, rng).tolist() == [2]
+    both = rules.NovelDisagreement(alpha=0.25).select(np.array([0.9, 0.1, 0.5, 0.2]), ctx, rng)
     assert both.tolist() == [2]  # second in disagreement, first in novelty
 
 
@@ -189,3 +249,96 @@ def test_action_error_is_the_distance_in_units_of_the_range_or_a_class_mismatch(
     assert err == pytest.approx([0.0, np.hypot(2 / 4, 3 / 4)])
     classes = ActionCoding.for_space(gym.spaces.Discrete(3), "auto", 0)
     assert classes.error(np.array([0, 1, 2]), np.array([0, 2, 2])).tolist() == [0.0, 1.0, 0.0]
+
+
+EVERY_KTH = '''\
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dadagger.rules import Rule
+
+
+@dataclass(frozen=True, kw_only=True)
+class EveryKth(Rule):
+    """every k-th visited state"""
+
+    name = "every-kth"
+    needs_scores = False
+    k: int = 2
+
+    def __post_init__(self) -> None:
+        if self.k < 1:
+            raise ValueError(f"k must be >= 1, got {self.k}")
+
+    def _select(self, scores, context, rng):
+        return np.arange(0, len(scores), self.k)
+'''
+
+
+_TINY_SWEEP_BASE = {
+    "iterations": 1,
+    "epochs": 2,
+    "hidden": [16],
+    "rollout_episodes": 1,
+    "eval_episodes": 2,
+    "num_envs": 2,
+}
+
+
+_TINY_YAML = "iterations: 1\nepochs: 2\nhidden: [16]\nnum_envs: 2\neval_episodes: 2\n"
+
+
+def test_a_new_rule_with_its_own_hyperparameter_is_one_file(tmp_path, monkeypatch):
+    """The rule file (written here) and this test are all a new rule with a new hyperparameter
+    touches: the config file, the flags, a run, a sweep and its report take ``k``."""
+    from typer.testing import CliRunner
+
+    from dadagger.cli import app
+    from dadagger.experiments.records import configurations, display_names, read_sweep_dir
+    from dadagger.experiments.report import write_report
+    from dadagger.experiments.sweep import parse_sweep, run_sweep
+
+    rule_file = tmp_path / "every_kth.py"
+    rule_file.write_text(EVERY_KTH)
+    spec = f"{rule_file}:EveryKth"
+    assert rules.from_config(tiny(method=spec, rule_kwargs={"k": 3})).get_params() == {"k": 3}
+    with pytest.raises(UserError, match="k must be >= 1, got 0"):
+        tiny(method=spec, rule_kwargs={"k": 0})
+    with pytest.raises(UserError, match="rule_kwargs k must be int, got 'three'"):
+        tiny(method=spec, rule_kwargs={"k": "three"})
+
+    # a config file gives k=5, the flag wins with k=3
+    config = tmp_path / "run.yaml"
+    config.write_text(f"method: {spec}\nrule_kwargs: {{k: 5}}\n{_TINY_YAML}")
+    monkeypatch.chdir(tmp_path)
+    result = CliRunner().invoke(
+        app, ["run", "--config", str(config), "--rule-kwargs", "k=3", "--out", "r", "--quiet"]
+    )
+    assert result.exit_code == 0, result.output
+    saved = json.loads((tmp_path / "r" / "config.json").read_text())
+    assert saved["rule_kwargs"] == {"k": 3}
+    rows = parse_metrics((tmp_path / "r" / "metrics.csv").read_text())
+    assert rows[1]["queries"] == math.ceil(rows[1]["visited_states"] / 3)
+
+    # a sweep varies k: one run per value, named by it, and the report labels each
+    sweep = parse_sweep(
+        {
+            "base": {**_TINY_SWEEP_BASE, "method": spec},
+            "grid": [{"rule_kwargs": [{"k": 2}, {"k": 4}]}, {"method": "dagger"}],
+            "seeds": [0],
+        }
+    )
+    names = [name for name, _ in sweep.runs]
+    assert names == ["every-kth-k2-s0", "every-kth-k4-s0", "dagger-s0"]
+    outcome = run_sweep(sweep, tmp_path / "sw", workers=2, progress=False, log=lambda _: None)
+    assert len(outcome.finished) == 3 and not outcome.failed
+    write_report(tmp_path / "sw")
+    assert "| every-kth-k4 | 1 |" in (tmp_path / "sw" / "report.md").read_text()
+    confs = configurations(read_sweep_dir(tmp_path / "sw")[1])
+    assert sorted(display_names(confs).values()) == ["dagger", "every-kth k=2", "every-kth k=4"]
+    for name, k in zip(names[:2], (2, 4), strict=True):
+        run_rows = parse_metrics((tmp_path / "sw" / "runs" / name / "metrics.csv").read_text())
+        assert all(r["queries"] == math.ceil(r["visited_states"] / k) for r in run_rows[1:])

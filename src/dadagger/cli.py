@@ -292,9 +292,10 @@ def methods_cmd(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON list.")] = False,
 ) -> None:
     """List the query rules (--method): name, what it selects, the keys it reads."""
-    from dadagger import rules
+    from dadagger.experiments.records import describe_rule
+    from dadagger.rules import RULES
 
-    listed = [rules.describe(name) for name in rules.RULES]
+    listed = [describe_rule(name) for name in RULES]
     if as_json:
         typer.echo(json.dumps(listed))
         return

@@ -72,9 +72,8 @@ class RunConfig:
     )
     method: str = _f(
         "dadagger",
-        "Query rule: a name from `dadagger methods` (dadagger, random, dagger, threshold, sliced, "
-        "kcenter, calibrated, novelty, novel-disagreement) or a user's rule as "
-        "package.module:attr or path/file.py:attr.",
+        "Query rule: a name from `dadagger methods` (dadagger, random, dagger, kcenter, ...) or a "
+        "user's rule class as package.module:attr or path/file.py:attr.",
     )
     uncertainty: Uncertainty = _f(
         "dropout",
@@ -89,6 +88,11 @@ class RunConfig:
         "query rate); in (0, 1]. Rules that ignore it: see `dadagger methods`.",
     )
     threshold: float | None = _f(None, "Absolute disagreement threshold for method=threshold.")
+    rule_kwargs: dict[str, Any] = _f(
+        {},
+        "The rule's own hyperparameters besides alpha and threshold: its constructor's arguments "
+        "by name, e.g. --rule-kwargs window=3 (the built-in rules have none).",
+    )
     disagreement: Literal["auto", "variance", "entropy"] = _f(
         "auto",
         "auto (variance for regression, entropy of votes for classes), variance, or entropy.",
@@ -240,7 +244,7 @@ class RunConfig:
 
     def __post_init__(self) -> None:
         _check_types(self)
-        problems = list(_problems(self))
+        problems = list(dict.fromkeys(_problems(self)))  # the rule may repeat a check of alpha
         if problems:
             raise UserError("invalid config: " + "; ".join(problems))
 
@@ -299,7 +303,7 @@ def _check_types(cfg: RunConfig) -> None:
     hints = get_type_hints(RunConfig)
     for f in dataclasses.fields(cfg):
         value, hint = getattr(cfg, f.name), hints[f.name]
-        problem = _type_problem(value, hint)
+        problem = type_problem(value, hint)
         if problem:
             raise UserError(f"invalid config: {f.name} must be {problem}, got {value!r}")
         if (
@@ -315,7 +319,7 @@ def hint_alternatives(hint: Any) -> tuple[Any, ...]:
     return get_args(hint) if get_origin(hint) in (Union, UnionType) else (hint,)
 
 
-def _type_problem(value: Any, hint: Any) -> str | None:
+def type_problem(value: Any, hint: Any) -> str | None:
     """What ``value`` must be to fit ``hint`` (a short phrase), or None if it fits."""
     options = hint_alternatives(hint)
     if any(_fits(value, option) for option in options):
@@ -364,7 +368,7 @@ def _describe(hint: Any) -> str:
 def _problems(c: RunConfig):
     from dadagger import rules  # the rule says what it needs; config never tests rule names
 
-    yield from rules.problems(rules.get(c.method), c)
+    yield from rules.problems(c)
     if not (0.0 < c.alpha <= 1.0) or math.isnan(c.alpha):
         yield f"alpha must be in (0, 1], got {c.alpha}"
     for name in ("initial_steps", "budget"):

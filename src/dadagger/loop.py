@@ -144,7 +144,7 @@ class Loop:
         labeller = self.remote or expert
         assert labeller is not None  # the remote expert, else the one opened above
         self.expert = CheckedExpert(labeller, space, spec=cfg.expert)
-        self.rule = rules.get(cfg.method)
+        self.rule = rules.from_config(cfg)
         # torch's default seed differs per process: seed the first net (an empty start acts with it)
         _seed_torch(cfg.seed, 0, "init")
         self.learner = Learner(cfg, self.envs[0].observation_space, space)
@@ -326,8 +326,6 @@ class Loop:
         """The rule's picks, cut to what is left of the label budget, in time order."""
         context = rules.Context(
             iteration=i,
-            alpha=self.cfg.alpha,
-            threshold=self.cfg.threshold,
             episode=np.repeat(np.arange(len(eps.lengths)), eps.lengths),
             features=lambda: self.learner.features(eps.obs),
             labelled_features=lambda: self.learner.features(
@@ -335,11 +333,7 @@ class Loop:
             ),
             past_scores=lambda: self.dir.past_scores(self.state, i),
         )
-        picked = _checked(
-            self.rule.select(scores, context, _rng(self.cfg.seed, i, "select")),
-            len(scores),
-            self.cfg.method,
-        )
+        picked = self.rule.select(scores, context, _rng(self.cfg.seed, i, "select"))
         if self.cfg.budget is not None:  # rows before this iteration: the last commit's
             picked = picked[: max(0, self.cfg.budget - self.state["dataset_rows"])]
         return np.sort(picked)
@@ -510,23 +504,6 @@ def _check_prefix(store: DatasetStore, state: dict, run_dir: RunDir) -> None:
         raise UserError(
             f"{run_dir.dataset_path}: does not match state.json (damaged, or from another run)"
         )
-
-
-def _checked(picked: object, n: int, method: str) -> np.ndarray:
-    """A rule's answer as unique in-range indices, or a clear error naming the rule."""
-    out = np.asarray(picked)
-    if out.size == 0:
-        return np.zeros(0, dtype=int)
-    if out.ndim != 1 or not np.issubdtype(out.dtype, np.integer):
-        raise UserError(
-            f"--method {method}: select() must return a 1-D array of indices, got "
-            f"{out.dtype} of shape {out.shape}"
-        )
-    if out.min() < 0 or out.max() >= n or len(np.unique(out)) != len(out):
-        raise UserError(
-            f"--method {method}: select() returned indices outside 0..{n - 1} or repeated ones"
-        )
-    return out.astype(int)
 
 
 def _spread_rows(column, limit: int) -> np.ndarray:

@@ -3,8 +3,10 @@ query rules), with one clear error naming the option instead of a traceback."""
 
 from __future__ import annotations
 
+import hashlib
 import importlib
 import importlib.util
+import sys
 from pathlib import Path
 
 from dadagger.errors import UserError
@@ -17,11 +19,20 @@ def import_attr(spec: str, option: str) -> object:
         if where.endswith(".py"):
             if not Path(where).is_file():
                 raise UserError(f"{option} {spec!r}: file {where} not found")
-            mod_spec = importlib.util.spec_from_file_location(Path(where).stem, where)
+            # registered under a name of its own, as an imported module is: dataclasses (and
+            # pickle, typing) look a class's module up in sys.modules
+            digest = hashlib.sha256(str(Path(where).resolve()).encode()).hexdigest()[:12]
+            name = f"_dadagger_file_{Path(where).stem}_{digest}"
+            mod_spec = importlib.util.spec_from_file_location(name, where)
             if mod_spec is None or mod_spec.loader is None:
                 raise UserError(f"{option} {spec!r}: cannot load {where}")
             module = importlib.util.module_from_spec(mod_spec)
-            mod_spec.loader.exec_module(module)
+            sys.modules[name] = module
+            try:
+                mod_spec.loader.exec_module(module)
+            except BaseException:
+                sys.modules.pop(name, None)
+                raise
         else:
             module = importlib.import_module(where)
     except UserError:

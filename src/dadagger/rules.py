@@ -1,27 +1,45 @@
-"""Query rules as objects: what each needs (disagreement scores, alpha, a threshold) and which
-visited states it sends to the expert. The loop, config checks, sweeps and reports ask the rule.
+"""Query rules: which of one iteration's visited states go to the expert.
 
-A rule is any object with ``name``, ``description``, ``keys`` (the selection keys it reads, of
-:data:`SELECTION_KEYS`), ``needs_scores`` and ``select(scores, context, rng) -> indices`` (most
-wanted first). Built-ins are in :data:`RULES`; ``--method package.module:attr`` or
-``--method path/to/file.py:attr`` loads a user's rule (an instance, or a class built with no
-arguments).
+A rule is a :class:`Rule` built with its hyperparameters, as a scikit-learn estimator is
+(``KCenter(alpha=0.1)``): they are its constructor's arguments, read back by name
+(``Rule.parameters``) for config checks, sweeps and reports, and :func:`from_config` builds the
+run's rule from its config: a parameter named ``alpha`` or ``threshold`` from that config key,
+every other from ``rule_kwargs``. ``Rule.select`` checks what the rule's ``_select`` returns.
+Built-ins are in :data:`RULES`; ``--method package.module:attr`` or ``--method
+path/to/file.py:attr`` names a user's rule class.
 
-Examples:
-    >>> rule = get("dadagger")
-    >>> rule.needs_scores, rule.keys
-    (True, ('alpha',))
-    >>> ctx = Context(iteration=1, alpha=0.5, threshold=None, episode=np.zeros(4, int))
-    >>> sorted(rule.select(np.array([0.1, 0.9, 0.5, 0.2]), ctx, np.random.default_rng(0)).tolist())
+A rule with a hyperparameter of its own, ``window`` (``--rule-kwargs window=3``, or
+``rule_kwargs: {window: 3}`` in a config file; a sweep block varies it with
+``rule_kwargs: [{window: 1}, {window: 3}]``):
+
+    >>> @dataclass(frozen=True, kw_only=True)
+    ... class LastStates(AlphaRule):
+    ...     '''the last ``window`` states of each stretch of 1/alpha states'''
+    ...     name = "last-states"
+    ...     needs_scores = False
+    ...     window: int = 1
+    ...
+    ...     def _select(self, scores, context, rng):
+    ...         stretch = max(1, round(1 / self.alpha))
+    ...         return np.flatnonzero(np.arange(len(scores)) % stretch >= stretch - self.window)
+    >>> rule = LastStates(alpha=0.5, window=1)
+    >>> rule.select(np.zeros(6), Context(iteration=1, episode=np.zeros(6, int)), None).tolist()
+    [1, 3, 5]
+    >>> rule.get_params(), rule.description
+    ({'alpha': 0.5, 'window': 1}, 'the last ``window`` states of each stretch of 1/alpha states')
+    >>> sorted(TopAlpha(alpha=0.5).select(np.array([0.1, 0.9, 0.5, 0.2]),
+    ...     Context(iteration=1, episode=np.zeros(4, int)), np.random.default_rng(0)).tolist())
     [1, 2]
 """
 
 from __future__ import annotations
 
+import abc
 import functools
+import inspect
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, Protocol, cast, runtime_checkable
+from typing import Any, ClassVar
 
 import numpy as np
 
@@ -29,8 +47,9 @@ from dadagger import selection
 from dadagger.errors import UserError
 from dadagger.plugins import import_attr
 
-# Config keys that only a rule reads, with the value a rule that ignores them gets in a sweep
-# (so configurations that differ only there collapse): alpha=1 is DAgger's "every state".
+# Config keys of their own that a rule's parameter of the same name takes its value from, with
+# the value a rule without that parameter gets in a sweep (so configurations that differ only
+# there collapse): alpha=1 is DAgger's "every state".
 SELECTION_KEYS: dict[str, Any] = {"alpha": 1.0, "threshold": None}
 # Keys that matter only when the rule scores disagreement (with dropout; an ensemble's size also
 # shapes the policy, so it always matters).
@@ -53,146 +72,195 @@ class Context:
     """
 
     iteration: int
-    alpha: float
-    threshold: float | None
     episode: np.ndarray
     features: Callable[[], np.ndarray] = field(default=_empty)
     labelled_features: Callable[[], np.ndarray] = field(default=_empty)
     past_scores: Callable[[], np.ndarray] = field(default=lambda: np.zeros(0))
 
 
-@runtime_checkable
-class Rule(Protocol):
-    # read-only, so that frozen dataclasses (the built-in rules) are rules
-    @property
-    def name(self) -> str: ...
-    @property
-    def description(self) -> str: ...
-    @property
-    def keys(self) -> tuple[str, ...]: ...
-    @property
-    def needs_scores(self) -> bool: ...
+class Rule(abc.ABC):
+    """A query rule: ``select(scores, context, rng)`` returns the indices of the states to label,
+    most wanted first (the order a label budget truncates in; ``scores`` is NaN if the rule does
+    not need them). Subclasses implement ``_select``; ``select`` checks its answer (a 1-D array
+    of unique integer indices in ``0..N-1``) as SB3's ``predict`` does around ``_predict``.
+
+    Class attributes: ``name`` (required: what configs, reports and ``dadagger methods`` call the
+    rule), ``needs_scores`` (default True: then ``members`` must be at least 2; False: ``scores``
+    is NaN and no masks are drawn) and ``description`` (default: the first paragraph of the
+    class docstring). The constructor's named arguments are the hyperparameters.
+    """
+
+    name: ClassVar[str]
+    description: ClassVar[str] = ""
+    needs_scores: ClassVar[bool] = True
+
+    def __init_subclass__(cls, **kwargs: Any) -> None:
+        super().__init_subclass__(**kwargs)
+        if "select" in vars(cls):
+            raise TypeError(f"{cls.__qualname__}: implement _select; Rule.select checks it")
+        if "_select" in vars(cls) and not (
+            isinstance(getattr(cls, "name", None), str) and cls.name
+        ):
+            raise TypeError(
+                f"{cls.__qualname__}: a rule needs a name, a class attribute (name = "
+                '"my-rule"): configs, reports and `dadagger methods` call it by that'
+            )
+        doc = vars(cls).get("__doc__") or ""
+        if "description" not in vars(cls):  # not the docstring of a class above it
+            cls.description = " ".join(inspect.cleandoc(doc).split("\n\n")[0].split())
+
+    @classmethod
+    def parameters(cls) -> dict[str, inspect.Parameter]:
+        """The hyperparameters: the constructor's named arguments, in order (annotations
+        evaluated where they can be)."""
+        try:
+            signature = inspect.signature(cls, eval_str=True)
+        except Exception:  # an annotation that does not evaluate here: keep it unchecked
+            signature = inspect.signature(cls)
+        variadic = (inspect.Parameter.VAR_POSITIONAL, inspect.Parameter.VAR_KEYWORD)
+        return {n: p for n, p in signature.parameters.items() if p.kind not in variadic}
+
+    def get_params(self) -> dict[str, Any]:
+        """The hyperparameters' values, by name (scikit-learn's ``get_params``)."""
+        return {name: getattr(self, name) for name in self.parameters()}
 
     def select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> np.ndarray:
-        """Indices of the states to label, most wanted first (``scores`` is NaN if not needed)."""
-        ...
+        """Indices of the states to label, most wanted first: ``_select``'s answer, checked."""
+        return _checked(self._select(scores, context, rng), len(scores), self.name)
+
+    @abc.abstractmethod
+    def _select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> Any:
+        """Indices of the states to label, most wanted first (an array or a list of ints)."""
+
+
+def _checked(picked: object, n: int, name: str) -> np.ndarray:
+    """A rule's answer as unique in-range indices, or a clear error naming the rule."""
+    out = np.asarray(picked)
+    if out.size == 0:
+        return np.zeros(0, dtype=int)
+    if out.ndim != 1 or not np.issubdtype(out.dtype, np.integer):
+        raise UserError(
+            f"rule {name}: select() must return a 1-D array of indices, got "
+            f"{out.dtype} of shape {out.shape}"
+        )
+    if out.min() < 0 or out.max() >= n or len(np.unique(out)) != len(out):
+        raise UserError(
+            f"rule {name}: select() returned indices outside 0..{n - 1} or repeated ones"
+        )
+    return out.astype(int)
+
+
+@dataclass(frozen=True, kw_only=True)
+class AlphaRule(Rule):
+    """A rule that spends about an ``alpha`` fraction of the visited states (in (0, 1])."""
+
+    alpha: float = 0.1
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.alpha <= 1.0:
+            raise ValueError(f"alpha must be in (0, 1], got {self.alpha}")
 
 
 @dataclass(frozen=True)
-class Dagger:
-    name: str = "dagger"
-    description: str = "every visited state (DAgger; alpha=1)"
-    keys: tuple[str, ...] = ()
-    needs_scores: bool = False
+class Dagger(Rule):
+    """every visited state (DAgger; alpha=1)"""
 
-    def select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> np.ndarray:
+    name = "dagger"
+    needs_scores = False
+
+    def _select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> Any:
         return selection.select_all(len(scores))
 
 
-@dataclass(frozen=True)
-class RandomAlpha:
-    name: str = "random"
-    description: str = "an alpha fraction of the visited states, uniformly at random"
-    keys: tuple[str, ...] = ("alpha",)
-    needs_scores: bool = False
+@dataclass(frozen=True, kw_only=True)
+class RandomAlpha(AlphaRule):
+    """an alpha fraction of the visited states, uniformly at random"""
 
-    def select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> np.ndarray:
-        return selection.random_alpha(len(scores), context.alpha, rng)
+    name = "random"
+    needs_scores = False
 
-
-@dataclass(frozen=True)
-class TopAlpha:
-    name: str = "dadagger"
-    description: str = "the alpha fraction with the highest disagreement (the paper's rule)"
-    keys: tuple[str, ...] = ("alpha",)
-    needs_scores: bool = True
-
-    def select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> np.ndarray:
-        return selection.top_alpha(scores, context.alpha, rng)
+    def _select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> Any:
+        return selection.random_alpha(len(scores), self.alpha, rng)
 
 
-@dataclass(frozen=True)
-class Threshold:
-    name: str = "threshold"
-    description: str = "every state whose disagreement is >= threshold (an absolute cut)"
-    keys: tuple[str, ...] = ("threshold",)
-    needs_scores: bool = True
+@dataclass(frozen=True, kw_only=True)
+class TopAlpha(AlphaRule):
+    """the alpha fraction with the highest disagreement (the paper's rule)"""
 
-    def select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> np.ndarray:
-        if context.threshold is None:  # the config refuses this; a library caller may not
-            raise ValueError("the threshold rule needs a threshold")
-        picked = selection.above_threshold(scores, context.threshold)
+    name = "dadagger"
+
+    def _select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> Any:
+        return selection.top_alpha(scores, self.alpha, rng)
+
+
+@dataclass(frozen=True, kw_only=True)
+class Threshold(Rule):
+    """every state whose disagreement is >= threshold (an absolute cut)"""
+
+    name = "threshold"
+    threshold: float
+
+    def _select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> Any:
+        picked = selection.above_threshold(scores, self.threshold)
         return picked[np.argsort(-scores[picked], kind="stable")]
 
 
-@dataclass(frozen=True)
-class TimeSliced:
-    name: str = "sliced"
-    description: str = "the most uncertain state of each of ceil(alpha*N) equal time slices"
-    keys: tuple[str, ...] = ("alpha",)
-    needs_scores: bool = True
+@dataclass(frozen=True, kw_only=True)
+class TimeSliced(AlphaRule):
+    """the most uncertain state of each of ceil(alpha*N) equal time slices"""
 
-    def select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> np.ndarray:
-        return selection.time_sliced_top(scores, context.alpha, rng)
+    name = "sliced"
+
+    def _select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> Any:
+        return selection.time_sliced_top(scores, self.alpha, rng)
 
 
-@dataclass(frozen=True)
-class KCenter:
-    name: str = "kcenter"
-    description: str = (
-        "ceil(alpha*N) states by greedy k-center in feature space, distances "
-        "weighted by disagreement (uncertain and spread out)"
-    )
-    keys: tuple[str, ...] = ("alpha",)
-    needs_scores: bool = True
+@dataclass(frozen=True, kw_only=True)
+class KCenter(AlphaRule):
+    """ceil(alpha*N) states by greedy k-center in feature space, distances weighted by
+    disagreement (uncertain and spread out)"""
 
-    def select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> np.ndarray:
-        k = selection.n_selected(context.alpha, len(scores))
+    name = "kcenter"
+
+    def _select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> Any:
+        k = selection.n_selected(self.alpha, len(scores))
         return selection.weighted_k_center(context.features(), scores, k, rng)
 
 
-@dataclass(frozen=True)
-class Calibrated:
-    name: str = "calibrated"
-    description: str = (
-        "disagreement above the (1 - alpha) quantile of all scores seen so far "
-        "(ThriftyDAgger): labels fall as the learner grows confident"
-    )
-    keys: tuple[str, ...] = ("alpha",)
-    needs_scores: bool = True
+@dataclass(frozen=True, kw_only=True)
+class Calibrated(AlphaRule):
+    """disagreement above the (1 - alpha) quantile of all scores seen so far (ThriftyDAgger):
+    labels fall as the learner grows confident"""
 
-    def select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> np.ndarray:
-        cut = selection.quantile_threshold(context.past_scores(), scores, context.alpha)
+    name = "calibrated"
+
+    def _select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> Any:
+        cut = selection.quantile_threshold(context.past_scores(), scores, self.alpha)
         above = selection.above_threshold(scores, cut)
         return above[np.lexsort((rng.permutation(len(above)), -scores[above]))]
 
 
-@dataclass(frozen=True)
-class Novelty:
-    name: str = "novelty"
-    description: str = "the alpha fraction farthest from every labelled state (feature space)"
-    keys: tuple[str, ...] = ("alpha",)
-    needs_scores: bool = False
+@dataclass(frozen=True, kw_only=True)
+class Novelty(AlphaRule):
+    """the alpha fraction farthest from every labelled state (feature space)"""
 
-    def select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> np.ndarray:
-        distance = _novelty(context)
-        return selection.top_alpha(distance, context.alpha, rng)
+    name = "novelty"
+    needs_scores = False
+
+    def _select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> Any:
+        return selection.top_alpha(_novelty(context), self.alpha, rng)
 
 
-@dataclass(frozen=True)
-class NovelDisagreement:
-    name: str = "novel-disagreement"
-    description: str = (
-        "the alpha fraction ranked by disagreement times novelty (distance to "
-        "the labelled set), each as a rank fraction"
-    )
-    keys: tuple[str, ...] = ("alpha",)
-    needs_scores: bool = True
+@dataclass(frozen=True, kw_only=True)
+class NovelDisagreement(AlphaRule):
+    """the alpha fraction ranked by disagreement times novelty (distance to the labelled set),
+    each as a rank fraction"""
 
-    def select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> np.ndarray:
-        distance = _novelty(context)
-        combined = selection.rank_fraction(scores) * selection.rank_fraction(distance)
-        return selection.top_alpha(combined, context.alpha, rng)
+    name = "novel-disagreement"
+
+    def _select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> Any:
+        combined = selection.rank_fraction(scores) * selection.rank_fraction(_novelty(context))
+        return selection.top_alpha(combined, self.alpha, rng)
 
 
 def _novelty(context: Context) -> np.ndarray:
@@ -202,34 +270,26 @@ def _novelty(context: Context) -> np.ndarray:
     return np.where(np.isinf(distance), 0.0, distance)
 
 
-RULES: dict[str, Rule] = {
+RULES: dict[str, type[Rule]] = {
     r.name: r
     for r in (
-        TopAlpha(),
-        RandomAlpha(),
-        Dagger(),
-        Threshold(),
-        TimeSliced(),
-        KCenter(),
-        Calibrated(),
-        Novelty(),
-        NovelDisagreement(),
+        TopAlpha,
+        RandomAlpha,
+        Dagger,
+        Threshold,
+        TimeSliced,
+        KCenter,
+        Calibrated,
+        Novelty,
+        NovelDisagreement,
     )
 }
-# Marked from one environment of the label-efficiency benchmark (results/label-efficiency/
-# README.md; 5 seeds, an unpaired test uncorrected for its many comparisons): its area under
-# return against labels is above random querying's on HalfCheetah at every alpha, the only rule's
-# area above random's anywhere there, and within the noise on Hopper and Car Racing. On final
-# return other rules differ from random too (dadagger above on Hopper at alpha 0.05, below at
-# 0.1). Building a Car Racing dataset from empty it is the worst rule
-# (results/car-racing-empty-start/). Issue #21's benchmark v2 is to decide it with a corrected,
-# paired test.
-RECOMMENDED = "kcenter"
 
 
 @functools.cache
-def get(method: str) -> Rule:
-    """A built-in rule by name, or a user's by ``package.module:attr`` / ``path/file.py:attr``."""
+def rule_class(method: str) -> type[Rule]:
+    """A built-in rule by name, or a user's rule class by ``package.module:attr`` /
+    ``path/file.py:attr``."""
     if method in RULES:
         return RULES[method]
     if ":" not in method:
@@ -238,78 +298,98 @@ def get(method: str) -> Rule:
             "`dadagger methods`) and not of the form module:attr or file.py:attr"
         )
     obj = import_attr(method, "--method")
-    if isinstance(obj, type):
-        obj = obj()
-    missing = [a for a in ("description", "keys", "needs_scores", "select") if not hasattr(obj, a)]
-    if missing:
+    if isinstance(obj, Rule):
         raise UserError(
-            f"--method {method!r}: not a rule (missing {', '.join(missing)}; "
-            "see dadagger.rules.Rule)"
+            f"--method {method!r}: an instance; name its class, which the run builds with its "
+            "parameters from the config (alpha, threshold, rule_kwargs)"
         )
-    rule = cast(Rule, obj)  # its members were checked above
-    unknown = sorted(set(rule.keys) - set(SELECTION_KEYS))
+    if not (isinstance(obj, type) and issubclass(obj, Rule)):
+        raise UserError(
+            f"--method {method!r}: not a rule (a subclass of dadagger.rules.Rule; see "
+            "docs/writing-a-rule.md)"
+        )
+    if inspect.isabstract(obj):
+        raise UserError(f"--method {method!r}: {obj.__name__} does not implement _select")
+    return obj
+
+
+def from_config(cfg: Any) -> Rule:
+    """The run's rule (``cfg.method``) built with its parameters: ``alpha`` and ``threshold``
+    from the config keys of that name, every other from ``cfg.rule_kwargs``."""
+    cls = rule_class(cfg.method)
+    return cls(**_arguments(cls, cfg))
+
+
+def _arguments(cls: type[Rule], cfg: Any) -> dict[str, Any]:
+    params = cls.parameters()
+    flat = {k: getattr(cfg, k) for k in SELECTION_KEYS if k in params}
+    return {**{k: v for k, v in flat.items() if v is not None}, **cfg.rule_kwargs}
+
+
+def problems(cfg: Any) -> list[str]:
+    """What a config lacks for its rule, or gives it wrongly (config validation asks here, never
+    by name); last, the rule's own checks (a ValueError of its constructor)."""
+    from dadagger.config import type_problem  # config imports this module to check a config
+
+    cls, method = rule_class(cfg.method), cfg.method
+    params, given = cls.parameters(), cfg.rule_kwargs
+    out = [
+        f"rule_kwargs {k}: {k} is a config key of its own (--{k})"
+        for k in given
+        if k in SELECTION_KEYS
+    ]
+    unknown = sorted(set(given) - set(params) - set(SELECTION_KEYS))
     if unknown:
-        raise UserError(
-            f"--method {method!r}: keys {unknown} are not selection keys "
-            f"({', '.join(SELECTION_KEYS)})"
+        out.append(
+            f"rule_kwargs: method={method} takes no {', '.join(unknown)} "
+            f"(its parameters: {', '.join(params) or 'none'})"
         )
-    return rule
+    arguments = _arguments(cls, cfg)
+    for k, p in params.items():
+        if p.default is p.empty and k not in arguments:
+            out.append(
+                f"method={method} needs --{k}"
+                if k in SELECTION_KEYS
+                else f"method={method} needs rule_kwargs {k} (--rule-kwargs {k}=VALUE)"
+            )
+        elif k in given and k not in SELECTION_KEYS and p.annotation is not p.empty:
+            wanted = type_problem(given[k], p.annotation)
+            if wanted:
+                out.append(f"rule_kwargs {k} must be {wanted}, got {given[k]!r}")
+    if cls.needs_scores and cfg.members < 2:
+        out.append(
+            f"members (M) must be >= 2 to measure disagreement with {cfg.uncertainty}, "
+            f"got {cfg.members}"
+        )
+    if cls.needs_scores and cfg.uncertainty == "dropout" and cfg.dropout <= 0:
+        out.append("dropout scoring needs dropout > 0 (or use uncertainty=ensemble)")
+    if not out:
+        try:
+            cls(**arguments)
+        except ValueError as exc:  # the rule's own check of a parameter, which names it
+            out.append(str(exc))
+        except TypeError as exc:
+            out.append(f"method={method}: {exc}")
+    return out
 
 
-def uses(rule: Rule, key: str, uncertainty: str) -> bool:
+def uses(rule: type[Rule] | Rule, key: str, uncertainty: str) -> bool:
     """Whether a run with this rule reads config ``key`` (for the selection and scoring keys;
     every other key always matters)."""
     if key in SELECTION_KEYS:
-        return key in rule.keys
+        return key in rule.parameters()
     if key in SCORING_KEYS:
         return rule.needs_scores or (key == "members" and uncertainty != "dropout")
     return True
 
 
-def neutral(rule: Rule, uncertainty: str) -> dict[str, Any]:
+def neutral(rule: type[Rule] | Rule, uncertainty: str) -> dict[str, Any]:
     """The fixed values of the selection/scoring keys this rule ignores (members=1 for a rule
-    that never scores dropout masks), so that configurations differing only there are one."""
+    that never scores dropout masks; ``rule_kwargs`` for one with no parameters of its own), so
+    that configurations differing only there are one."""
     out = {k: v for k, v in SELECTION_KEYS.items() if not uses(rule, k, uncertainty)}
     if not uses(rule, "members", uncertainty):
         out["members"] = 1
+    if set(rule.parameters()) <= set(SELECTION_KEYS):
+        out["rule_kwargs"] = {}
     return out
-
-
-def problems(rule: Rule, cfg: Any) -> list[str]:
-    """What a config lacks for this rule (config validation asks here, never by name)."""
-    out = [f"method={cfg.method} needs --{k}" for k in rule.keys if getattr(cfg, k) is None]
-    if rule.needs_scores and cfg.members < 2:
-        out.append(
-            f"members (M) must be >= 2 to measure disagreement with {cfg.uncertainty}, "
-            f"got {cfg.members}"
-        )
-    if rule.needs_scores and cfg.uncertainty == "dropout" and cfg.dropout <= 0:
-        out.append("dropout scoring needs dropout > 0 (or use uncertainty=ensemble)")
-    return out
-
-
-def describe(method: str) -> dict[str, Any]:
-    """One rule as `dadagger methods --json` lists it."""
-    rule = get(method)
-    keys = [*rule.keys, *(SCORING_KEYS if rule.needs_scores else ())]
-    return {
-        "name": method,
-        "description": rule.description,
-        "keys": keys,
-        "needs_scores": rule.needs_scores,
-        "recommended": method == RECOMMENDED,
-    }
-
-
-def label(config: dict[str, Any]) -> str:
-    """A short human name of a configuration's rule, e.g. ``dadagger M=10 α=0.1``."""
-    rule = get(config["method"])
-    parts = [config["method"]]
-    if uses(rule, "members", config.get("uncertainty", "dropout")) and rule.needs_scores:
-        parts.append(f"M={config['members']}")
-    parts += [
-        f"{'α' if k == 'alpha' else k}={config[k]:g}"
-        for k in rule.keys
-        if config.get(k) is not None
-    ]
-    return " ".join(parts)

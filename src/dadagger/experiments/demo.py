@@ -15,6 +15,7 @@ import numpy as np
 
 from dadagger import rules
 from dadagger.errors import UserError
+from dadagger.experiments import records
 from dadagger.experiments.efficiency import labels_to_reach, return_curve, value_at
 from dadagger.experiments.records import configurations, read_sweep_dir
 from dadagger.experiments.report import write_report
@@ -52,7 +53,7 @@ SETTINGS: dict = {
 }
 
 
-DEFAULT_METHODS = tuple(dict.fromkeys([rules.RECOMMENDED, "random", "dagger"]))
+DEFAULT_METHODS = tuple(dict.fromkeys([records.RECOMMENDED, "random", "dagger"]))
 
 
 def parse_seeds(text: str) -> list[int]:
@@ -91,7 +92,7 @@ def demo_sweep(seeds: list[int], methods: tuple[str, ...] = DEFAULT_METHODS) -> 
     """``methods`` (by default the recommended rule, random querying and DAgger) on
     ``SETTINGS``, once per seed."""
     for method in methods:
-        rules.get(method)  # a one-line error naming an unknown rule
+        rules.rule_class(method)  # a one-line error naming an unknown rule
     sweep = parse_sweep(
         {
             "description": (

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dadagger import rules
+from dadagger.experiments import records
 from dadagger.experiments.records import (
     DAGGER,
     RANDOM,
@@ -270,7 +270,7 @@ def _baselines(c: Configuration, keys: set[str]) -> list[tuple[str, str]]:
 
 
 def _name(c: Configuration, names: dict[str, str]) -> str:
-    return names[c.key] + " *(recommended)*" * (c.config["method"] == rules.RECOMMENDED)
+    return names[c.key] + " *(recommended)*" * (c.config["method"] == records.RECOMMENDED)
 
 
 def _efficiency_table(
@@ -351,7 +351,7 @@ def _goal_lines(
     """The benchmark's goals, each recommended-rule configuration against its baselines."""
     out = []
     for c in mine:
-        if c.config["method"] != rules.RECOMMENDED:
+        if c.config["method"] != records.RECOMMENDED:
             continue
         r, base = rows[c.key], dict(_baselines(c, set(rows)))
         parts = [
@@ -401,7 +401,7 @@ def markdown(
     for env in envs:
         mine = [c for c in confs if c.env == env]
         names = display_names(mine)
-        recommended = any(c.config["method"] == rules.RECOMMENDED for c in mine)
+        recommended = any(c.config["method"] == records.RECOMMENDED for c in mine)
         lines += [
             f"### {env}",
             "",

@@ -57,7 +57,7 @@ def _marker(config: dict) -> str:
     if is_reference(config):
         return "*"
     if rule.needs_scores:
-        return "o" if "alpha" in rule.keys else "^"
+        return "o" if "alpha" in rule.parameters() else "^"
     return "s"
 
 

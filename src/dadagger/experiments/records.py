@@ -1,6 +1,7 @@
 """Run records of a sweep directory, its report settings per env, and the one grouping of runs
 into configurations that the report, its figures and runs.csv share; what a configuration's rule
-is comes from ``rules``.
+is comes from ``rules``, and how reports and ``dadagger methods`` name a rule, and which one the
+benchmark recommends, is here.
 
 A run record is a plain dict ``{name, path, config, metrics, test, oneshot, status, detail}``;
 everything after ``read_sweep_dir`` is a pure function of such records.
@@ -10,13 +11,13 @@ from __future__ import annotations
 
 import contextlib
 import csv
+import inspect
 import io
 import json
 import re
 from dataclasses import dataclass
 from pathlib import Path
-from types import SimpleNamespace
-from typing import Any
+from typing import Any, ClassVar
 
 import yaml
 
@@ -145,28 +146,82 @@ def per_env(value: Any, envs: list[str], what: str) -> dict[str, float]:
     return {env: float(value) for env in envs}
 
 
-# --- rules of configurations ------------------------------------------------------------
+# --- rules of configurations: their names, and the benchmark's recommendation ------------
+
+# Marked from one environment of the label-efficiency benchmark (results/label-efficiency/
+# README.md; 5 seeds, an unpaired test uncorrected for its many comparisons): its area under
+# return against labels is above random querying's on HalfCheetah at every alpha, the only rule's
+# area above random's anywhere there, and within the noise on Hopper and Car Racing. On final
+# return other rules differ from random too (dadagger above on Hopper at alpha 0.05, below at
+# 0.1). Building a Car Racing dataset from empty it is the worst rule
+# (results/car-racing-empty-start/). Issue #21's benchmark v2 is to decide it with a corrected,
+# paired test.
+RECOMMENDED = "kcenter"
 
 
-def rule_of(config: dict) -> Any:
-    """The config's rule (``rules.get``); a user's rule that cannot be imported here stands in
-    as one that scores, reading the selection keys the config sets to a non-neutral value."""
+class _StandIn(rules.Rule):
+    """A user's rule that cannot be imported here, for grouping and naming its runs."""
+
+    name = "(not importable here)"
+    params: ClassVar[dict[str, inspect.Parameter]] = {}
+
+    @classmethod
+    def parameters(cls) -> dict[str, inspect.Parameter]:
+        return cls.params
+
+    def _select(self, scores: Any, context: Any, rng: Any) -> Any:
+        raise NotImplementedError(self.name)
+
+
+def rule_of(config: dict) -> type[rules.Rule]:
+    """The config's rule class (``rules.rule_class``); a user's rule that cannot be imported here
+    stands in as one that scores, with the parameters its config gives: the selection keys set
+    to a non-neutral value, and ``rule_kwargs``."""
     try:
-        return rules.get(config["method"])
+        return rules.rule_class(config["method"])
     except UserError:
-        keys = tuple(k for k, v in rules.SELECTION_KEYS.items() if config.get(k, v) != v)
-        return SimpleNamespace(
-            name=config["method"], keys=keys, needs_scores=True, description="(not importable here)"
-        )
+        given = [k for k, v in rules.SELECTION_KEYS.items() if config.get(k, v) != v]
+        given += list(config.get("rule_kwargs") or {})
+        params = {k: inspect.Parameter(k, inspect.Parameter.KEYWORD_ONLY) for k in given}
+        namespace = {"name": config["method"], "description": "(not importable here)"}
+        return type("StandIn", (_StandIn,), {**namespace, "params": params})
 
 
 def rule_label(config: dict) -> str:
-    """A short human name of the configuration's rule (``rules.label``), e.g. dadagger M=10
-    α=0.1."""
-    try:
-        return rules.label(config)
-    except UserError:
-        return config["method"]
+    """A short human name of the configuration's rule and its parameters, e.g. ``dadagger M=10
+    α=0.1`` or ``last-states window=3``."""
+    rule = rule_of(config)
+    parts = [rule.name]
+    if issubclass(rule, _StandIn):  # what it reads is not known here
+        return rule.name
+    if rules.uses(rule, "members", config.get("uncertainty", "dropout")) and rule.needs_scores:
+        parts.append(f"M={config['members']}")
+    own = config.get("rule_kwargs") or {}
+    for k in rule.parameters():
+        value = config.get(k) if k in rules.SELECTION_KEYS else own.get(k)
+        if value is not None:
+            parts.append(f"{'α' if k == 'alpha' else k}={_shown(value)}")
+    return " ".join(parts)
+
+
+def _shown(value: Any) -> str:
+    if isinstance(value, float):
+        return f"{value:g}"
+    return value if isinstance(value, str) else json.dumps(value)
+
+
+def describe_rule(method: str) -> dict[str, Any]:
+    """One rule as `dadagger methods --json` lists it: the keys it reads are its parameters,
+    and the scoring keys if it scores."""
+    rule = rules.rule_class(method)
+    keys = [*rule.parameters(), *(rules.SCORING_KEYS if rule.needs_scores else ())]
+    return {
+        "name": method,
+        "description": rule.description,
+        "keys": keys,
+        "needs_scores": rule.needs_scores,
+        "recommended": method == RECOMMENDED,
+    }
 
 
 def is_reference(config: dict) -> bool:
@@ -210,7 +265,7 @@ def configuration_label(name: str) -> str:
 @dataclass(frozen=True)
 class Configuration:
     """The finished runs of one config, seeds aside. ``label``: the run name without its seed;
-    ``name``: the rule's human name (``rules.label``); ``rule``: the rule object."""
+    ``name``: the rule's human name (``rule_label``); ``rule``: the rule class."""
 
     key: str
     label: str
@@ -218,7 +273,7 @@ class Configuration:
     runs: tuple[dict, ...]
 
     @property
-    def rule(self) -> Any:
+    def rule(self) -> type[rules.Rule]:
         return rule_of(self.config)
 
     @property

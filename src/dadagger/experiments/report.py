@@ -19,10 +19,9 @@ from typing import Any
 
 import numpy as np
 
-from dadagger import rules
 from dadagger.atomic import atomic_write_bytes
 from dadagger.errors import UserError
-from dadagger.experiments import efficiency
+from dadagger.experiments import efficiency, records
 from dadagger.experiments.curves import curves_csv
 from dadagger.experiments.figures import (
     plot_curves,
@@ -118,7 +117,7 @@ def _row(c: Configuration, expert: float | None, horizon: float | None) -> dict:
         "alpha": cfg["alpha"],
         "threshold": cfg.get("threshold"),
         "seeds": len(c.runs),
-        "recommended": cfg["method"] == rules.RECOMMENDED,
+        "recommended": cfg["method"] == records.RECOMMENDED,
         "final_return_mean": _mean(returns),
         "final_return_std": _std(returns),
         "final_return_se": se(returns),

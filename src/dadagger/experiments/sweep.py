@@ -41,7 +41,7 @@ import yaml
 from dadagger.atomic import atomic_write_bytes
 from dadagger.config import RunConfig, parse_mapping, read_mapping_file, resume_refusals
 from dadagger.errors import UserError
-from dadagger.rules import get, neutral
+from dadagger.rules import neutral, rule_class
 
 SWEEP_KEYS = ("description", "base", "grid", "seeds", "report")
 ABBREVIATIONS = {
@@ -50,6 +50,7 @@ ABBREVIATIONS = {
     "threshold": "t",
     "seed": "s",
     "rollout_reset_options": "",  # {start: random} -> startrandom
+    "rule_kwargs": "",  # {window: 3} -> window3
 }
 BUSY = "another dadagger process"  # RunDir's message when a run directory is locked
 
@@ -177,16 +178,16 @@ def normalise(cfg: RunConfig) -> RunConfig:
     """Give the keys a config's rule ignores one fixed value (``rules.neutral``), so configs that
     differ only there collapse: DAgger labels everything (alpha=1); a rule that never scores
     dropout masks has M=1 (an ensemble's M is its size, which shapes the policy)."""
-    return cfg.replace(**neutral(get(cfg.method), cfg.uncertainty))
+    return cfg.replace(**neutral(rule_class(cfg.method), cfg.uncertainty))
 
 
 def irrelevant_keys(cfg: RunConfig) -> set[str]:
     """Keys ``normalise`` fixes for this config's rule (left out of its run name)."""
-    return set(neutral(get(cfg.method), cfg.uncertainty))
+    return set(neutral(rule_class(cfg.method), cfg.uncertainty))
 
 
 def run_names(configs: list[RunConfig], key_order: list[str] | None = None) -> list[str]:
-    """``<method>-<token per varying key>-s<seed>``: a token for each key that matters to the
+    """``<rule name>-<token per varying key>-s<seed>``: a token for each key that matters to the
     run's method and varies among the configs it matters to; raises if two configs share a name."""
     dicts = [c.to_dict() for c in configs]
     fields = list(dicts[0]) if dicts else []
@@ -206,7 +207,8 @@ def run_names(configs: list[RunConfig], key_order: list[str] | None = None) -> l
         ]
     names = []
     for cfg, d, skip in zip(configs, dicts, skips, strict=True):
-        tokens = [cfg.method, *(_token(k, d[k]) for k in varying if k not in skip), f"s{cfg.seed}"]
+        rule = rule_class(cfg.method).name  # a user's rule by its name, not its file's path
+        tokens = [rule, *(_token(k, d[k]) for k in varying if k not in skip), f"s{cfg.seed}"]
         names.append("-".join(_safe(t) for t in tokens))
     dupes = sorted({n for n in names if names.count(n) > 1})
     if dupes:
