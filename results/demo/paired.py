@@ -18,8 +18,8 @@ import numpy as np
 
 from dadagger.experiments.curves import read_curves
 from dadagger.experiments.efficiency import POINTS, labels_to_reach, return_curve, value_at
+from dadagger.experiments.records import RECOMMENDED
 from dadagger.experiments.stats import se
-from dadagger.rules import RECOMMENDED
 
 REACHED = 95.0
 ITERATIONS = (2, 4)  # per iteration (one fit each), as return.png's left panel
