@@ -342,3 +342,17 @@ def test_a_new_rule_with_its_own_hyperparameter_is_one_file(tmp_path, monkeypatc
     for name, k in zip(names[:2], (2, 4), strict=True):
         run_rows = parse_metrics((tmp_path / "sw" / "runs" / name / "metrics.csv").read_text())
         assert all(r["queries"] == math.ceil(r["visited_states"] / k) for r in run_rows[1:])
+
+
+def test_a_random_rules_other_stream_draws_other_states_and_stream_0_is_the_runs_own():
+    from dadagger.rules import Context, RandomAlpha
+
+    ctx = Context(iteration=1, episode=np.zeros(200, int))
+
+    def picks(**kw):
+        rule = RandomAlpha(alpha=0.1, **kw)
+        return rule.select(np.full(200, np.nan), ctx, np.random.default_rng(7)).tolist()
+
+    assert picks() == picks(stream=0) == picks()
+    assert picks(stream=1) != picks() and picks(stream=1) == picks(stream=1)
+    assert picks(stream=1) != picks(stream=2) and len(picks(stream=1)) == 20

@@ -178,8 +178,13 @@ class RandomAlpha(AlphaRule):
 
     name = "random"
     needs_scores = False
+    # another, independent draw of the same rule (0: the run's own): random against random with
+    # stream 1 is the benchmark's A/A comparison, whose verdicts are all false positives
+    stream: int = 0
 
     def _select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> Any:
+        if self.stream:
+            rng = np.random.default_rng([int(rng.integers(2**63)), self.stream])
         return selection.random_alpha(len(scores), self.alpha, rng)
 
 
