@@ -162,6 +162,19 @@ class RunConfig:
         "A regression head's output: linear (clipped to the action bounds when acting), or tanh "
         "scaled to the bounds (finite Box bounds only; the loss is then on the scaled values).",
     )
+    policy: str | None = _f(
+        None,
+        "The learner's network: none for the built-in MLP (vector observations) or CNN (images), "
+        "or a factory as package.module:attr or path/file.py:attr, called once per ensemble "
+        "member as factory(obs_space, action_space, out_dim, cfg, **policy_kwargs) and returning "
+        "a torch module from a preprocessed batch (B, D) or (B, C, H, W) in [0, 1] to "
+        "(B, out_dim); see docs/writing-a-network.md.",
+    )
+    policy_kwargs: dict[str, Any] = _f(
+        {},
+        "Keyword arguments of the policy factory, e.g. --policy-kwargs width=64 (only with "
+        "policy).",
+    )
     hidden: list[int] = _f(
         [256, 128], "Hidden widths of the MLP, or of the CNN's fully connected head."
     )
@@ -433,6 +446,10 @@ def _problems(c: RunConfig):
         yield f"weight_decay must be >= 0, got {c.weight_decay}"
     if c.max_episode_steps is not None and c.max_episode_steps < 1:
         yield "max_episode_steps must be >= 1"
+    if c.policy is not None and ":" not in c.policy:
+        yield f"policy must be package.module:attr or path/file.py:attr, got {c.policy!r}"
+    if c.policy_kwargs and c.policy is None:
+        yield "policy_kwargs are the arguments of a policy factory: the built-in networks take none"
     for name in ("hidden", "cnn_channels"):
         if not all(h > 0 for h in getattr(c, name)):
             yield f"{name} must be a list of positive integers, got {getattr(c, name)}"

@@ -1,11 +1,14 @@
 """The learner: a policy network plus how its outputs map to actions, losses and disagreement.
 
 Box actions use a regression head or ``bins`` classes per dimension (the paper's 20 steering
-classes, nearest bin centre); Discrete actions use a class head.
+classes, nearest bin centre); Discrete actions use a class head. The network is the built-in MLP
+(vector observations) or CNN (images), or the user's (``--policy``, see ``policy_factory``).
 """
 
 from __future__ import annotations
 
+import inspect
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import gymnasium as gym
@@ -13,10 +16,13 @@ import numpy as np
 import torch
 import torch.nn.functional as F
 
-from dadagger import scoring
+from torch import nn
+
+from dadagger import rules, scoring
 from dadagger.config import RunConfig
 from dadagger.errors import UserError
-from dadagger.policies import Policy, cnn, mlp
+from dadagger.plugins import import_attr
+from dadagger.policies import ModulePolicy, Net, cnn, mlp
 
 
 @dataclass(frozen=True)
@@ -188,6 +194,21 @@ def resolve_device(name: str) -> torch.device:
     return torch.device(name)
 
 
+def policy_factory(spec: str) -> Callable[..., nn.Module]:
+    """The user's network factory named by ``--policy`` (``package.module:attr`` or
+    ``path/file.py:attr``): called as ``factory(obs_space, action_space, out_dim, cfg,
+    **cfg.policy_kwargs)`` once per ensemble member, it returns a ``torch.nn.Module`` that maps a
+    preprocessed batch ``(B, ...)`` to ``(B, out_dim)`` (``ModulePolicy`` makes it a policy)."""
+    factory = import_attr(spec, "--policy")
+    if not callable(factory):
+        raise UserError(
+            f"--policy {spec!r}: not callable ({type(factory).__name__}); it must be a factory, a "
+            "function or class called as factory(obs_space, action_space, out_dim, cfg) that "
+            "returns a torch module"
+        )
+    return factory
+
+
 class Learner:
     """A policy with its action coding; builds fresh networks from the config (for scratch fits).
 
@@ -214,11 +235,32 @@ class Learner:
         self.rule = cfg.disagreement
         self.members = cfg.members if cfg.uncertainty != "dropout" else 1
         self.device = resolve_device(cfg.device)
-        self.net = self.new_net()
+        self.factory = None if cfg.policy is None else policy_factory(cfg.policy)
+        self.net: Net = self.new_net()
         self.fitted = False
+        if (
+            isinstance(self.net, ModulePolicy)
+            and cfg.uncertainty == "dropout"
+            and not self.net.has_dropout
+            and rules.rule_class(cfg.method).needs_scores
+        ):
+            raise UserError(
+                f"--policy {cfg.policy!r}: the network has no nn.Dropout module with p > 0, so "
+                "its dropout samples cannot disagree; add one, or use --uncertainty ensemble"
+            )
 
-    def new_net(self) -> Policy:
+    def new_net(self) -> Net:
         c = self.cfg
+        if self.factory is not None:
+            image = len(self.obs_space.shape) == 3
+            nets = [self._user_net(self.factory) for _ in range(self.members)]
+            return ModulePolicy(
+                nets,
+                obs_shape=tuple(self.obs_space.shape),
+                image=image,
+                out_dim=self.coding.out_dim,
+                spec=str(c.policy),
+            ).to(self.device)
         if len(self.obs_space.shape) == 3:
             if min(self.obs_space.shape[:2]) < 2 ** (len(c.cnn_channels) + 1):
                 raise UserError(
@@ -244,25 +286,42 @@ class Learner:
             )
         return net.to(self.device)  # initialised from the CPU generator whatever the device
 
+    def _user_net(self, factory: Callable[..., nn.Module]) -> nn.Module:
+        """One member from the user's factory (its own init, from torch's generator)."""
+        c = self.cfg
+        args = (self.obs_space, self.coding.space, self.coding.out_dim, c)
+        try:
+            inspect.signature(factory).bind(*args, **c.policy_kwargs)
+        except TypeError as exc:
+            kwargs = ", **policy_kwargs" if c.policy_kwargs else ""
+            raise UserError(
+                f"--policy {c.policy!r}: cannot be called as factory(obs_space, action_space, "
+                f"out_dim, cfg{kwargs}): {exc}"
+            ) from None
+        except ValueError:  # no signature to check (a builtin): the call will say
+            pass
+        net = factory(*args, **c.policy_kwargs)
+        if not isinstance(net, nn.Module):
+            raise UserError(
+                f"--policy {c.policy!r}: returned a {type(net).__name__}, not a torch.nn.Module"
+            )
+        return net
+
     @torch.inference_mode()
     def act(self, obs: np.ndarray) -> np.ndarray:
         """``mean``: dropout off, members averaged; ``sample``: one dropout mask, or member 0."""
         x = torch.as_tensor(obs).to(self.device)
         if self.cfg.act == "mean":
-            self._mode(train=False)
+            self.net.set_dropout(False)
             return self.coding.actions(self.net(x))
-        self._mode(train=True)
+        self.net.set_dropout(True)
         out = self.net(x)[:1] if self.members > 1 else self.net.sample(x, 1)
         return self.coding.actions(out)
-
-    def _mode(self, *, train: bool) -> None:
-        if self.net.training != train:  # net.train() walks every module: skip it per step
-            self.net.train(train)
 
     @torch.inference_mode()
     def scores(self, obs: np.ndarray) -> np.ndarray:
         """Disagreement per state ``(N,)`` from M dropout masks (dropout ON) or M members."""
-        self._mode(train=self.members == 1)
+        self.net.set_dropout(self.members == 1)
         chunk = max(1, 8192 // self.cfg.members)  # M x chunk rows stay in cache: ~1.3x faster
         parts = []
         for start in range(0, len(obs), chunk):
@@ -275,7 +334,7 @@ class Learner:
     def features(self, obs: np.ndarray) -> np.ndarray:
         """States in the learner's feature space ``(N, F)`` (see ``Policy.embed``), for the rules
         that measure spread or novelty."""
-        self._mode(train=False)
+        self.net.set_dropout(False)
         parts = [
             self.net.embed(torch.as_tensor(obs[start : start + 4096]).to(self.device))
             .flatten(1)

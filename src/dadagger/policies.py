@@ -1,18 +1,22 @@
-"""Learner networks (nn.Modules only): an MLP and a CNN, each a single net or an M-member ensemble.
+"""Learner networks (nn.Modules only): an MLP and a CNN, each a single net or an M-member ensemble,
+and ``ModulePolicy``, a user's network (``--policy``) made one.
 
-Every layer works on tensors shaped ``(G, B, ...)``: G is the number of ensemble members, or of
-dropout samples of one net (weights of shape ``(1, ...)`` broadcast over G), so M dropout masks
-or M members are one batched pass, never M calls.
+Every layer of the built-in nets works on tensors shaped ``(G, B, ...)``: G is the number of
+ensemble members, or of dropout samples of one net (weights of shape ``(1, ...)`` broadcast over
+G), so M dropout masks or M members are one batched pass, never M calls.
 """
 
 from __future__ import annotations
 
 import math
 from collections.abc import Sequence
+from typing import TypeAlias
 
 import torch
 import torch.nn.functional as F
 from torch import nn
+
+from dadagger.errors import UserError
 
 
 class EnsembleLinear(nn.Module):
@@ -92,9 +96,13 @@ class Policy(nn.Module):
         self.register_buffer("obs_std", torch.ones(obs_shape))
 
     def preprocess(self, obs: torch.Tensor) -> torch.Tensor:
-        if self.image:  # HWC uint8 -> CHW in [0, 1]
-            return obs.float().div(255.0).permute(0, 3, 1, 2)
-        return (obs.float() - self.obs_mean) / self.obs_std
+        return preprocess(obs, self.image, self.obs_mean, self.obs_std)
+
+    def set_dropout(self, on: bool) -> None:
+        """Dropout on (acting by a sample, scoring) or off (acting by the mean, features); the
+        fit sets train and eval mode itself. Here dropout is the only thing train mode changes."""
+        if self.training != on:  # train() walks every module: skip it when already so
+            self.train(on)
 
     def forward(self, obs: torch.Tensor) -> torch.Tensor:
         if not self.training and self.members == 1 and not self.image:
@@ -171,6 +179,16 @@ class Policy(nn.Module):
         return x.mean(dim=0)
 
 
+def preprocess(
+    obs: torch.Tensor, image: bool, mean: torch.Tensor, std: torch.Tensor
+) -> torch.Tensor:
+    """What a network sees: images HWC uint8 -> CHW float in [0, 1]; vectors standardised by
+    the fit's statistics (``mean``, ``std``: zeros and ones until a fit sets them)."""
+    if image:
+        return obs.float().div(255.0).permute(0, 3, 1, 2)
+    return (obs.float() - mean) / std
+
+
 def mlp(
     *,
     obs_dim: int,
@@ -218,3 +236,128 @@ def cnn(
         width = units
     layers += [nn.Dropout(dropout), EnsembleLinear(members, width, out_dim)]
     return Policy(layers, members=members, obs_shape=tuple(obs_shape), image=True)
+
+
+DROPOUT_MODULES = (
+    nn.Dropout,
+    nn.Dropout1d,
+    nn.Dropout2d,
+    nn.Dropout3d,
+    nn.AlphaDropout,
+    nn.FeatureAlphaDropout,
+)
+EVAL_ROWS = 256  # rows per pass of a user's network in eval mode (memory stays bounded)
+
+
+class ModulePolicy(nn.Module):
+    """A user's networks as a ``Policy``: ``nets`` are the members (one for dropout scoring),
+    each mapping a preprocessed batch ``(B, ...)`` (see ``preprocess``) to ``(B, out_dim)``;
+    ``forward(obs)`` stacks them to ``(members, B, out_dim)``.
+
+    Modes: ``train()`` puts every module in train mode (the fit's); ``eval()`` every module in
+    eval mode; ``set_dropout(True)`` eval mode but for the ``nn.Dropout*`` modules, so that
+    dropout samples and acting by a sample never use or change batch statistics (BatchNorm keeps
+    its running ones). In eval mode and with dropout on the rows are passed ``EVAL_ROWS`` at a
+    time: every row's output is its own there.
+
+    Examples:
+        >>> nets = [nn.Sequential(nn.Linear(3, 8), nn.Dropout(0.1), nn.Linear(8, 2))]
+        >>> policy = ModulePolicy(nets, obs_shape=(3,), image=False, out_dim=2)
+        >>> policy(torch.zeros(5, 3)).shape
+        torch.Size([1, 5, 2])
+        >>> policy.set_dropout(True)
+        >>> policy.sample(torch.zeros(5, 3), 4).shape
+        torch.Size([4, 5, 2])
+    """
+
+    obs_mean: torch.Tensor  # buffers (registered in __init__; the fit sets them)
+    obs_std: torch.Tensor
+
+    def __init__(
+        self,
+        nets: Sequence[nn.Module],
+        *,
+        obs_shape: tuple[int, ...],
+        image: bool,
+        out_dim: int,
+        spec: str = "",
+    ) -> None:
+        super().__init__()
+        self.register_buffer("obs_mean", torch.zeros(obs_shape))
+        self.register_buffer("obs_std", torch.ones(obs_shape))
+        self.nets = nn.ModuleList(nets)
+        self.members, self.image, self.out_dim, self.spec = len(nets), image, out_dim, spec
+        self._dropouts = [m for m in self.nets.modules() if isinstance(m, DROPOUT_MODULES)]
+        self._state = "train"  # train, eval or dropout
+
+    @property
+    def has_dropout(self) -> bool:
+        """Whether dropout samples differ: some ``nn.Dropout*`` module has ``p > 0``."""
+        return any(m.p > 0 for m in self._dropouts)
+
+    def preprocess(self, obs: torch.Tensor) -> torch.Tensor:
+        """``preprocess``, images made contiguous ``(B, C, H, W)``: what torchvision's models
+        and ``x.view`` expect (the permuted view is channels-last in memory, and oneDNN's 1x1
+        stride-2 convolution backward corrupts the heap on channels-last input of under 8
+        channels on AVX2 CPUs: uxlfoundation/oneDNN#6035, torch 2.13)."""
+        x = preprocess(obs, self.image, self.obs_mean, self.obs_std)
+        return x.contiguous() if self.image else x
+
+    def train(self, mode: bool = True) -> ModulePolicy:
+        self._state = "train" if mode else "eval"
+        return super().train(mode)
+
+    def set_dropout(self, on: bool) -> None:
+        """Dropout on (every other module in eval mode) or everything in eval mode."""
+        if self._state == ("dropout" if on else "eval"):
+            return
+        self.eval()
+        for m in self._dropouts if on else ():
+            m.train()
+        self._state = "dropout" if on else "eval"
+
+    def _pass(self, net: nn.Module, x: torch.Tensor) -> torch.Tensor:
+        if self.training or len(x) <= EVAL_ROWS:
+            y = net(x)
+        else:
+            y = torch.cat([net(x[i : i + EVAL_ROWS]) for i in range(0, len(x), EVAL_ROWS)])
+        if not isinstance(y, torch.Tensor) or y.shape != (len(x), self.out_dim):
+            got = tuple(y.shape) if isinstance(y, torch.Tensor) else type(y).__name__
+            raise UserError(
+                f"--policy {self.spec!r}: the network returned {got} for a batch of {len(x)}; "
+                f"it must return (B, out_dim) = ({len(x)}, {self.out_dim})"
+            )
+        return y
+
+    def forward(self, obs: torch.Tensor) -> torch.Tensor:
+        x = self.preprocess(obs)
+        return torch.stack([self._pass(net, x) for net in self.nets])
+
+    def sample(self, obs: torch.Tensor, samples: int) -> torch.Tensor:
+        """``samples`` outputs of a single net ``(samples, B, out)``, each row with its own
+        dropout masks (as the modules' modes stand: ``set_dropout(True)`` first), in one pass
+        over ``samples`` copies of the batch."""
+        if self.members != 1:
+            raise ValueError(
+                "sample() draws dropout masks of a single net; use forward() for ensembles"
+            )
+        x = self.preprocess(obs)
+        copies = x.unsqueeze(0).expand(samples, *x.shape).reshape(samples * len(x), *x.shape[1:])
+        return self._pass(self.nets[0], copies).reshape(samples, len(x), self.out_dim)
+
+    def embed(self, obs: torch.Tensor) -> torch.Tensor:
+        """``(B, ...)``: the members' own ``embed(x)`` of the preprocessed batch, averaged over
+        members, where the network has that method; else the preprocessed batch itself."""
+        x = self.preprocess(obs)
+        if not all(callable(getattr(net, "embed", None)) for net in self.nets):
+            return x
+        return torch.stack(
+            [
+                torch.cat([net.embed(x[i : i + EVAL_ROWS]) for i in range(0, len(x), EVAL_ROWS)])
+                for net in self.nets
+            ]
+        ).mean(dim=0)
+
+
+Net: TypeAlias = Policy | ModulePolicy
+"""What ``Learner.net`` is: a built-in network or a user's."""

@@ -361,7 +361,8 @@ def problems(cfg: Any) -> list[str]:
             f"members (M) must be >= 2 to measure disagreement with {cfg.uncertainty}, "
             f"got {cfg.members}"
         )
-    if cls.needs_scores and cfg.uncertainty == "dropout" and cfg.dropout <= 0:
+    # (a user's network has its own dropout modules: the learner checks them)
+    if cls.needs_scores and cfg.uncertainty == "dropout" and cfg.dropout <= 0 and not cfg.policy:
         out.append("dropout scoring needs dropout > 0 (or use uncertainty=ensemble)")
     if not out:
         try:

@@ -51,6 +51,7 @@ ABBREVIATIONS = {
     "seed": "s",
     "rollout_reset_options": "",  # {start: random} -> startrandom
     "rule_kwargs": "",  # {window: 3} -> window3
+    "policy_kwargs": "",  # {width: 64} -> width64
 }
 BUSY = "another dadagger process"  # RunDir's message when a run directory is locked
 
