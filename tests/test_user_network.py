@@ -212,12 +212,11 @@ def test_a_bad_factory_is_one_line_naming_the_option(tmp_path, body, changes, me
 
 def test_dropout_is_needed_only_to_score_by_dropout(tmp_path):
     spec = _factory(tmp_path, "def make(o, a, out_dim, cfg):\n    return Tiny(out_dim, 0.0)")
-    for changes in ({"method": "dagger"}, {"uncertainty": "ensemble"}, {"dropout": 0.0}):
-        if changes.get("dropout") == 0.0:  # the config leaves the check to the learner
-            with pytest.raises(UserError, match="no nn.Dropout module"):
-                Learner(tiny(policy=spec, **changes), VECTOR, ACTION)
-            continue
+    for changes in ({"method": "dagger"}, {"uncertainty": "ensemble"}):  # no dropout samples
         Learner(tiny(policy=spec, **changes), VECTOR, ACTION)
+    # dropout=0 is the built-in nets' rate: the config leaves a user's network to the learner
+    with pytest.raises(UserError, match=r"no nn\.Dropout module"):
+        Learner(tiny(policy=spec, dropout=0.0), VECTOR, ACTION)
 
 
 def test_a_wrong_output_shape_and_config_mistakes_are_user_errors(tmp_path):
@@ -228,7 +227,7 @@ def test_a_wrong_output_shape_and_config_mistakes_are_user_errors(tmp_path):
         match=r"returned \(4, 2\) for a batch of 4; it must return \(B, out_dim\) = \(4, 1\)",
     ):
         learner.act(np.zeros((4, 2), np.float32))
-    with pytest.raises(UserError, match="policy must be package.module:attr"):
+    with pytest.raises(UserError, match=r"policy must be package\.module:attr"):
         tiny(policy="resnet")
     with pytest.raises(UserError, match="policy_kwargs are the arguments of a policy factory"):
         tiny(policy_kwargs={"width": 3})

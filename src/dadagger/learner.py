@@ -15,7 +15,6 @@ import gymnasium as gym
 import numpy as np
 import torch
 import torch.nn.functional as F
-
 from torch import nn
 
 from dadagger import rules, scoring

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from collections.abc import Sequence
-from typing import TypeAlias
+from typing import Any, TypeAlias
 
 import torch
 import torch.nn.functional as F
@@ -349,12 +349,13 @@ class ModulePolicy(nn.Module):
         """``(B, ...)``: the members' own ``embed(x)`` of the preprocessed batch, averaged over
         members, where the network has that method; else the preprocessed batch itself."""
         x = self.preprocess(obs)
-        if not all(callable(getattr(net, "embed", None)) for net in self.nets):
+        embeds: list[Any] = [getattr(net, "embed", None) for net in self.nets]
+        if not all(callable(embed) for embed in embeds):
             return x
         return torch.stack(
             [
-                torch.cat([net.embed(x[i : i + EVAL_ROWS]) for i in range(0, len(x), EVAL_ROWS)])
-                for net in self.nets
+                torch.cat([embed(x[i : i + EVAL_ROWS]) for i in range(0, len(x), EVAL_ROWS)])
+                for embed in embeds
             ]
         ).mean(dim=0)
 
