@@ -25,6 +25,7 @@ nav:
       - Writing a rule: writing-a-rule.md
       - Writing an expert: writing-an-expert.md
       - Writing an environment: writing-an-env.md
+      - Bringing your own network: writing-a-network.md
   - A person as the expert: person.md
   - The benchmark:
       - The experiments and how to read them: benchmark.md
