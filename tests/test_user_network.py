@@ -54,10 +54,15 @@ def _outcome(path: Path, metrics: list[dict]) -> tuple:
     "changes",
     [
         {"uncertainty": "dropout"},
-        {"uncertainty": "ensemble", "fit": "finetune", "finetune_epochs": 1},
-        {"uncertainty": "bootstrap", "method": "kcenter", "act": "sample"},
+        {
+            "uncertainty": "bootstrap",
+            "fit": "finetune",
+            "finetune_epochs": 1,
+            "method": "kcenter",  # in the net's embed space
+            "act": "sample",
+        },
     ],
-    ids=["dropout", "ensemble-finetune", "bootstrap-kcenter"],
+    ids=["dropout", "bootstrap-finetune-kcenter"],
 )
 def test_a_user_resnet_runs_the_loop_and_its_checkpoint_restores(tmp_path, changes):
     cfg = _pixels(**changes)
@@ -87,8 +92,9 @@ def test_a_user_resnet_runs_the_loop_and_its_checkpoint_restores(tmp_path, chang
 
 
 def test_a_car_racing_run_extended_by_resume_equals_the_run_straight(tmp_path):
-    """CarRacing at 48x48: 2 iterations, and 1 then resumed to 2, are bitwise one run (the
-    resumed one starts from iteration 1's checkpoint: weights and BatchNorm statistics)."""
+    """CarRacing at 48x48, an ensemble of two: 1 iteration, and 0 then resumed to 1, are
+    bitwise one run (the resumed one starts from iteration 0's checkpoint: weights and BatchNorm
+    statistics)."""
     cfg = tiny(
         env="dadagger/CarRacing-v0",
         env_kwargs={"obs_size": 48, "action_repeat": 3},
@@ -97,12 +103,15 @@ def test_a_car_racing_run_extended_by_resume_equals_the_run_straight(tmp_path):
         eval_episodes=1,
         policy=RESNET,
         policy_kwargs={"width": 4},
+        uncertainty="ensemble",
+        members=2,
+        iterations=1,
         fit="finetune",
         finetune_epochs=1,
         act="sample",
     )
     straight = run(cfg, tmp_path / "straight", progress=False)
-    run(cfg.replace(iterations=1), tmp_path / "extended", progress=False)
+    run(cfg.replace(iterations=0), tmp_path / "extended", progress=False)
     extended = run(cfg, tmp_path / "extended", resume=True, progress=False)
     assert _outcome(tmp_path / "straight", straight.metrics) == _outcome(
         tmp_path / "extended", extended.metrics
@@ -116,15 +125,15 @@ run(RunConfig.from_dict(json.loads(sys.argv[1])), sys.argv[2], progress=False)
 
 
 def test_a_run_killed_in_a_fit_resumes_bitwise(tmp_path):
-    """SIGKILL during iteration 2's fit (dropout scoring, fine-tuning), then resume: the run of
-    one that was never stopped, weights included."""
+    """SIGKILL during iteration 1's fit (dropout scoring, fine-tuning), then resume from
+    iteration 0's checkpoint: the run of one that was never stopped, weights included."""
     cfg = _pixels(fit="finetune", finetune_epochs=1, act="sample")
     straight = run(cfg, tmp_path / "straight", progress=False)
-    env = os.environ | {"DADAGGER_CRASH_AT": "fit:3"}
+    env = os.environ | {"DADAGGER_CRASH_AT": "fit:2"}
     args = [sys.executable, "-c", RUN, json.dumps(cfg.to_dict()), str(tmp_path / "run")]
     killed = subprocess.run(args, env=env, capture_output=True, text=True, timeout=300)
     assert killed.returncode == -signal.SIGKILL, killed.stderr
-    assert json.loads((tmp_path / "run" / "state.json").read_text())["completed"] == 1
+    assert json.loads((tmp_path / "run" / "state.json").read_text())["completed"] == 0
     resumed = run(cfg, tmp_path / "run", resume=True, progress=False)
     assert _outcome(tmp_path / "straight", straight.metrics) == _outcome(
         tmp_path / "run", resumed.metrics

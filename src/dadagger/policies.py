@@ -335,15 +335,19 @@ class ModulePolicy(nn.Module):
 
     def sample(self, obs: torch.Tensor, samples: int) -> torch.Tensor:
         """``samples`` outputs of a single net ``(samples, B, out)``, each row with its own
-        dropout masks (as the modules' modes stand: ``set_dropout(True)`` first), in one pass
-        over ``samples`` copies of the batch."""
+        dropout masks (as the modules' modes stand: ``set_dropout(True)`` first): passes of
+        ``samples`` copies of ``EVAL_ROWS // samples`` states, so that a pass holds
+        ``EVAL_ROWS`` rows whatever ``samples``."""
         if self.members != 1:
             raise ValueError(
                 "sample() draws dropout masks of a single net; use forward() for ensembles"
             )
-        x = self.preprocess(obs)
-        copies = x.unsqueeze(0).expand(samples, *x.shape).reshape(samples * len(x), *x.shape[1:])
-        return self._pass(self.nets[0], copies).reshape(samples, len(x), self.out_dim)
+        x, block, parts = self.preprocess(obs), max(1, EVAL_ROWS // samples), []
+        for i in range(0, len(x), block):
+            part = x[i : i + block]
+            copies = part.unsqueeze(0).expand(samples, *part.shape).flatten(0, 1)
+            parts.append(self._pass(self.nets[0], copies).reshape(samples, len(part), -1))
+        return torch.cat(parts, dim=1) if parts else x.new_zeros(samples, 0, self.out_dim)
 
     def embed(self, obs: torch.Tensor) -> torch.Tensor:
         """``(B, ...)``: the members' own ``embed(x)`` of the preprocessed batch, averaged over
