@@ -331,8 +331,8 @@ class Learner:
 
     @torch.inference_mode()
     def features(self, obs: np.ndarray) -> np.ndarray:
-        """States in the learner's feature space ``(N, F)`` (see ``Policy.embed``), for the rules
-        that measure spread or novelty."""
+        """States in the learner's feature space ``(N, F)`` (``Policy.embed``,
+        ``ModulePolicy.embed``), for the rules that measure spread or novelty."""
         self.net.set_dropout(False)
         parts = [
             self.net.embed(torch.as_tensor(obs[start : start + 4096]).to(self.device))
