@@ -288,7 +288,7 @@ def test_a_cosine_schedule_anneals_the_learning_rate_to_zero_over_the_fit(monkey
 
 
 def test_a_tanh_output_keeps_every_action_and_prediction_inside_the_bounds():
-    space = gym.spaces.Box(np.array([-2.0, 0.0]), np.array([2.0, 1.0]), dtype=np.float32)
+    space = gym.spaces.Box(np.array([-2, 0], np.float32), np.array([2, 1], np.float32))
     learner = Learner(tiny(output="tanh", members=4), OBS, space)
     with torch.no_grad():
         for p in learner.net.parameters():
