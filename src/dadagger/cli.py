@@ -462,6 +462,78 @@ def report_cmd(
     typer.echo("wrote " + ", ".join(str(p) for p in written))
 
 
+@app.command("screen", cls=flags.ConfigCommand)
+@flags.config_options(
+    ("alpha", "threshold", "rule_kwargs", "members", "expert"),
+    panel="Config keys (each rule's; left out, the run's own)",
+    default_text="the run's",
+)
+def screen_cmd(
+    ctx: typer.Context,
+    run_dirs: Annotated[
+        list[Path],
+        typer.Argument(
+            help=(
+                "Run directories of one configuration (its seeds) made with --record-rollouts, "
+                "or a sweep directory of them."
+            ),
+            show_default=False,
+        ),
+    ],
+    methods: Annotated[
+        str,
+        typer.Option(
+            help=(
+                "Comma-separated rules to screen: names from `dadagger methods` or user rule "
+                "classes (package.module:attr, path/file.py:attr), as --method takes them "
+                "(default: every built-in rule and the run's own; threshold only with a "
+                "--threshold)."
+            ),
+        ),
+    ] = "",
+    random_draws: Annotated[
+        int,
+        typer.Option(
+            metavar="INT",
+            help="Draws of random querying beside its expectation (draw 0 is the run's stream).",
+        ),
+    ] = 5,
+    out: Annotated[
+        Path | None,
+        typer.Option(
+            metavar="DIR",
+            help=(
+                "Where screen.csv, screen_summary.csv, screen.md and screen.png go (default: "
+                "RUN_DIR/screen for one run or sweep directory)."
+            ),
+            show_default=False,
+        ),
+    ] = None,
+    **keys: Any,
+) -> None:
+    """Replay a run's recorded roll-outs and measure every rule's error capture on the same
+    states: the share of the learner's action error its selection holds over the share of
+    states it selects (random querying: 1 in expectation), asking the run's expert about every
+    state (diagnostic answers, never learnt from)."""
+    from dadagger.experiments.screen import screen, summary_table, write_screen
+
+    if out is None:
+        if len(run_dirs) != 1:
+            raise UserError("--out DIR is required when screening several run directories")
+        out = run_dirs[0] / "screen"
+    chosen = [m.strip() for m in methods.split(",") if m.strip()] or None
+    result = screen(
+        run_dirs,
+        methods=chosen,
+        overrides=flags.given(ctx, keys),
+        draws=random_draws,
+        echo=typer.echo,
+    )
+    written = write_screen(result, out)
+    typer.echo("\n".join(summary_table(result)))
+    typer.echo("wrote " + ", ".join(str(p) for p in written))
+
+
 @app.command("export", cls=flags.ConfigCommand)
 def export_cmd(
     run_dir: Annotated[Path, typer.Argument(help="A run directory.", show_default=False)],

@@ -45,11 +45,15 @@ def help_of(name: str) -> str:
 
 
 def config_parameters(
-    panel: str, taken: set[str], names: Iterable[str] | None = None
+    panel: str,
+    taken: set[str],
+    names: Iterable[str] | None = None,
+    default_text: str | None = None,
 ) -> list[inspect.Parameter]:
     """One keyword parameter per config key (``names``: these keys only), annotated for typer
     (``taken``: names the command already uses for its own options; a config key may not
-    shadow one)."""
+    shadow one; ``default_text``: what the help calls the default, in place of the config's,
+    for a command whose keys default to something else, such as a saved run's values)."""
     params = []
     for name in FIELDS if names is None else names:
         if name in taken:
@@ -58,7 +62,7 @@ def config_parameters(
         if hint is bool:
             option = typer.Option(
                 f"{flag(name)}/--no-{name.replace('_', '-')}",
-                help=_help(name),
+                help=_help(name, default_text),
                 rich_help_panel=panel,
                 show_default=False,
             )
@@ -66,7 +70,7 @@ def config_parameters(
         else:
             option = typer.Option(
                 flag(name),
-                help=_help(name),
+                help=_help(name, default_text),
                 parser=parser_for(name, hint),
                 metavar=metavar_for(hint),
                 rich_help_panel=panel,
@@ -85,11 +89,16 @@ def config_parameters(
 
 
 def config_options(
-    names: Iterable[str] | None = None, *, panel: str | None = None
+    names: Iterable[str] | None = None,
+    *,
+    panel: str | None = None,
+    default_text: str | None = None,
 ) -> Callable[[Callable[..., Any]], Callable[..., Any]]:
     """A command's decorator (under ``app.command(cls=ConfigCommand)``): the config keys
     ``names`` (all if None) become its flags, each declared once, here, from RunConfig's field
-    (type, choices, help, default), and reach the command in its ``**keys``."""
+    (type, choices, help, default), and reach the command in its ``**keys`` (``default_text``:
+    see :func:`config_parameters`; such a command tells a key given from one left out with
+    :func:`given`)."""
 
     def decorate(command: Callable[..., Any]) -> Callable[..., Any]:
         own = [
@@ -97,7 +106,7 @@ def config_options(
             for p in inspect.signature(command, eval_str=True).parameters.values()
             if p.kind is not inspect.Parameter.VAR_KEYWORD
         ]
-        keys = config_parameters(panel or "Options", {p.name for p in own}, names)
+        keys = config_parameters(panel or "Options", {p.name for p in own}, names, default_text)
         signature = inspect.Signature([*own, *keys])
         command.__signature__ = signature  # type: ignore[attr-defined]
         command.__annotations__ = {p.name: p.annotation for p in signature.parameters.values()}
@@ -114,7 +123,9 @@ def choice_option(*decls: str, choices: Iterable[str], **kwargs: Any) -> Any:
     return typer.Option(*decls, parser=parser_for(decls[0], hint), metavar=_metavar(hint), **kwargs)
 
 
-def _help(name: str) -> str:
+def _help(name: str, default_text: str | None = None) -> str:
+    if default_text is not None:
+        return f"{FIELDS[name].metadata['help']}  [default: {default_text}]"
     default = default_of(name)
     shown = (
         "none"
