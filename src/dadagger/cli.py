@@ -515,7 +515,8 @@ def screen_cmd(
     states: the share of the learner's action error its selection holds over the share of
     states it selects (random querying: 1 in expectation), asking the run's expert about every
     state (diagnostic answers, never learnt from)."""
-    from dadagger.experiments.screen import screen, summary_table, write_screen
+    from dadagger.experiments.screen import screen
+    from dadagger.experiments.screen_report import summary_table, write_screen
 
     if out is None:
         if len(run_dirs) != 1:
