@@ -33,7 +33,7 @@ LABELLED_LIMIT = 20_000  # the loop's: novelty measures against at most this man
 # would not be the run's.
 LABEL_TOLERANCE = 1e-4
 SCORE_RTOL = 1e-5  # recomputed scores this close to the recorded ones reproduce them
-EXPECTED = "random (expectation)"
+EXPECTED, CEILING = "random (expectation)", "ceiling (the true errors)"
 
 
 @dataclass(frozen=True)
@@ -407,31 +407,39 @@ def measure(
     }
 
 
-def expected_random(it: Replayed, alpha: float) -> dict[str, Any]:
-    """Random querying's row in expectation: capture exactly 1 at k = ceil(alpha N)."""
+def references(it: Replayed, alpha: float) -> list[dict[str, Any]]:
+    """Two rows that are no rule, at k = ceil(alpha N): random querying in expectation (capture
+    exactly 1) and the ceiling, the k states of largest true error (what a rule that knew the
+    expert's answers would hold: how far above 1 any rule can be on these states)."""
     from dadagger.selection import n_selected
 
     n = len(it.errors)
     k = n_selected(alpha, n)
     defined = k > 0 and float(np.sum(it.errors)) > 0
-    return {
+    base = {
         "run": it.run,
         "seed": it.seed,
         "iteration": it.iteration,
-        "rule": EXPECTED,
         "draw": None,
         "params": {"alpha": alpha},
         "states": n,
-        "selected": k,
-        "selected_share": k / n,
-        "error_share": k / n if defined else math.nan,
-        "capture": 1.0 if defined else math.nan,
-        "random_sd": random_sd(it.errors, k),
         "own_rule": False,
         "matches_run": None,
         "online_capture": None,
         "scores_source": "none",
     }
+    expected = {
+        "selected": k,
+        "selected_share": k / n,
+        "error_share": k / n if defined else math.nan,
+        "capture": 1.0 if defined else math.nan,
+        "random_sd": random_sd(it.errors, k),
+    }
+    top = np.argsort(-it.errors, kind="stable")[:k]
+    return [
+        {**base, "rule": EXPECTED, **expected},
+        {**base, "rule": CEILING, "selected": k, **capture(it.errors, top)},
+    ]
 
 
 def screen(
@@ -488,7 +496,7 @@ def screen(
                         "give another with --expert"
                     )
                 gaps.append(gap)
-                rows.append(expected_random(it, alpha))
+                rows += references(it, alpha)
                 rows += [measure(it, c, own) for c in chosen]
             if echo:
                 echo(f"{path}: replayed")

@@ -15,7 +15,7 @@ import numpy as np
 
 from dadagger.atomic import atomic_write_bytes
 from dadagger.experiments import stats
-from dadagger.experiments.screen import EXPECTED, Screen
+from dadagger.experiments.screen import CEILING, EXPECTED, Screen
 from dadagger.experiments.text import md_table, num, pm
 
 # screen.csv: one row per run, iteration and rule; screen_summary.csv: one per rule
@@ -194,7 +194,9 @@ def markdown(result: Screen) -> str:
         "iteration-level (over the iterations' captures) with one. **random s.d.**: the exact "
         "standard deviation of random querying's mean capture at the rule's selection sizes on "
         "these same states; a mean more than 2 of them from 1 is outside random's spread here "
-        "(conditional on these states: a screen, not the benchmark's test).",
+        "(conditional on these states: a screen, not the benchmark's test). "
+        f"**{CEILING}** is no rule: the states of largest error, at alpha's count, as a rule "
+        "that knew the expert's answers would pick them; the most any rule can capture here.",
         "",
         *summary_table(result),
         "",
@@ -218,8 +220,8 @@ def _by_iteration(result: Screen, iterations: list[int]) -> list[str]:
 
 
 def _curves(result: Screen) -> dict[str, dict[int, float]]:
-    """Per rule (random's first draw standing for its draws), the mean capture over runs at
-    each iteration."""
+    """Per rule (random's first draw standing for its draws; the references first), the mean
+    capture over runs at each iteration."""
     cells: dict[str, dict[int, list[float]]] = {}
     for r in result.rows:
         if r["draw"] not in (None, 0) or math.isnan(r["capture"]):
@@ -249,7 +251,8 @@ def plot(result: Screen, path: Path) -> None:
     colours = _colours(len(curves))
     for j, (label, per) in enumerate(curves.items()):
         its = sorted(per)
-        ax.plot(its, [per[i] for i in its], marker="o", lw=1.4, color=colours(j), label=label)
+        style = {"color": "black", "ls": ":"} if label == CEILING else {"color": colours(j)}
+        ax.plot(its, [per[i] for i in its], marker="o", lw=1.4, label=label, **style)
     ax.axhline(1.0, color="black", ls="--", lw=1)
     ax.set_xticks(x)
     ax.set(
