@@ -128,9 +128,9 @@ def test_a_rule_given_the_true_errors_captures_more_than_any_rule(runs, tmp_path
         k = best["selected"]
         by_hand = np.sort(errors)[::-1][:k].sum() / errors.sum() / (k / len(errors))
         assert best["capture"] == pytest.approx(by_hand, rel=1e-6) and best["capture"] > 1
-        ceiling = rows[("ceiling (the true errors)", None)]  # the screen's own, from its errors
-        assert ceiling["capture"] == pytest.approx(by_hand, rel=1e-6)
-        for key, r in rows.items():  # at the same k, no selection holds more error
+        assert best["ceiling"] == pytest.approx(by_hand, rel=1e-6)  # the screen's own ceiling
+        for key, r in rows.items():  # no selection holds more than the ceiling at its size
+            assert r["capture"] <= r["ceiling"] + 1e-9, key
             if r["selected"] == k:
                 assert r["capture"] <= best["capture"] + 1e-9, key
 
@@ -172,7 +172,7 @@ def test_an_expert_that_answers_otherwise_is_refused(tmp_path):
     result = screen(
         [tmp_path / "run"], methods=["random"], draws=1, overrides={"expert": "point-mass"}
     )
-    assert len(result.rows) == 3 * 3  # random, its expectation and the ceiling, 3 iterations
+    assert len(result.rows) == 2 * 3  # random and its expectation, 3 iterations
 
 
 def test_the_command_writes_its_files_and_prints_the_table(runs, tmp_path, capsys):

@@ -1,4 +1,4 @@
-description: "Replay screen (#21): HalfCheetah-v5 roll-outs of DADAgger (alpha 0.1) from a 300-step start set, 6 iterations, roll-outs recorded and the expert asked about every visited state (diagnose_missed), for `dadagger screen`; 2 seeds."
+description: "Replay screen (#21): HalfCheetah-v5 roll-outs of DADAgger (alpha 0.1) from a 300-step start set, 6 iterations, roll-outs recorded and the expert asked about every visited state (diagnose_missed), for `dadagger screen`; 3 seeds."
 # The label-efficiency benchmark's HalfCheetah recipe (src/dadagger/presets/label-efficiency.yaml:
 # 300-step start set, [256, 128] tanh MLP, dropout 0.1, fine-tuned 12 epochs a fit with patience
 # 3, M=10 dropout masks), cut to 6 iterations of 2 roll-outs (2,000 states an iteration for the
@@ -30,4 +30,4 @@ base:
   diagnose_missed: true
 grid:
   - {method: [dadagger]}
-seeds: [0, 1]
+seeds: [0, 1, 2]

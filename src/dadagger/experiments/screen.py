@@ -33,7 +33,7 @@ LABELLED_LIMIT = 20_000  # the loop's: novelty measures against at most this man
 # would not be the run's.
 LABEL_TOLERANCE = 1e-4
 SCORE_RTOL = 1e-5  # recomputed scores this close to the recorded ones reproduce them
-EXPECTED, CEILING = "random (expectation)", "ceiling (the true errors)"
+EXPECTED = "random (expectation)"
 
 
 @dataclass(frozen=True)
@@ -89,14 +89,16 @@ class Screen:
 def capture(errors: np.ndarray, picked: np.ndarray) -> dict[str, float]:
     """What a selection ``picked`` holds of the errors ``(N,)``: ``selected_share`` (k / N),
     ``error_share`` (the selected errors' sum over the total), ``capture`` (their ratio: 1 for
-    random querying in expectation) and ``random_sd``, the exact standard deviation of random
-    querying's capture at the same k on these errors (k drawn without replacement); NaN where
-    undefined (no error at all, or nothing selected).
+    random querying in expectation), ``random_sd``, the exact standard deviation of random
+    querying's capture at the same k on these errors (k drawn without replacement), and
+    ``ceiling``, the capture of the k states of largest error (the most any k states hold); NaN
+    where undefined (no error at all, or nothing selected).
 
     Examples:
         >>> errors = np.array([0.0, 0.0, 1.0, 3.0])
-        >>> {k: round(v, 3) for k, v in capture(errors, np.array([3])).items()}
-        {'selected_share': 0.25, 'error_share': 0.75, 'capture': 3.0, 'random_sd': 1.225}
+        >>> {k: round(v, 3) for k, v in capture(errors, np.array([2])).items()}
+        {'selected_share': 0.25, 'error_share': 0.25, 'capture': 1.0, 'random_sd': 1.225, \
+'ceiling': 3.0}
     """
     n, k, total = len(errors), len(picked), float(np.sum(errors))
     share = k / n if n else math.nan
@@ -106,13 +108,16 @@ def capture(errors: np.ndarray, picked: np.ndarray) -> dict[str, float]:
             "error_share": math.nan if total <= 0 else 0.0,
             "capture": math.nan,
             "random_sd": math.nan,
+            "ceiling": math.nan,
         }
     error_share = float(np.sum(errors[picked])) / total
+    largest = float(np.sum(np.sort(errors)[::-1][:k])) / total
     return {
         "selected_share": share,
         "error_share": error_share,
         "capture": error_share / share,
         "random_sd": random_sd(errors, k),
+        "ceiling": largest / share,
     }
 
 
@@ -407,16 +412,14 @@ def measure(
     }
 
 
-def references(it: Replayed, alpha: float) -> list[dict[str, Any]]:
-    """Two rows that are no rule, at k = ceil(alpha N): random querying in expectation (capture
-    exactly 1) and the ceiling, the k states of largest true error (what a rule that knew the
-    expert's answers would hold: how far above 1 any rule can be on these states)."""
+def expected_random(it: Replayed, alpha: float) -> dict[str, Any]:
+    """Random querying's row in expectation: capture exactly 1 at k = ceil(alpha N)."""
     from dadagger.selection import n_selected
 
     n = len(it.errors)
     k = n_selected(alpha, n)
     defined = k > 0 and float(np.sum(it.errors)) > 0
-    base = {
+    return {
         "run": it.run,
         "seed": it.seed,
         "iteration": it.iteration,
@@ -427,19 +430,14 @@ def references(it: Replayed, alpha: float) -> list[dict[str, Any]]:
         "matches_run": None,
         "online_capture": None,
         "scores_source": "none",
-    }
-    expected = {
+        "rule": EXPECTED,
         "selected": k,
         "selected_share": k / n,
         "error_share": k / n if defined else math.nan,
         "capture": 1.0 if defined else math.nan,
         "random_sd": random_sd(it.errors, k),
+        "ceiling": capture(it.errors, np.arange(k))["ceiling"],
     }
-    top = np.argsort(-it.errors, kind="stable")[:k]
-    return [
-        {**base, "rule": EXPECTED, **expected},
-        {**base, "rule": CEILING, "selected": k, **capture(it.errors, top)},
-    ]
 
 
 def screen(
@@ -496,7 +494,7 @@ def screen(
                         "give another with --expert"
                     )
                 gaps.append(gap)
-                rows += references(it, alpha)
+                rows.append(expected_random(it, alpha))
                 rows += [measure(it, c, own) for c in chosen]
             if echo:
                 echo(f"{path}: replayed")

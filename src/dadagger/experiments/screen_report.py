@@ -15,7 +15,7 @@ import numpy as np
 
 from dadagger.atomic import atomic_write_bytes
 from dadagger.experiments import stats
-from dadagger.experiments.screen import CEILING, EXPECTED, Screen
+from dadagger.experiments.screen import EXPECTED, Screen
 from dadagger.experiments.text import md_table, num, pm
 
 # screen.csv: one row per run, iteration and rule; screen_summary.csv: one per rule
@@ -32,6 +32,7 @@ COLUMNS = [
     "error_share",
     "capture",
     "random_sd",
+    "ceiling",
     "own_rule",
     "matches_run",
     "online_capture",
@@ -46,6 +47,7 @@ SUMMARY_COLUMNS = [
     "capture_se",
     "se_level",
     "random_sd",
+    "ceiling_mean",
     "selected_share_mean",
     "error_share_mean",
 ]
@@ -55,7 +57,8 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per rule (and per random draw, and random's draws together): the mean capture
     over iterations (over runs of those means, with 2 or more runs), its standard error
     (seed-level: over the runs' means; iteration-level with one run), random's exact standard
-    deviation at the rule's selection sizes, and the mean shares."""
+    deviation and the ceiling (the capture of the states of largest error) at the rule's
+    selection sizes, and the mean shares."""
     groups: dict[tuple[str, int | None], list[dict]] = {}
     for r in rows:
         groups.setdefault((r["rule"], r["draw"]), []).append(r)
@@ -82,13 +85,14 @@ def _summary(label: str, draw: int | None, group: list[dict]) -> dict[str, Any]:
     by_run: dict[str, list[dict]] = {}
     for r in group:
         by_run.setdefault(r["run"], []).append(r)
-    means, variances, captures = [], [], []
+    means, variances, captures, ceilings = [], [], [], []
     for run_rows in by_run.values():
         c = np.array([r["capture"] for r in run_rows], float)
         sd = np.array([r["random_sd"] for r in run_rows], float)
         ok = ~np.isnan(c)
         captures += c[ok].tolist()
         means.append(float(np.mean(c[ok])) if ok.any() else math.nan)
+        ceilings.append(float(np.mean([r["ceiling"] for r in run_rows])) if ok.any() else math.nan)
         variances.append(float(np.sum(sd[ok] ** 2)) / max(int(ok.sum()), 1) ** 2)
     known = [m for m in means if not math.isnan(m)]
     se: float | None
@@ -108,6 +112,7 @@ def _summary(label: str, draw: int | None, group: list[dict]) -> dict[str, Any]:
         "capture_se": se,
         "se_level": level,
         "random_sd": math.sqrt(sum(variances)) / len(variances),
+        "ceiling_mean": float(np.nanmean(ceilings)) if known else math.nan,
         "selected_share_mean": float(np.mean([r["selected_share"] for r in group])),
         "error_share_mean": float(np.nanmean([r["error_share"] for r in group]))
         if any(not math.isnan(r["error_share"]) for r in group)
@@ -163,12 +168,22 @@ def summary_table(result: Screen) -> list[str]:
                 pm(s["capture_mean"], s["capture_se"], 3) + spread,
                 s["se_level"],
                 num(s["random_sd"], 3),
+                num(s["ceiling_mean"], 3),
                 num(100 * s["selected_share_mean"], 1),
                 str(s["iterations"]),
             ]
         )
     return md_table(
-        ["rule", "capture (mean ± s.e.)", "± is", "random s.d.", "% selected", "iterations"], body
+        [
+            "rule",
+            "capture (mean ± s.e.)",
+            "± is",
+            "random s.d.",
+            "ceiling",
+            "% selected",
+            "iterations",
+        ],
+        body,
     )
 
 
@@ -195,8 +210,10 @@ def markdown(result: Screen) -> str:
         "standard deviation of random querying's mean capture at the rule's selection sizes on "
         "these same states; a mean more than 2 of them from 1 is outside random's spread here "
         "(conditional on these states: a screen, not the benchmark's test). "
-        f"**{CEILING}** is no rule: the states of largest error, at alpha's count, as a rule "
-        "that knew the expert's answers would pick them; the most any rule can capture here.",
+        "**ceiling**: the capture of the states of largest error at the rule's selection sizes, "
+        "as a rule that knew the expert's answers would pick them: the most any rule selecting "
+        "as many states could capture here (a rule that selects fewer states has a higher "
+        "one).",
         "",
         *summary_table(result),
         "",
@@ -219,21 +236,21 @@ def _by_iteration(result: Screen, iterations: list[int]) -> list[str]:
     return md_table(["rule", *map(str, iterations)], body)
 
 
-def _curves(result: Screen) -> dict[str, dict[int, float]]:
-    """Per rule (random's first draw standing for its draws; the references first), the mean
-    capture over runs at each iteration."""
+def _curves(result: Screen, column: str = "capture") -> dict[str, dict[int, float]]:
+    """Per rule (random's first draw standing for its draws), the mean of ``column`` over runs
+    at each iteration."""
     cells: dict[str, dict[int, list[float]]] = {}
     for r in result.rows:
         if r["draw"] not in (None, 0) or math.isnan(r["capture"]):
             continue
         label = r["rule"] if r["draw"] is None else "random (draw 0)"
-        cells.setdefault(label, {}).setdefault(r["iteration"], []).append(r["capture"])
+        cells.setdefault(label, {}).setdefault(r["iteration"], []).append(r[column])
     return {k: {i: float(np.mean(v)) for i, v in per.items()} for k, per in cells.items()}
 
 
 def plot(result: Screen, path: Path) -> None:
     """Capture against iteration, one line per rule (means over runs), with random's
-    expectation (1) and its exact ±2 s.d. band at alpha."""
+    expectation (1), its exact ±2 s.d. band and the ceiling at alpha."""
     from dadagger.experiments.figures import _colours, _new_figure
 
     fig = _new_figure((8.5, 4.6))
@@ -251,8 +268,9 @@ def plot(result: Screen, path: Path) -> None:
     colours = _colours(len(curves))
     for j, (label, per) in enumerate(curves.items()):
         its = sorted(per)
-        style = {"color": "black", "ls": ":"} if label == CEILING else {"color": colours(j)}
-        ax.plot(its, [per[i] for i in its], marker="o", lw=1.4, label=label, **style)
+        ax.plot(its, [per[i] for i in its], marker="o", lw=1.4, color=colours(j), label=label)
+    top = _curves(result, "ceiling").get(EXPECTED, {})
+    ax.plot(x, [top.get(i, np.nan) for i in x], "k:", lw=1.4, label="ceiling at alpha")
     ax.axhline(1.0, color="black", ls="--", lw=1)
     ax.set_xticks(x)
     ax.set(
