@@ -71,6 +71,7 @@ def summarise(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
                 **draws[0],
                 "rule": f"random ({len(draws)} draws)",
                 "draw": None,
+                "params": {k: v for k, v in draws[0]["params"].items() if k != "stream"},
                 "capture_mean": float(np.mean(means)),
                 "capture_se": float(np.std(means, ddof=1)),
                 "se_level": f"s.d. over {len(draws)} draws",
@@ -221,6 +222,10 @@ def markdown(result: Screen) -> str:
         "",
         *_by_iteration(result, iterations),
         "",
+        "## Capture by run (mean over iterations: the seed-level standard error's samples)",
+        "",
+        *_by_run(result),
+        "",
         "## Notes",
         "",
         *[f"- {n}" for n in [*result.notes, *_notes(result)]],
@@ -234,6 +239,19 @@ def _by_iteration(result: Screen, iterations: list[int]) -> list[str]:
     for label, per in _curves(result).items():
         body.append([label, *(num(per.get(i), 3) for i in iterations)])
     return md_table(["rule", *map(str, iterations)], body)
+
+
+def _by_run(result: Screen) -> list[str]:
+    cells: dict[str, dict[str, list[float]]] = {}
+    for r in result.rows:
+        if r["draw"] in (None, 0) and not math.isnan(r["capture"]):
+            label = r["rule"] if r["draw"] is None else "random (draw 0)"
+            cells.setdefault(label, {}).setdefault(r["run"], []).append(r["capture"])
+    body = [
+        [label, *(num(float(np.mean(per[run])), 3) if run in per else "" for run in result.runs)]
+        for label, per in cells.items()
+    ]
+    return md_table(["rule", *result.runs], body)
 
 
 def _curves(result: Screen, column: str = "capture") -> dict[str, dict[int, float]]:
