@@ -237,7 +237,7 @@ class RunConfig:
         False,
         "Keep each iteration's roll-out episodes (observations, actions, rewards, ends, and the "
         "expert's label on the queried steps) in RUN_DIR/rollouts/, for `dadagger export --format "
-        "minari`.",
+        "minari` and `dadagger screen` (every rule's error capture replayed on them).",
     )
     expert_timeout: float = _f(
         600.0,
