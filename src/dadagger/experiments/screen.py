@@ -13,6 +13,7 @@ and a few runs tell which rules are worth the full benchmark.
 
 from __future__ import annotations
 
+import contextlib
 import functools
 import json
 import math
@@ -508,34 +509,27 @@ def _own_rule(cfg: RunConfig, overrides: dict[str, Any]) -> tuple[str, dict[str,
     return cfg.method, rules.from_config(cfg).get_params()
 
 
-class _opened_expert:
-    """The expert as the loop opens it (its own process, killed if it hangs), checked."""
+@contextlib.contextmanager
+def _opened_expert(spec: str, cfg: RunConfig) -> Iterator[Any]:
+    """The expert as the loop opens it (its own process, killed if it hangs; first, as a user's
+    expert module may register the env), checked against the env's action space."""
+    from dadagger.envs import make_env
+    from dadagger.experts import CheckedExpert, open_expert
 
-    def __init__(self, spec: str, cfg: RunConfig) -> None:
-        self.spec, self.cfg = spec, cfg
-
-    def __enter__(self) -> Any:
-        from dadagger.envs import make_env
-        from dadagger.experts import CheckedExpert, open_expert
-
-        if self.spec.startswith("remote"):
-            raise UserError(
-                f"--expert {self.spec}: the screen asks about every recorded state offline; it "
-                "needs a programmatic expert (give one with --expert)"
-            )
-        self.raw = open_expert(
-            self.spec,
-            timeout=self.cfg.expert_timeout,
-            threads=self.cfg.threads,
-            trust_pickle=self.cfg.trust_pickle,
+    if spec.startswith("remote"):
+        raise UserError(
+            f"--expert {spec}: the screen asks about every recorded state offline; it needs a "
+            "programmatic expert (give one with --expert)"
         )
-        env = make_env(self.cfg.env, **self.cfg.env_kwargs)
-        try:
-            return CheckedExpert(self.raw, env.action_space, spec=self.spec)
-        finally:
-            env.close()
-
-    def __exit__(self, *_: object) -> None:
-        close = getattr(self.raw, "close", None)
+    raw = open_expert(
+        spec, timeout=cfg.expert_timeout, threads=cfg.threads, trust_pickle=cfg.trust_pickle
+    )
+    try:
+        env = make_env(cfg.env, **cfg.env_kwargs)
+        space = env.action_space
+        env.close()
+        yield CheckedExpert(raw, space, spec=spec)
+    finally:
+        close = getattr(raw, "close", None)
         if callable(close):
             close()
