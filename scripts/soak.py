@@ -18,6 +18,7 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
@@ -26,6 +27,7 @@ import numpy as np
 from dadagger.atomic import atomic_write_json
 from dadagger.config import RunConfig
 from dadagger.data import DatasetStore
+from dadagger.runstate import RunState
 
 CONFIG: dict[str, Any] = {
     "env": "dadagger/PointMass-v0",
@@ -67,14 +69,21 @@ def _child(config: Path, out: Path, resume: bool, crash_at: str | None) -> tuple
     return proc.returncode, usage.ru_maxrss / 1024
 
 
+def _committed(out: Path) -> RunState:
+    state = RunState.read(out)
+    if state is None:
+        raise SystemExit(f"{out}: no iteration was committed")
+    return state
+
+
 def _metrics(out: Path) -> list[dict]:
-    state = json.loads((out / "state.json").read_text())
     return [
-        {k: v for k, v in row.items() if not k.endswith("_seconds")} for row in state["metrics"]
+        {k: v for k, v in row.items() if not k.endswith("_seconds")}
+        for row in _committed(out).metrics
     ]
 
 
-def _iteration_seconds(rows: list[dict], *, fit: bool = True) -> np.ndarray:
+def _iteration_seconds(rows: Sequence[dict], *, fit: bool = True) -> np.ndarray:
     """Each iteration's seconds, summed over its phases; ``fit=False`` leaves the fit out, whose
     passes over the whole dataset grow with it by design."""
     return np.array(
@@ -104,7 +113,7 @@ def soak(iterations: int, crash_every: int, root: Path) -> dict:
         rss.append(peak)
     a, b = DatasetStore(root / "straight" / "dataset"), DatasetStore(crashed / "dataset")
     same = a.checksum() == b.checksum() and _metrics(root / "straight") == _metrics(crashed)
-    rows = json.loads((crashed / "state.json").read_text())["metrics"][1:]  # after iteration 0
+    rows = _committed(crashed).metrics[1:]  # after iteration 0
     per_iteration, but_fit = _iteration_seconds(rows), _iteration_seconds(rows, fit=False)
     sizes = np.array([r["dataset_size"] for r in rows])
     k = max(1, min(20, len(per_iteration) // 4))

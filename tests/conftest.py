@@ -48,7 +48,7 @@ class SpyExpert:
 def spy(monkeypatch):
     """Replace expert loading so the loop's expert is a SpyExpert (returned)."""
     expert = SpyExpert()
-    monkeypatch.setattr("dadagger.loop.open_expert", lambda spec, **_: expert)
+    monkeypatch.setattr("dadagger.labelling.open_expert", lambda spec, **_: expert)
     return expert
 
 

@@ -1,12 +1,22 @@
-"""Measuring a policy or an expert on seeded episodes, outside the loop."""
+"""Measuring a policy or an expert on seeded episodes, outside the loop: an expert on its own, and
+after a run's last iteration its final policy on unseen test episodes and the one-shot refit."""
 
 from __future__ import annotations
 
+import time
+from typing import TYPE_CHECKING, Any, Literal
+
 import numpy as np
 
+from dadagger.config import RunConfig
 from dadagger.envs import make_env
 from dadagger.experts import CheckedExpert, open_expert
-from dadagger.rollout import expert_driver, run_episodes
+from dadagger.rollout import Episodes, expert_driver, run_episodes
+from dadagger.runstate import RunState
+from dadagger.seeding import eval_seeds, held_out_seeds, rng, seed_torch
+
+if TYPE_CHECKING:
+    from dadagger.loop import Loop
 
 
 def evaluate_expert(
@@ -48,4 +58,58 @@ def evaluate_expert(
         "success_rate": eps.success_rate,
         "episode_length_mean": float(np.mean(eps.lengths)),
         "returns": [float(r) for r in eps.returns],
+    }
+
+
+def stale(state: RunState, name: Literal["test", "oneshot"], cfg: RunConfig) -> bool:
+    """Whether the run's ``test`` / ``oneshot`` record is missing, or from another final
+    iteration or test episode count (a run extended, or resumed with another ``test_episodes``)."""
+    record = getattr(state, name) or {}
+    tests = len(record.get("returns" if name == "test" else "test_returns", []))
+    return record.get("iteration") != cfg.iterations or tests != cfg.test_episodes
+
+
+def final_test(loop: Loop) -> dict[str, Any]:
+    """The final policy on ``test_episodes`` further unseen episodes (seeds below eval_seed)."""
+    cfg, start = loop.cfg, time.perf_counter()
+    seed_torch(cfg.seed, cfg.iterations, "test")
+    ev = loop.episodes(held_out_seeds(cfg), loop.learner_drives)
+    return {"iteration": cfg.iterations, **_numbers(ev, ""), "seconds": time.perf_counter() - start}
+
+
+def oneshot(loop: Loop) -> dict[str, Any]:
+    """The paper's dataset-construction check: a fresh learner, fitted once on the final
+    dataset, evaluated on the evaluation seeds (and on the test seeds, if any)."""
+    from dadagger.learner import Learner
+    from dadagger.training import fit
+
+    cfg, start, after = loop.cfg, time.perf_counter(), loop.cfg.iterations + 1
+    seed_torch(cfg.seed, after, "rollout")  # its init
+    fresh = Learner(cfg, loop.envs[0].observation_space, loop.envs[0].action_space)
+    obs, actions = loop.store.columns["obs"], loop.store["action"]
+    train_loss, val_loss = fit(fresh, obs, actions, cfg, rng(cfg.seed, after, "fit"))
+    seed_torch(cfg.seed, after, "eval")
+
+    def drives(obs: np.ndarray, _: np.ndarray | None) -> np.ndarray:
+        return fresh.act(obs)
+
+    record = {
+        "iteration": cfg.iterations,
+        "dataset_size": len(loop.store),
+        "train_loss": train_loss,
+        "val_loss": val_loss,
+        **_numbers(loop.episodes(eval_seeds(cfg), drives), "eval_"),
+    }
+    if cfg.test_episodes:
+        seed_torch(cfg.seed, after, "test")
+        record |= _numbers(loop.episodes(held_out_seeds(cfg), drives), "test_")
+    return {**record, "seconds": time.perf_counter() - start}
+
+
+def _numbers(ev: Episodes, prefix: str) -> dict[str, Any]:
+    return {
+        f"{prefix}return_mean": float(np.mean(ev.returns)) if len(ev.returns) else None,
+        f"{prefix}return_std": float(np.std(ev.returns)),
+        f"{prefix}success_rate": ev.success_rate,
+        f"{prefix}returns": [float(r) for r in ev.returns],
     }

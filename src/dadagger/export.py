@@ -27,13 +27,14 @@ from dadagger.atomic import replacing
 from dadagger.config import RunConfig
 from dadagger.data import SOURCES, DatasetStore
 from dadagger.errors import UserError
+from dadagger.runstate import RunState
 
 PARQUET_FORMAT = "dadagger-parquet-1"
 _COLUMNS = ("obs", "action", "expert_input", "iteration", "score", "source")
 _ROWS_PER_GROUP_BYTES = 64 << 20
 
 
-def read_run(run_dir: str | Path) -> tuple[RunConfig, dict[str, Any]]:
+def read_run(run_dir: str | Path) -> tuple[RunConfig, RunState]:
     """The config and committed state of the run in ``run_dir`` (a clear error if there is none)."""
     run_dir = Path(run_dir)
     if not (run_dir / "state.json").is_file() or not (run_dir / "config.json").is_file():
@@ -43,7 +44,7 @@ def read_run(run_dir: str | Path) -> tuple[RunConfig, dict[str, Any]]:
         )
     try:
         config = json.loads((run_dir / "config.json").read_text())
-        state = json.loads((run_dir / "state.json").read_text())
+        state = RunState.from_json(json.loads((run_dir / "state.json").read_bytes()))
     except ValueError as exc:
         raise UserError(f"{run_dir}: damaged config.json or state.json ({exc})") from None
     return RunConfig.from_dict(config, str(run_dir / "config.json")), state
@@ -57,7 +58,7 @@ def export_parquet(run_dir: str | Path, out: str | Path) -> Path:
     out = out / f"{run_dir.resolve().name}.parquet" if out.is_dir() else out
     cfg, state = read_run(run_dir)
     store = DatasetStore(run_dir / "dataset.h5")  # either layout of the store
-    n = int(state["dataset_rows"])
+    n = state.dataset_rows
     if n == 0:
         raise UserError(f"{run_dir}: no labelled states yet")
     meta = {
@@ -182,13 +183,11 @@ def export_minari(run_dir: str | Path, root: str | Path, dataset_id: str | None 
     return dataset_id
 
 
-def _episodes(run_dir: Path, state: dict[str, Any]) -> Iterator[dict[str, Any]]:
+def _episodes(run_dir: Path, state: RunState) -> Iterator[dict[str, Any]]:
     """The committed recorded episodes, in iteration order, as EpisodeBuffer fields."""
     from dadagger.rundir import sha256_file
 
-    for entry in sorted(state.get("rollouts", []), key=lambda e: e["iteration"]):
-        if entry["iteration"] > state["completed"]:
-            continue
+    for entry in state.committed_rollouts():
         path = run_dir / entry["file"]
         if not path.exists() or sha256_file(path) != entry["sha256"]:
             raise UserError(f"{path}: missing, or does not match its checksum in state.json")

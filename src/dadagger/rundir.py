@@ -1,8 +1,10 @@
-"""A run directory: lock, atomic metadata, checkpoints with checksums, and the resume state.
+"""A run directory: lock, config, atomic metadata, checkpoints with checksums, and the committed
+state (``RunState``) a run resumes from.
 
 ``state.json`` is the commit point of each iteration: it is written (atomically) last, after the
 dataset and the checkpoint, and ``metrics.csv`` is rewritten from it, so after a crash the run
-resumes from the last iteration that ``state.json`` records.
+resumes from the last iteration that ``state.json`` records. Labels bought in the iteration a
+crash cut short are the dataset's rows beyond the committed ones: a resumed run re-uses them.
 """
 
 from __future__ import annotations
@@ -14,15 +16,21 @@ import hashlib
 import io
 import json
 import shutil
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
+from dataclasses import replace
 from pathlib import Path
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import torch
 
 from dadagger.atomic import atomic_write_bytes, atomic_write_json
+from dadagger.config import RunConfig, resume_refusals
+from dadagger.data import DatasetStore
 from dadagger.errors import UserError
+from dadagger.faults import crash_point
+from dadagger.rollout import Episodes, rollout_record
+from dadagger.runstate import FILE, Best, FileEntry, IterationFile, RunState
 
 METRIC_COLUMNS = [
     "iteration",
@@ -67,11 +75,14 @@ def sha256_file(path: Path) -> str:
 
 
 class RunDir:
-    """Owns one run directory while the run holds its lock."""
+    """Owns one run directory while the run holds its lock; after :meth:`open`, the run's config
+    (``cfg``) and its committed state (``state``), which each commit moves on."""
 
     def __init__(self, path: str | Path, *, on_commit: Callable[[], None] | None = None) -> None:
         self.path = Path(path)
         self.on_commit = on_commit  # called after each commit (a sweep ships it from there)
+        self.cfg: RunConfig | None = None
+        self.state = RunState()
         check_dir_path(self.path, "--out")
         # what this call creates, so that a run failing before it records anything can take it away
         self._made_dirs = [p for p in (self.path, *self.path.parents) if not p.exists()][::-1]
@@ -114,22 +125,130 @@ class RunDir:
         """The dataset's segment directory (runs of older versions: ``dataset.h5`` beside it)."""
         return self.path / "dataset"
 
-    def read_state(self) -> dict[str, Any] | None:
-        path = self.path / "state.json"
-        if not path.exists():
-            return None
-        try:
-            return json.loads(path.read_text())
-        except ValueError as exc:
-            raise UserError(f"{path}: damaged ({exc})") from None
+    def read_state(self) -> RunState | None:
+        return RunState.read(self.path)
 
-    def commit(self, state: dict[str, Any]) -> None:
-        atomic_write_json(self.path / "state.json", state)
-        self.write_metrics(state["metrics"])
+    def open(self, cfg: RunConfig, *, resume: bool) -> RunState:
+        """Take up the run of ``cfg`` here: a new one, or (``resume``) the one the directory
+        holds, whose saved config must allow ``cfg`` (rewritten where an extendable key differs);
+        returns the state it goes on from."""
+        saved = self.read_state()
+        if (self.config_path.exists() or DatasetStore.exists(self.dataset_path)) and not resume:
+            raise UserError(
+                f"{self.path} already holds a run: pass --resume to continue it, or another --out"
+            )
+        if self.config_path.exists():
+            # through RunConfig, so keys added to it since the run started take their defaults
+            old = RunConfig.from_dict(
+                json.loads(self.config_path.read_text()), str(self.config_path)
+            )
+            refusals = resume_refusals(old, cfg, (saved or RunState()).completed)
+            if refusals:
+                raise UserError(f"{self.config_path}: " + "; ".join(refusals))
+            if old != cfg:
+                atomic_write_json(self.config_path, cfg.to_dict())
+        self.cfg, self.state = cfg, saved or RunState()
+        return self.state
+
+    def check_dataset(self, store: DatasetStore) -> None:
+        """Refuse a dataset that lacks the committed rows, or holds rows beyond them other than
+        the labels the next iteration bought before a crash."""
+        state = self.state
+        if state.completed >= 0:
+            # a segment changed after the last commit (a crash mid-append, a hand edit) is hashed
+            # again
+            store.check_contents(newer_than=(self.path / FILE).stat().st_mtime)
+            if state.dataset_sha256 is None or not store.verify_prefix(
+                state.dataset_rows, state.dataset_sha256
+            ):
+                raise UserError(
+                    f"{self.dataset_path}: does not match state.json (damaged, or from another run)"
+                )
+        beyond = np.arange(state.dataset_rows, len(store))
+        if len(beyond):
+            with store.columns["iteration"] as column:
+                foreign = np.any(column.take(beyond) != state.next_iteration)
+            if foreign:
+                raise UserError(
+                    f"{self.dataset_path}: rows beyond state.json's are not iteration "
+                    f"{state.next_iteration}'s (damaged, or from another run)"
+                )
+
+    def write_config(self) -> None:
+        """config.json, once: written when the expert has answered well (before the first paid
+        labels: a directory with labels holds a run)."""
+        if not self.config_path.exists():
+            atomic_write_json(self.config_path, self._cfg.to_dict())
+
+    def record_rollouts(
+        self,
+        i: int,
+        eps: Episodes,
+        picked: np.ndarray,
+        labels: np.ndarray | None,
+        scores: np.ndarray,
+    ) -> None:
+        """With ``record_rollouts``: iteration i's episodes and the expert's labels on them in
+        rollouts/iter_NNNN.npz, committed (``state.rollouts``) with the iteration."""
+        if self._cfg.record_rollouts and eps.steps is not None:  # None: nothing was played
+            self.save_rollouts(i, rollout_record(eps, picked, labels, scores))
+
+    def commit_iteration(
+        self,
+        row: dict[str, Any],
+        *,
+        scores: np.ndarray,
+        weights: dict[str, torch.Tensor],
+        store: DatasetStore,
+    ) -> None:
+        """Iteration ``row["iteration"]``'s files (its scores, config, checkpoints), then
+        state.json, its commit point: a crash before it leaves the last commit as it was."""
+        i, state = row["iteration"], self.state
+        scored = state.scores
+        if len(scores) and not np.isnan(scores).all():  # the calibrated rule's history
+            scored += (_of_iteration(i, self.save_array(f"scores_{i:04d}", scores)),)
+        self.write_config()
+        checkpoint = self.save_checkpoint(f"iter_{i:04d}", weights)
+        best = state.best
+        if best.beaten_by(row["eval_return_mean"]):
+            best = Best(i, row["eval_return_mean"], self.save_checkpoint("best", weights))
+        recorded = self.rollouts_entry(i) if self._cfg.record_rollouts else None
+        crash_point("commit")
+        self.state = replace(
+            state,
+            completed=i,
+            metrics=(*state.metrics, row),
+            checkpoints=(*state.checkpoints, checkpoint),
+            best=best,
+            scores=scored,
+            rollouts=state.rollouts if recorded is None else (*state.rollouts, recorded),
+            dataset_rows=len(store),
+            dataset_sha256=store.checksum(),
+        )
+        self.commit(self.state)
+
+    def finish(self, name: Literal["test", "oneshot"], record: dict[str, Any]) -> None:
+        """A post-loop result (``test``, ``oneshot``) in ``NAME.json`` and state.json."""
+        state = self.state
+        self.state = (
+            replace(state, test=record) if name == "test" else replace(state, oneshot=record)
+        )
+        atomic_write_json(self.path / f"{name}.json", record)
+        self.commit(self.state)
+
+    def commit(self, state: RunState) -> None:
+        atomic_write_json(self.path / FILE, state.to_json())
+        self.write_metrics(state.metrics)
         if self.on_commit is not None:
             self.on_commit()
 
-    def write_metrics(self, rows: list[dict[str, Any]]) -> None:
+    @property
+    def _cfg(self) -> RunConfig:
+        if self.cfg is None:
+            raise RuntimeError("RunDir.open() first")
+        return self.cfg
+
+    def write_metrics(self, rows: Iterable[dict[str, Any]]) -> None:
         buf = io.StringIO()
         writer = csv.DictWriter(buf, fieldnames=METRIC_COLUMNS, lineterminator="\n")
         writer.writeheader()
@@ -137,7 +256,7 @@ class RunDir:
             writer.writerow({k: _fmt(row.get(k)) for k in METRIC_COLUMNS})
         atomic_write_bytes(self.path / "metrics.csv", buf.getvalue().encode())
 
-    def save_checkpoint(self, name: str, net_state: dict[str, torch.Tensor]) -> dict[str, str]:
+    def save_checkpoint(self, name: str, net_state: dict[str, torch.Tensor]) -> FileEntry:
         path = self.path / "checkpoints" / f"{name}.pt"
         buf = io.BytesIO()
         if any(v.device.type != "cpu" for v in net_state.values()):
@@ -150,7 +269,7 @@ class RunDir:
             "sha256": hashlib.sha256(buf.getvalue()).hexdigest(),
         }
 
-    def save_array(self, name: str, array: np.ndarray) -> dict[str, str]:
+    def save_array(self, name: str, array: np.ndarray) -> FileEntry:
         """``arrays/NAME.npy`` written atomically; the entry (file, sha256) goes in state.json."""
         (self.path / "arrays").mkdir(exist_ok=True)
         buf = io.BytesIO()
@@ -162,15 +281,15 @@ class RunDir:
             "sha256": hashlib.sha256(buf.getvalue()).hexdigest(),
         }
 
-    def load_array(self, entry: dict[str, str]) -> np.ndarray:
+    def load_array(self, entry: FileEntry) -> np.ndarray:
         path = self.path / entry["file"]
         if not path.exists() or sha256_file(path) != entry["sha256"]:
             raise UserError(f"{path}: missing, or does not match its checksum in state.json")
         return np.load(path, allow_pickle=False)
 
-    def past_scores(self, state: dict[str, Any], before: int) -> np.ndarray:
+    def past_scores(self, before: int) -> np.ndarray:
         """The disagreement of every state visited in the committed iterations before ``before``."""
-        parts = [self.load_array(e) for e in state.get("scores", []) if e["iteration"] < before]
+        parts = [self.load_array(e) for e in self.state.scores_before(before)]
         return np.concatenate(parts) if parts else np.zeros(0)
 
     def rollouts_path(self, iteration: int) -> Path:
@@ -187,7 +306,7 @@ class RunDir:
         np.savez(buf, **record)  # type: ignore[arg-type]
         atomic_write_bytes(path, buf.getvalue())
 
-    def rollouts_entry(self, iteration: int) -> dict[str, Any] | None:
+    def rollouts_entry(self, iteration: int) -> IterationFile | None:
         """The state.json entry (iteration, file, sha256) of a saved roll-out; None if none."""
         path = self.rollouts_path(iteration)
         if not path.exists():
@@ -198,7 +317,7 @@ class RunDir:
             "sha256": sha256_file(path),
         }
 
-    def load_checkpoint(self, entry: dict[str, str]) -> dict[str, torch.Tensor]:
+    def load_checkpoint(self, entry: FileEntry) -> dict[str, torch.Tensor]:
         path = self.path / entry["file"]
         if not path.exists():
             raise UserError(f"{path}: checkpoint missing")
@@ -207,6 +326,10 @@ class RunDir:
                 f"{path}: checkpoint does not match its checksum in state.json (damaged or altered)"
             )
         return torch.load(path, map_location="cpu", weights_only=True)
+
+
+def _of_iteration(iteration: int, entry: FileEntry) -> IterationFile:
+    return {"iteration": iteration, "file": entry["file"], "sha256": entry["sha256"]}
 
 
 def _fmt(value: Any) -> str:

@@ -12,6 +12,7 @@ from dadagger.config import RunConfig
 from dadagger.data import DatasetStore
 from dadagger.errors import UserError
 from dadagger.rundir import sha256_file
+from dadagger.runstate import FILE, RunState
 
 
 def verify(path: str | Path) -> list[str]:
@@ -25,11 +26,12 @@ def verify(path: str | Path) -> list[str]:
     except (OSError, ValueError, UserError) as exc:
         problems.append(f"config.json: {exc}")
     try:
-        state = json.loads((path / "state.json").read_text())
+        state = RunState.from_json(json.loads((path / FILE).read_bytes()))
     except (OSError, ValueError) as exc:
         return [*problems, f"state.json: {exc}"]
     problems += _check_dataset(path, state)
-    for entry in state["checkpoints"] + ([state["best"]] if "file" in state["best"] else []):
+    best = [state.best.checkpoint] if state.best.checkpoint is not None else []
+    for entry in [*state.checkpoints, *best]:
         file = path / entry["file"]
         if not file.exists():
             problems.append(f"{entry['file']}: missing")
@@ -39,19 +41,19 @@ def verify(path: str | Path) -> list[str]:
     return problems
 
 
-def _check_dataset(path: Path, state: dict) -> list[str]:
+def _check_dataset(path: Path, state: RunState) -> list[str]:
     try:
         store = DatasetStore(path / "dataset", check="contents")  # every row hashed again
     except UserError as exc:
         return [str(exc)]
-    n = state["dataset_rows"]
+    n = state.dataset_rows
     if len(store) < n:
         return [f"dataset: {len(store)} rows, state.json records {n}"]
-    if not store.verify_prefix(n, state["dataset_sha256"]):
+    if state.dataset_sha256 is None or not store.verify_prefix(n, state.dataset_sha256):
         return ["dataset: the committed rows do not match the checksum in state.json"]
     iterations = store["iteration"][:n] if n else np.zeros(0, int)  # small: 4 bytes a row
     problems = []
-    for row in state["metrics"]:
+    for row in state.metrics:
         labelled = int(np.sum(iterations == row["iteration"]))
         if labelled != row["queries"]:
             problems.append(
@@ -61,14 +63,14 @@ def _check_dataset(path: Path, state: dict) -> list[str]:
     return problems
 
 
-def _check_metrics(path: Path, state: dict) -> list[str]:
+def _check_metrics(path: Path, state: RunState) -> list[str]:
     try:
         with (path / "metrics.csv").open() as f:
             rows = list(csv.DictReader(f))
     except OSError as exc:
         return [f"metrics.csv: {exc}"]
     iterations = [int(r["iteration"]) for r in rows]
-    expected = [r["iteration"] for r in state["metrics"]]
+    expected = [r["iteration"] for r in state.metrics]
     return (
         []
         if iterations == expected

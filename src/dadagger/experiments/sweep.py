@@ -42,6 +42,7 @@ from dadagger.children import die_with_parent
 from dadagger.config import RunConfig, parse_mapping, read_mapping_file, resume_refusals
 from dadagger.errors import UserError
 from dadagger.rules import neutral, rule_class
+from dadagger.runstate import RunState
 
 SWEEP_KEYS = ("description", "base", "grid", "seeds", "report")
 ABBREVIATIONS = {
@@ -316,9 +317,10 @@ def _finished_with(path: Path, cfg: RunConfig) -> bool:
 def completed_iteration(path: Path) -> int:
     """Last committed iteration of the run in ``path`` (-1: none, or unreadable state)."""
     try:
-        return int(json.loads((path / "state.json").read_text())["completed"])
-    except (OSError, ValueError, KeyError, TypeError):
+        state = RunState.read(path)
+    except (OSError, UserError):
         return -1
+    return -1 if state is None else state.completed
 
 
 # --- running --------------------------------------------------------------------------------

@@ -23,6 +23,7 @@ from urllib.parse import parse_qs, unquote, urlsplit
 from dadagger.atomic import atomic_write_bytes
 from dadagger.errors import UserError
 from dadagger.remote.queue import QUEUE_FILE, LabelQueue, Refused
+from dadagger.runstate import RunState
 
 SERVE_FILE = "serve.json"
 LABELLERS_FILE = "labellers.json"  # {name: token}, mode 0600; a name removed is revoked at once
@@ -251,11 +252,11 @@ def task(run_dir: Path, from_env: object) -> dict:
 def run_finished(run_dir: Path) -> bool:
     """Whether state.json records the config's last iteration."""
     try:
-        completed = json.loads((run_dir / "state.json").read_text())["completed"]
+        state = RunState.read(run_dir)
         iterations = json.loads((run_dir / "config.json").read_text())["iterations"]
-    except (OSError, ValueError, KeyError, TypeError):
+    except (OSError, ValueError, KeyError, TypeError, UserError):
         return False
-    return isinstance(completed, int) and isinstance(iterations, int) and completed >= iterations
+    return state is not None and isinstance(iterations, int) and state.completed >= iterations
 
 
 def _write_private(path: Path, text: str) -> None:
