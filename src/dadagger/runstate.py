@@ -10,11 +10,16 @@ checkpoint's ``file`` and ``sha256``; both None before any evaluation); and, onc
 ``scores`` and ``rollouts`` (per-iteration files: ``iteration``, ``file``, ``sha256``) and
 ``test`` and ``oneshot`` (the post-loop results). Keys of other versions are kept as they are.
 
->>> state = RunState.from_json({"completed": -1, "metrics": [], "checkpoints": [],
-...                             "dataset_rows": 0, "best": {"iteration": None,
-...                                                         "eval_return_mean": None}})
->>> state.next_iteration, state.cumulative_queries, state.to_json()["best"]
-(0, 0, {'eval_return_mean': None, 'iteration': None})
+>>> saved = {"completed": 0, "metrics": [{"iteration": 0, "queries": 40}],
+...          "checkpoints": [{"file": "checkpoints/iter_0000.pt", "sha256": "ab"}],
+...          "dataset_rows": 40, "dataset_sha256": "cd",
+...          "best": {"iteration": 0, "eval_return_mean": -3.5,
+...                   "file": "checkpoints/best.pt", "sha256": "ef"}}
+>>> state = RunState.from_json(saved)
+>>> state.next_iteration, state.cumulative_queries, state.best.iteration
+(1, 40, 0)
+>>> state.to_json() == saved
+True
 """
 
 from __future__ import annotations
@@ -55,7 +60,9 @@ class Best:
         """Whether an iteration evaluated at ``eval_return_mean`` (None: not evaluated) is the
         new best."""
         return eval_return_mean is not None and (
-            self.eval_return_mean is None or eval_return_mean >= self.eval_return_mean
+            self.iteration is None
+            or self.eval_return_mean is None
+            or eval_return_mean >= self.eval_return_mean
         )
 
     def to_json(self) -> dict[str, Any]:
