@@ -39,6 +39,7 @@ def test_a_runs_state_json_reads_and_writes_back_byte_for_byte(tmp_path):
     assert [e["iteration"] for e in state.committed_rollouts()] == [0, 1]
     assert state.best.checkpoint is not None and state.test is not None
     assert RunState.read(tmp_path / "nowhere") is None
+    assert RunState.completed_in(tmp_path) == 1 and RunState.completed_in(tmp_path / "no") == -1
 
 
 def test_keys_of_other_versions_are_kept():
@@ -65,7 +66,7 @@ def test_keys_of_other_versions_are_kept():
         (
             '{"completed": 0, "metrics": [], "checkpoints": [{"file": 1}], "dataset_rows": 0,'
             ' "best": {}}',
-            "needs file and sha256 strings",
+            "an entry of checkpoints needs file and sha256",
         ),
     ],
 )

@@ -101,6 +101,16 @@ class RunState:
         except ValueError as exc:
             raise UserError(f"{path}: damaged ({exc})") from None
 
+    @staticmethod
+    def completed_in(run_dir: str | Path) -> int:
+        """The last committed iteration of the run in ``run_dir`` (-1: none, or unreadable),
+        read alone: cheap enough to poll."""
+        try:
+            completed = json.loads((Path(run_dir) / FILE).read_bytes())["completed"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return -1
+        return completed if isinstance(completed, int) and not isinstance(completed, bool) else -1
+
     @classmethod
     def from_json(cls, obj: object) -> RunState:
         """The state of a parsed state.json; ValueError names what does not fit."""

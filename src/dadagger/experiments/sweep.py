@@ -316,11 +316,7 @@ def _finished_with(path: Path, cfg: RunConfig) -> bool:
 
 def completed_iteration(path: Path) -> int:
     """Last committed iteration of the run in ``path`` (-1: none, or unreadable state)."""
-    try:
-        state = RunState.read(path)
-    except (OSError, UserError):
-        return -1
-    return -1 if state is None else state.completed
+    return RunState.completed_in(path)
 
 
 # --- running --------------------------------------------------------------------------------

@@ -251,12 +251,12 @@ def task(run_dir: Path, from_env: object) -> dict:
 
 def run_finished(run_dir: Path) -> bool:
     """Whether state.json records the config's last iteration."""
+    completed = RunState.completed_in(run_dir)
     try:
-        state = RunState.read(run_dir)
         iterations = json.loads((run_dir / "config.json").read_text())["iterations"]
-    except (OSError, ValueError, KeyError, TypeError, UserError):
+    except (OSError, ValueError, KeyError, TypeError):
         return False
-    return state is not None and isinstance(iterations, int) and state.completed >= iterations
+    return completed >= 0 and isinstance(iterations, int) and completed >= iterations
 
 
 def _write_private(path: Path, text: str) -> None:
