@@ -29,7 +29,7 @@ import torch.nn.functional as F
 
 from dadagger.envs.toy import PointMass, point_mass_expert
 
-PHASES = {"rollout": 1, "select": 2, "fit": 3, "score": 4, "eval": 5}  # the library's codes
+PHASES = {"rollout": 1, "select": 2, "fit": 3, "score": 4, "eval": 5}  # dadagger.seeding.PHASES
 
 
 @dataclass(frozen=True)

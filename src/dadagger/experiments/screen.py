@@ -27,6 +27,7 @@ import numpy as np
 from dadagger import rules
 from dadagger.config import EXTENDABLE_KEYS, RunConfig
 from dadagger.errors import UserError
+from dadagger.runstate import FileEntry, IterationFile, RunState
 
 LABELLED_LIMIT = 20_000  # the loop's: novelty measures against at most this many labelled states
 # A re-asked label further than this (in units of the action range) from the one the run
@@ -254,17 +255,17 @@ def replay(
     learner = Learner(cfg.replace(device="cpu", members=members), *spaces)
     run_dir = RunDir(path)  # its lock: a run is not screened while it writes
     try:
-        state = run_dir.read_state() or {}
+        state = run_dir.read_state() or RunState()
         entries = sorted(
-            (e for e in state.get("rollouts", []) if 1 <= e["iteration"] <= state["completed"]),
+            (e for e in state.rollouts if 1 <= e["iteration"] <= state.completed),
             key=lambda e: e["iteration"],
         )
         if not entries:
             raise UserError(f"{path}: no recorded roll-out of an iteration >= 1 yet")
         store = DatasetStore(run_dir.dataset_path)
-        labelled = np.asarray(store["iteration"][: state["dataset_rows"]])
-        online = {r["iteration"]: r.get("error_capture") for r in state["metrics"]}
-        metrics = {r["iteration"]: r for r in state["metrics"]}
+        labelled = np.asarray(store["iteration"][: state.dataset_rows])
+        online = {r["iteration"]: r.get("error_capture") for r in state.metrics}
+        metrics = {r["iteration"]: r for r in state.metrics}
         past: list[np.ndarray] = []
         for entry in entries:
             i = entry["iteration"]
@@ -285,7 +286,7 @@ def replay(
                     scores=scores,
                     context=context,
                     queried=rec["queried"],
-                    online=None if online.get(i) is None else online[i] / share,
+                    online=None if (found := online.get(i)) is None else found / share,
                     scores_source=source,
                 ),
                 gap,
@@ -296,9 +297,9 @@ def replay(
         run_dir.close()
 
 
-def _checkpoint(state: dict, iteration: int, path: Path) -> dict:
+def _checkpoint(state: RunState, iteration: int, path: Path) -> FileEntry:
     name = f"iter_{iteration:04d}.pt"
-    found = [e for e in state["checkpoints"] if Path(e["file"]).name == name]
+    found = [e for e in state.checkpoints if Path(e["file"]).name == name]
     if not found:
         raise UserError(
             f"{path}: no checkpoint {name} in state.json (the learner of iteration "
@@ -307,7 +308,7 @@ def _checkpoint(state: dict, iteration: int, path: Path) -> dict:
     return found[-1]
 
 
-def _load_rollout(run_dir: Any, entry: dict) -> dict[str, np.ndarray]:
+def _load_rollout(run_dir: Any, entry: IterationFile) -> dict[str, np.ndarray]:
     from dadagger.rundir import sha256_file
 
     path = run_dir.path / entry["file"]
@@ -341,7 +342,7 @@ def _scores(
     torch seeded as the loop seeds its score phase (so the masks are the run's own)."""
     import torch
 
-    from dadagger.loop import PHASES
+    from dadagger.seeding import PHASES
 
     recorded = np.asarray(rec["scores"], np.float64)
     have = recorded_ok and len(recorded) > 0 and bool(np.isfinite(recorded).all())
@@ -387,7 +388,7 @@ def measure(
     """One rule on one replayed iteration: its selection, with the rng the run's own rule got
     there, and what it holds (``capture``). ``own``: the run's own rule (method, parameters):
     its rows say whether the screen reproduced the run's selection."""
-    from dadagger.loop import PHASES
+    from dadagger.seeding import PHASES
 
     rule = cand.rule
     scores = it.scores if rule.needs_scores else np.full(len(it.errors), np.nan)
