@@ -13,6 +13,7 @@ import pytest
 from dadagger.cli import main
 from dadagger.envs.toy import point_mass_expert
 from dadagger.errors import UserError
+from dadagger.experiments import screen_report
 from dadagger.experiments.screen import capture, random_sd, screen
 from dadagger.loop import run
 from tests.conftest import tiny
@@ -103,7 +104,9 @@ def test_random_capture_averages_to_one_with_the_exact_spread(runs):
         assert len(captures) == draws and expected["capture"] == 1.0
         assert abs(captures.mean() - 1.0) < 4 * sd / math.sqrt(draws)
         assert np.std(captures, ddof=1) == pytest.approx(sd, rel=0.25)
-    together = next(s for s in result.summary if s["rule"] == f"random ({draws} draws)")
+    together = next(
+        s for s in screen_report.summarise(result.rows) if s["rule"] == f"random ({draws} draws)"
+    )
     assert together["capture_mean"] == pytest.approx(1.0, abs=0.05)
 
 

@@ -23,6 +23,7 @@ from typing import Any, cast
 
 from dadagger.atomic import atomic_write_bytes
 from dadagger.errors import UserError
+from dadagger.experiments.task import run_one
 from dadagger.rundir import RunDir
 
 STATE, LOCK = "state.json", ".lock"
@@ -100,8 +101,6 @@ def _inside(run: Path, rel: str) -> Path:
 def run_shipped(cfg_dict: dict, name: str, snapshot: bytes | None, queue: Any) -> dict:
     """A Ray task: ``run_one`` in a scratch directory seeded with the run's last commit
     (``snapshot``), shipping each commit on ``queue``."""
-    from dadagger.experiments.sweep import run_one
-
     scratch = Path(tempfile.mkdtemp(prefix="dadagger-run-"))
     try:
         run = scratch / name
@@ -137,8 +136,6 @@ class RayBackend:
             import ray
         except ImportError:
             raise UserError("--backend ray needs Ray: pip install 'dadagger[ray]'") from None
-        from dadagger.experiments.sweep import run_one
-
         self.ray, self._owns = ray, not ray.is_initialized()
         if self._owns:
             if ray_address:

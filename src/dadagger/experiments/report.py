@@ -13,7 +13,7 @@ import csv
 import io
 import json
 import math
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 from typing import Any
 
@@ -386,21 +386,25 @@ def runs_rows(
 # --- rendering --------------------------------------------------------------------------
 
 
-def _csv(rows: list[dict], columns: list[str]) -> str:
+def csv_text(rows: list[dict], columns: list[str], cell: Callable[[Any], str] | None = None) -> str:
+    """``rows`` as CSV text with ``columns`` (others ignored), each value through ``cell``
+    (default: JSON for lists and mappings, lower-case booleans, floats to 6 significant
+    digits, empty for None)."""
+    cell = cell or _csv_value
     buf = io.StringIO()
     writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n", extrasaction="ignore")
     writer.writeheader()
     for row in rows:
-        writer.writerow({k: _csv_value(row.get(k)) for k in columns})
+        writer.writerow({k: cell(row.get(k)) for k in columns})
     return buf.getvalue()
 
 
 def summary_csv(summary: list[dict]) -> str:
-    return _csv(summary, SUMMARY_COLUMNS)
+    return csv_text(summary, SUMMARY_COLUMNS)
 
 
 def runs_csv(rows: list[dict]) -> str:
-    return _csv(rows, list(dict.fromkeys(k for row in rows for k in row)))
+    return csv_text(rows, list(dict.fromkeys(k for row in rows for k in row)))
 
 
 def _csv_value(x) -> str:

@@ -72,7 +72,7 @@ class Screen:
     """A screen's result: ``rows`` (one per run, iteration and rule), ``notes`` (what was left
     out), the runs' shared ``config``, their names, the ``expert`` asked and ``label_gap`` (the
     largest gap between its answers and the run's labels on the queried states, in units of the
-    action range); ``summary``: one row per rule, from the rows."""
+    action range); ``screen_report.summarise(rows)`` gives one row per rule."""
 
     rows: list[dict[str, Any]]
     notes: list[str]
@@ -80,12 +80,6 @@ class Screen:
     runs: list[str]
     expert: str
     label_gap: float
-
-    @property
-    def summary(self) -> list[dict[str, Any]]:
-        from dadagger.experiments.screen_report import summarise
-
-        return summarise(self.rows)
 
 
 def capture(errors: np.ndarray, picked: np.ndarray) -> dict[str, float]:

@@ -4,8 +4,6 @@ error, screen.csv, screen_summary.csv, screen.md and screen.png (:mod:`.screen` 
 
 from __future__ import annotations
 
-import csv
-import io
 import json
 import math
 from pathlib import Path
@@ -15,6 +13,7 @@ import numpy as np
 
 from dadagger.atomic import atomic_write_bytes
 from dadagger.experiments import stats
+from dadagger.experiments.report import csv_text
 from dadagger.experiments.screen import EXPECTED, Screen
 from dadagger.experiments.text import md_table, num, pm
 
@@ -126,20 +125,11 @@ def write_screen(result: Screen, out: Path) -> list[Path]:
     (capture by iteration per rule) in ``out``; returns the paths."""
     out.mkdir(parents=True, exist_ok=True)
     paths = [out / "screen.csv", out / "screen_summary.csv", out / "screen.md", out / "screen.png"]
-    atomic_write_bytes(paths[0], _csv(result.rows, COLUMNS).encode())
-    atomic_write_bytes(paths[1], _csv(result.summary, SUMMARY_COLUMNS).encode())
+    atomic_write_bytes(paths[0], csv_text(result.rows, COLUMNS, _cell).encode())
+    atomic_write_bytes(paths[1], csv_text(summarise(result.rows), SUMMARY_COLUMNS, _cell).encode())
     atomic_write_bytes(paths[2], markdown(result).encode())
     plot(result, paths[3])
     return paths
-
-
-def _csv(rows: list[dict], columns: list[str]) -> str:
-    buf = io.StringIO()
-    writer = csv.DictWriter(buf, fieldnames=columns, lineterminator="\n", extrasaction="ignore")
-    writer.writeheader()
-    for row in rows:
-        writer.writerow({k: _cell(row.get(k)) for k in columns})
-    return buf.getvalue()
 
 
 def _cell(x: Any) -> str:
@@ -155,8 +145,9 @@ def _cell(x: Any) -> str:
 def summary_table(result: Screen) -> list[str]:
     """The summary as a markdown table (random's single draws left to the CSV)."""
     body = []
-    for s in result.summary:
-        if s["draw"] is not None and len([t for t in result.summary if t["draw"] is not None]) > 1:
+    summary = summarise(result.rows)
+    for s in summary:
+        if s["draw"] is not None and len([t for t in summary if t["draw"] is not None]) > 1:
             continue
         spread = (
             f" (draws {num(s['draw_min'], 3)} to {num(s['draw_max'], 3)})"

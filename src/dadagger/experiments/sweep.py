@@ -27,7 +27,6 @@ import os
 import re
 import sys
 import time
-import traceback
 from collections import deque
 from collections.abc import Callable
 from dataclasses import dataclass, field
@@ -41,6 +40,7 @@ from dadagger.atomic import atomic_write_bytes
 from dadagger.children import die_with_parent
 from dadagger.config import RunConfig, parse_mapping, read_mapping_file, resume_refusals
 from dadagger.errors import UserError
+from dadagger.experiments.task import run_one
 from dadagger.rules import neutral, rule_class
 from dadagger.runstate import RunState
 
@@ -438,30 +438,6 @@ def _describe(name: str, result: dict, out: Path) -> str:
 
 def _fmt(x: float | None) -> str:
     return "n/a" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{x:.4g}"
-
-
-def run_one(cfg_dict: dict, path: str, on_commit: Callable[[], None] | None = None) -> dict:
-    """Run or resume one run; never raises for a run's own failure (the result says so)."""
-    from dadagger.loop import run
-
-    try:
-        result = run(
-            RunConfig.from_dict(cfg_dict), path, resume=True, progress=False, on_commit=on_commit
-        )
-    except UserError as exc:
-        return {"ok": False, "error": str(exc)}
-    except Exception as exc:  # any other failure of one run must not stop the sweep
-        return {
-            "ok": False,
-            "error": f"{type(exc).__name__}: {exc}",
-            "traceback": traceback.format_exc(),
-        }
-    last = result.metrics[-1] if result.metrics else {}
-    return {
-        "ok": True,
-        "queries": last.get("cumulative_queries"),
-        "return": last.get("eval_return_mean"),
-    }
 
 
 class _LocalBackend:
