@@ -94,7 +94,7 @@ def test_every_method_gets_the_token_check_then_a_405_in_json(api, method):
         {"error": "missing or wrong token: send 'Authorization: Bearer TOKEN' (see serve.json)"},
     )
     status, body = call(base, method, "/api/v1/labels", token)
-    assert status == 405 and body["error"].endswith("use POST")
+    assert status == 405 and body["error"].endswith("use GET or POST")
     request = urllib.request.Request(
         base + "/api/v1/status", method="HEAD", headers={"Authorization": f"Bearer {token}"}
     )
@@ -206,3 +206,122 @@ def test_a_queue_of_the_first_version_opens_with_its_answers(tmp_path):
     assert queue.labellers() == [{"labeller": None, "labels": 1, "median_seconds": None}]
     clip = json.loads(queue.query("1-0-x", context=False, clip=True))
     assert clip == {"id": "1-0-x", "frames": [frame], "frames_after": []}  # none recorded then
+
+
+def test_the_latest_label_of_a_near_identical_state_is_offered_with_its_labeller(tmp_path):
+    from dadagger.remote.similar import batch_features, similar_labels
+
+    batch = batch_features([(q, "null", "[0.5, 1.0]") for q in "abc"])
+    answered = [("b", "[0.3]", "ana"), ("a", "[-0.7]", None)]  # the latest first
+    assert similar_labels(batch, answered, ["c"]) == {"c": {"label": [0.3], "by": "ana"}}
+    queue = fill_queue(tmp_path, 3)
+    queue.db.execute("UPDATE queries SET obs = '[0.5, -0.5]'")
+    ids = [f"1-{j}-000000000000" for j in range(3)]
+    queue.answer([{"id": ids[1], "action": [0.3, 0.0]}], "ana")
+    time.sleep(0.01)
+    queue.answer([{"id": ids[0], "action": [-0.7, 0.0]}], "ben")
+    (page,), _ = queue.lease(1, context=True, holder="p", page=True)
+    assert json.loads(page)["similar_label"] == [-0.7, 0.0]  # ben's: the latest, not position 0's
+    assert json.loads(page)["similar_by"] == "ben"
+
+
+def test_a_holders_labels_of_a_batch_not_taken_come_back_for_its_undo(api):
+    base, token, run_dir = api
+    ids = _lease(base, token, "tab-a", limit=3)
+    for qid, x in [(ids[1], 0.5), (ids[0], 0.25)]:
+        body = {"labels": [{"id": qid, "action": [x, 0.0], "seconds": 1.5}], "holder": "tab-a"}
+        assert call(base, "POST", "/api/v1/labels", token, body)[0] == 200
+    label = {"labels": [{"id": ids[2], "action": [0.0, 0.0]}], "holder": "tab-b"}
+    assert call(base, "POST", "/api/v1/labels", token, label)[0] == 200
+    status, body = call(base, "GET", "/api/v1/labels?holder=tab-a", token)
+    assert status == 200 and [(x["id"], x["action"]) for x in body["labels"]] == [
+        (ids[1], [0.5, 0.0]),
+        (ids[0], [0.25, 0.0]),
+    ]  # oldest first, each with its query in the page's form
+    assert (
+        body["labels"][0]["query"]["id"] == ids[1] and "similar_label" in body["labels"][0]["query"]
+    )
+    assert call(base, "DELETE", f"/api/v1/labels/{ids[0]}?holder=tab-a", token)[0] == 200
+    assert [
+        x["id"] for x in call(base, "GET", "/api/v1/labels?holder=tab-a", token)[1]["labels"]
+    ] == [ids[1]]
+    again = {"labels": [{"id": ids[0], "action": [0.0, 0.0]}], "holder": "tab-b"}
+    assert call(base, "POST", "/api/v1/labels", token, again)[0] == 200
+    LabelQueue(run_dir).take(1)  # once the loop took the batch: nothing to undo
+    assert call(base, "GET", "/api/v1/labels?holder=tab-a", token)[1]["labels"] == []
+    assert call(base, "GET", "/api/v1/labels", token)[0] == 400  # a holder is needed
+    bad = {"labels": [{"id": ids[0], "action": [0.0, 0.0]}], "holder": "a b"}
+    assert call(base, "POST", "/api/v1/labels", token, bad)[0] == 400
+
+
+def test_status_says_what_a_holder_skipped_and_which_leases_went_silent(api, monkeypatch):
+    base, token, _ = api
+    _lease(base, token, "tab-b", limit=1)  # tab-b's, alive
+    a = _lease(base, token, "tab-a", limit=2)
+    skip = {"holder": "tab-a", "ids": [a[0]], "skipped": True}
+    assert call(base, "POST", "/api/v1/release", token, skip)[0] == 200
+    status = call(base, "GET", "/api/v1/status?holder=tab-a", token)[1]
+    assert status["skipped_by_you"] == 1 and 0 < status["back_in"] <= queue_mod.SKIP_SECONDS
+    assert status["held_by_others"] == 1 and status["held_by_others_silent"] == 0
+    assert status["silent_free_in"] is None
+    monkeypatch.setattr(queue_mod, "SILENT_SECONDS", 0.0)  # tab-b not heard from since
+    time.sleep(0.05)
+    status = call(base, "GET", "/api/v1/status?holder=tab-a", token)[1]
+    assert status["held_by_others_silent"] == 1
+    assert 0 < status["silent_free_in"] <= queue_mod.LEASE_SECONDS
+
+
+def test_a_wrong_token_on_the_page_reads_as_a_page(api):
+    base, _, _ = api
+    request = urllib.request.Request(base + "/?token=wrong", headers={"Accept": "text/html"})
+    with pytest.raises(urllib.error.HTTPError) as err:
+        urllib.request.urlopen(request, timeout=10)
+    assert err.value.code == 401 and err.value.headers["Content-Type"].startswith("text/html")
+    assert b"ask the run's owner" in err.value.read()
+    assert call(base, "GET", "/api/v1/status", "wrong")[0] == 401  # the API's stays JSON
+
+
+def test_serve_on_every_interface_prints_addresses_a_tablet_can_open(tmp_path):
+    fill_queue(tmp_path, 1)
+    server = open_server(tmp_path, host="0.0.0.0", port=0)
+    threading.Thread(target=server.serve_forever, daemon=True).start()
+    try:
+        urls = server.urls
+        assert urls and not any("0.0.0.0" in u for u in urls) and server.url == urls[0]
+        for url in urls:  # each one this machine's own, each one answering
+            status_url = url.replace("/?token=", "/api/v1/status?token=")
+            with urllib.request.urlopen(status_url, timeout=10) as r:
+                assert json.loads(r.read())["asked"] == 1
+    finally:
+        server.shutdown()
+        server.server_close()
+
+
+def test_a_second_serve_of_a_run_is_refused_in_one_line(tmp_path):
+    import sys
+
+    fill_queue(tmp_path, 1).close()
+    command = [sys.executable, "-m", "dadagger.cli", "serve", str(tmp_path), "--port", "0"]
+    started = [
+        subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+        for _ in range(2)
+    ]  # at the same moment
+    try:
+        time.sleep(1)
+        deadline = time.time() + 30
+        while sum(p.poll() is None for p in started) > 1 and time.time() < deadline:
+            time.sleep(0.1)
+        live = [p for p in started if p.poll() is None]
+        assert len(live) == 1
+        refused = next(p for p in started if p.poll() is not None)
+        err = refused.communicate()[1]
+        assert refused.returncode == 2 and len(err.strip().splitlines()) == 1, err
+        assert "is served already" in err and "Traceback" not in err
+        with pytest.raises(Exception, match="is served already"):
+            open_server(tmp_path, port=0)
+    finally:
+        for p in started:
+            p.kill()
+            p.communicate()
+    server = open_server(tmp_path, port=0)  # its server gone: serving again is fine
+    server.server_close()

@@ -56,15 +56,22 @@ FLAGS = [
 ]
 
 
-@pytest.fixture(scope="module")
-def browser():
+@contextmanager
+def chromium():
+    """Headless Chromium (the other page tests' modules share this)."""
     sync_api = pytest.importorskip(
         "playwright.sync_api", reason="playwright is not installed (the test extra)"
     )
     with sync_api.sync_playwright() as p:
-        chromium = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
-        yield chromium
-        chromium.close()
+        launched = p.chromium.launch(executable_path=CHROMIUM, args=FLAGS)
+        yield launched
+        launched.close()
+
+
+@pytest.fixture(scope="module")
+def browser():
+    with chromium() as launched:
+        yield launched
 
 
 def _qid(page) -> str:
@@ -225,6 +232,8 @@ def _shown(page) -> str:
 
 
 def test_the_label_stored_is_the_one_on_screen_from_box_keys_slider_and_touch(tmp_path, browser):
+    from playwright.sync_api import expect
+
     fill_queue(tmp_path, 5)
     with serving(tmp_path) as (base, token):
         page = _open(browser, base, token, viewport={"width": 1280, "height": 800}, has_touch=True)
@@ -238,10 +247,11 @@ def test_the_label_stored_is_the_one_on_screen_from_box_keys_slider_and_touch(tm
         for key in ["ArrowDown", "-", "0", ".", "3", "Enter"]:
             page.keyboard.press(key)
         expected[qid] = [0.0, -0.3]
-        qid = _next_shown(
-            page, qid
-        )  # 3. a typed value out of range is clamped on screen and stored so
+        qid = _next_shown(page, qid)  # 3. a typed value out of range is refused, then fixed
         page.locator("#number-1").fill("7")
+        page.keyboard.press("Enter")
+        expect(page.locator("#message")).to_contain_text("out of range [-1, 1]")
+        page.locator("#number-1").fill("1")
         page.keyboard.press("Enter")
         expected[qid] = [0.0, 1.0]
         qid = _next_shown(page, qid)  # 4. touch: tap the slider three quarters along, tap Submit
@@ -275,9 +285,9 @@ def test_a_closed_tab_gives_its_queries_to_another_within_seconds_and_a_reload_k
         a.reload()
         assert _shown(a) == held  # a reload gets its queries back
         b = _open(browser, base, token)
-        expect(b.locator("#runstate")).to_contain_text(
-            "2 held by other labellers, free in", timeout=10_000
-        )
+        expect(b.locator("#runstate")).to_contain_text("2 held by other labellers", timeout=10_000)
+        time.sleep(2.5)  # no promise of a time while their holder is alive: it renews them
+        assert "free in" not in b.locator("#runstate").inner_text()
         start = time.time()
         a.context.close()  # pagehide: the leases go back after a 3 s grace (a reload's)
         got = _shown(b)
@@ -295,7 +305,7 @@ def test_a_tab_gone_without_a_word_frees_its_queries_when_its_lease_runs_out(
     from dadagger.remote import queue as queue_mod
 
     monkeypatch.setattr(queue_mod, "LEASE_SECONDS", 12.0)
-    fill_queue(tmp_path, 1)
+    queue = fill_queue(tmp_path, 1)
     with serving(tmp_path) as (base, token):
         a = _open(browser, base, token)
         held = _shown(a)
@@ -305,8 +315,10 @@ def test_a_tab_gone_without_a_word_frees_its_queries_when_its_lease_runs_out(
         start = time.time()
         a.context.set_offline(True)  # cut off: its release never arrives, nor its heartbeat
         a.context.close()
+        queue.loop_seen()  # as a live loop does
         time.sleep(6)
         assert _qid(b) == ""  # not released: held until the lease runs out
+        assert "not heard from for a while: free in" in b.locator("#runstate").inner_text()
         assert _shown(b) == held and time.time() - start < 12 + 2 + 3
 
 
@@ -341,24 +353,44 @@ def test_a_stopped_server_never_freezes_the_page_and_the_label_is_sent_again(tmp
     assert stored == {first: [pytest.approx(0.2), 0.0], second: [0.0, 0.0]}
 
 
+# records the message and the header's count each time either changes
+RECORD_HEADER = """
+window.__header = [];
+new MutationObserver(() => {
+  const m = document.getElementById("message"), p = document.getElementById("progress");
+  if (!m || !p) return;
+  const now = [m.textContent, p.textContent], last = window.__header[window.__header.length - 1];
+  if (!last || last.join("|") !== now.join("|")) window.__header.push(now);
+}).observe(document, {subtree: true, childList: true, characterData: true});
+"""
+
+
 def test_the_page_says_the_runs_state(tmp_path, browser):
     from playwright.sync_api import expect
 
     queue = fill_queue(tmp_path, 1)
+    (tmp_path / "config.json").write_text('{"iterations": 1}')  # the run's last iteration
     with serving(tmp_path) as (base, token):
-        page = _open(browser, base, token)
+        page = browser.new_context().new_page()
+        page.add_init_script(RECORD_HEADER)
+        page.goto(f"{base}/?token={token}")
         _shown(page)
         page.keyboard.press("Enter")
         expect(page.locator("#runstate")).to_contain_text("all labelled", timeout=10_000)
         assert page.locator("#undo").is_enabled()
+        # the header's count changed with the "stored" message, not up to 2 s after it
+        seen = page.evaluate("() => window.__header")
+        stored = [progress for message, progress in seen if "stored" in message]
+        assert stored and all("labelled 1 of 1" in progress for progress in stored), seen
         queue.take(1)
         expect(page.locator("#runstate")).to_contain_text("Iteration 1 done", timeout=10_000)
+        said = page.locator("#runstate").inner_text()
+        assert "the last" in said and "next batch" not in said  # no next batch comes
         expect(page.locator("#undo")).to_be_disabled()
         expect(page.locator("#progress")).to_contain_text("labelled 1 of 1 · remaining 0")
         assert page.locator("#control").is_hidden() and page.locator("#message").inner_text()
         queue.loop_seen(closed=True)
         expect(page.locator("#runstate")).to_contain_text("The loop is not running", timeout=10_000)
-        (tmp_path / "config.json").write_text('{"iterations": 1}')
         (tmp_path / "state.json").write_text('{"completed": 1}')
         expect(page.locator("#runstate")).to_contain_text("The run is finished", timeout=10_000)
 
@@ -421,7 +453,7 @@ def test_a_nearly_identical_state_is_filled_in_with_the_label_it_was_given(tmp_p
             page.keyboard.press(key)
         nxt = _next(page, qid)
         expect(page.locator("#number-0")).to_have_value("-0.7")  # its twin's label
-        assert "nearly identical" in page.locator("#sliders").inner_text()
+        assert "near-identical" in page.locator("#source").inner_text()
         page.keyboard.press("l")  # the learner's instead
         assert page.locator("#number-0").input_value() == "0"
         page.keyboard.press("Enter")
@@ -561,8 +593,9 @@ def test_a_new_batch_clears_the_last_message_and_undo_says_why_it_is_off(tmp_pat
         note = "the loop has taken iteration 1's labels into its dataset"
         assert page.locator("#undo").is_disabled()
         assert note in page.locator("#undo-note").inner_text()
-        page.keyboard.press("u")
-        expect(page.locator("#message")).to_contain_text("can no longer be undone")
+        page.keyboard.press("u")  # said once: the note is on screen already
+        page.wait_for_timeout(300)
+        assert page.locator("body").inner_text().count("can no longer be undone") == 1
         page.keyboard.press("Enter")  # a label of this batch: Undo on again, the note gone
         _next_shown(page, second)
         assert page.locator("#undo").is_enabled() and page.locator("#undo-note").is_hidden()

@@ -22,10 +22,12 @@ def api_json(row: tuple, space: str, context: bool) -> str:
     )
 
 
-def page_json(row: tuple, space: str, context: bool, similar: object = None) -> str:
+def page_json(row: tuple, space: str, context: bool, similar: dict | None = None) -> str:
     """The page's form: an image observation as one PNG (the last frame), the frames before and
     after only counted (the page asks for them as a clip on demand, :func:`clip_json`), no
-    context values of an image."""
+    context values of an image; ``similar``: the label of a nearly identical state and its
+    labeller (see :func:`~dadagger.remote.similar.similar_labels`)."""
+    similar = similar or {}
     qid, iteration, obs, exp_in, ctx, frames, learner, is_image, after = row
     pictures = json.loads(frames)
     picture = json.dumps(pictures[-1] if pictures else None)
@@ -37,7 +39,8 @@ def page_json(row: tuple, space: str, context: bool, similar: object = None) -> 
         f'"learner_action": {learner}, "action_space": {space}, "picture": {picture}, '
         f'"frames_before": {max(0, len(pictures) - 1)}, '
         f'"frames_after": {len(json.loads(after))}, '
-        f'"context": {context_values}, "similar_label": {json.dumps(similar)}}}'
+        f'"context": {context_values}, "similar_label": {json.dumps(similar.get("label"))}, '
+        f'"similar_by": {json.dumps(similar.get("by"))}}}'
     )
 
 

@@ -30,6 +30,9 @@ QUEUE_FILE = "queries.db"
 # renews its leases every few seconds (heartbeat) and releases them when it closes.
 LEASE_SECONDS = 20.0
 SKIP_SECONDS = 10.0  # a skipped query goes to others; back to its skipper after this long
+# a lease not renewed for this long: its holder is not heard from (a page renews every 2 s), so
+# the time it runs out is worth saying; a live holder's lease is renewed on and on
+SILENT_SECONDS = 6.0
 UNDO_SECONDS = 2.0  # the loop takes a finished batch this long after its last answer: undo window
 MAX_SECONDS = 86_400.0  # the largest per-label time a client may report
 
@@ -179,15 +182,35 @@ class LabelQueue:
         space = json.dumps(self.meta("action_space"))
         if not page:
             return [api_json(row, space, context) for row in rows], int(remaining)
-        similar: dict[str, object] = {}
+        similar: dict[str, dict] = {}
         for iteration in {row[1] for row in rows}:
             wanted = [row[0] for row in rows if row[1] == iteration]
             answered = self.db.execute(
-                "SELECT id, action FROM queries WHERE iteration = ? AND action IS NOT NULL",
+                "SELECT id, action, labeller FROM queries WHERE iteration = ? "
+                "AND action IS NOT NULL ORDER BY answered_at DESC, position DESC",
                 (iteration,),
             ).fetchall()
             similar |= similar_labels(self._features(iteration), answered, wanted)
         return [page_json(row, space, context, similar.get(row[0])) for row in rows], int(remaining)
+
+    def labels_of(self, holder: str) -> list[dict]:
+        """The labels ``holder`` gave that the loop has not taken, oldest first, each with its
+        query in the page's form: a reloaded page's undo stack."""
+        rows = self.db.execute(
+            f"SELECT {COLUMNS}, action, seconds FROM queries WHERE answered_holder = ? "
+            "AND action IS NOT NULL AND NOT consumed ORDER BY answered_at, position",
+            (holder,),
+        ).fetchall()
+        space = json.dumps(self.meta("action_space"))
+        return [
+            {
+                "id": row[0],
+                "action": json.loads(row[-2]),
+                "seconds": row[-1],
+                "query": json.loads(page_json(row[:-2], space, True)),
+            }
+            for row in rows
+        ]
 
     def _features(self, iteration: int) -> BatchFeatures:
         """The batch's features for :func:`similar_labels`, parsed once (a batch never changes
@@ -254,13 +277,16 @@ class LabelQueue:
             )
         return cur.rowcount
 
-    def answer(self, labels: list[dict], labeller: str | None = None) -> tuple[int, int]:
+    def answer(
+        self, labels: list[dict], labeller: str | None = None, holder: str | None = None
+    ) -> tuple[int, int]:
         """Store every label of a request, or none of them (Refused names each problem);
         (accepted, already): a label equal to the one stored for its id is accepted again, so a
-        client may resend a request whose answer it did not get."""
+        client may resend a request whose answer it did not get. ``holder``: the page that gave
+        them (its reload may undo them)."""
         now = time.time()
         problems: list[dict[str, Any]] = []
-        updates: list[tuple[str, float | None, float, str | None, str]] = []
+        updates: list[tuple[str, float | None, float, str | None, str | None, str]] = []
         seen: set[str] = set()
         already = 0
         space = self.meta("action_space")
@@ -278,7 +304,9 @@ class LabelQueue:
                     else:
                         seen.add(qid)
                         if stored is None:
-                            updates.append((json.dumps(action), seconds, now, labeller, qid))
+                            updates.append(
+                                (json.dumps(action), seconds, now, labeller, holder, qid)
+                            )
                             continue
                         if json.loads(stored) == action:
                             already += 1
@@ -305,7 +333,7 @@ class LabelQueue:
                 )
             self.db.executemany(
                 "UPDATE queries SET action = ?, seconds = ?, answered_at = ?, labeller = ?, "
-                "holder = NULL, leased_until = 0 WHERE id = ?",
+                "answered_holder = ?, holder = NULL, leased_until = 0 WHERE id = ?",
                 updates,
             )
         return len(updates), already
@@ -327,13 +355,15 @@ class LabelQueue:
                 )
             self.db.execute(
                 "UPDATE queries SET action = NULL, seconds = NULL, answered_at = NULL, "
-                "labeller = NULL, leased_at = ?, leased_until = ?, holder = ? WHERE id = ?",
+                "labeller = NULL, answered_holder = NULL, leased_at = ?, leased_until = ?, "
+                "holder = ? WHERE id = ?",
                 (now, now + LEASE_SECONDS, holder or "anonymous-" + secrets.token_hex(8), qid),
             )
 
     def status(self, holder: str | None = None) -> dict:
         """The current batch (the latest iteration asked): its size, labelled and remaining
-        (leased ones included), who holds the leases, and the loop's state."""
+        (leased ones included), who holds the leases (and which of them went silent), what
+        ``holder`` skipped, and the loop's state."""
         now = time.time()
         iteration = self.meta("iteration")
         asked, labelled, leased, mine, free_at = self.db.execute(
@@ -343,6 +373,17 @@ class LabelQueue:
             "MIN(CASE WHEN action IS NULL AND leased_until > ? AND holder IS NOT ? "
             "THEN leased_until END) FROM queries WHERE iteration = ?",
             (now, now, holder, now, holder, iteration),
+        ).fetchone()
+        # another holder's lease not renewed for SILENT_SECONDS: its holder may be gone
+        heard = now + LEASE_SECONDS - SILENT_SECONDS
+        silent, silent_at, skipped, back_at = self.db.execute(
+            "SELECT COALESCE(SUM(leased_until > ? AND holder IS NOT ? AND leased_until < ?), 0), "
+            "MIN(CASE WHEN leased_until > ? AND holder IS NOT ? AND leased_until < ? "
+            "THEN leased_until END), "
+            "COALESCE(SUM(leased_until <= ? AND skipped_by = ? AND skip_until > ?), 0), "
+            "MIN(CASE WHEN leased_until <= ? AND skipped_by = ? AND skip_until > ? "
+            "THEN skip_until END) FROM queries WHERE iteration = ? AND action IS NULL",
+            (now, holder, heard) * 2 + (now, holder, now) * 2 + (iteration,),
         ).fetchone()
         total, remaining = self.db.execute(
             "SELECT COALESCE(SUM(action IS NOT NULL), 0), COALESCE(SUM(action IS NULL), 0) "
@@ -358,6 +399,10 @@ class LabelQueue:
             "held_by_you": mine,
             "held_by_others": leased - mine,
             "free_in": None if free_at is None else round(max(0.0, free_at - now), 1),
+            "held_by_others_silent": silent,
+            "silent_free_in": None if silent_at is None else round(max(0.0, silent_at - now), 1),
+            "skipped_by_you": skipped,
+            "back_in": None if back_at is None else round(max(0.0, back_at - now), 1),
             "taken": self.meta("taken"),
             "labelled_total": total,
             "remaining_total": remaining,

@@ -37,6 +37,8 @@ ADDED = {
     "obs_is_image": "INTEGER NOT NULL DEFAULT 0",  # 1: the last frame is the observation itself
     # JSON list of PNG data URLs of the states after this one, oldest first (older queues: none)
     "frames_after": "TEXT NOT NULL DEFAULT '[]'",
+    # the holder (page) that gave the label: a reload of that page may undo it again
+    "answered_holder": "TEXT",
 }
 
 

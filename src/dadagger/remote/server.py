@@ -9,7 +9,6 @@ from __future__ import annotations
 import hmac
 import json
 import os
-import re
 import secrets
 import ssl
 import sys
@@ -20,16 +19,45 @@ from importlib import resources
 from pathlib import Path
 from urllib.parse import parse_qs, unquote, urlsplit
 
-from dadagger.atomic import atomic_write_bytes
 from dadagger.errors import UserError
-from dadagger.remote.queue import QUEUE_FILE, LabelQueue, Refused
+from dadagger.remote.access import (
+    SERVE_FILE,
+    WILDCARDS,
+    add_labellers,
+    check_names,
+    claim,
+    labeller_report,
+    reachable_hosts,
+    read_labellers,
+    revoke_labellers,
+    unclaim,
+    write_private,
+)
+from dadagger.remote.params import (
+    MAX_LIMIT,
+    BadRequest,
+    holder_field,
+    holder_param,
+    int_param,
+    labels_field,
+    only,
+    view_param,
+)
+from dadagger.remote.queue import LabelQueue, Refused
 
-SERVE_FILE = "serve.json"
-LABELLERS_FILE = "labellers.json"  # {name: token}, mode 0600; a name removed is revoked at once
+__all__ = [
+    "LabelServer",
+    "add_labellers",
+    "labeller_report",
+    "open_server",
+    "read_labellers",
+    "revoke_labellers",
+    "serve",
+    "task",
+]
+
 TASK_FILE = "labelling.json"  # the user's words for the page, over the env's (see task())
 MAX_BODY = 1 << 20  # bytes of a request body
-MAX_LIMIT = 100  # queries per GET /api/v1/queries
-MAX_LABELS = 1000  # labels per POST /api/v1/labels
 _PAGE_HEADERS = {
     "Content-Security-Policy": (
         "default-src 'none'; script-src 'unsafe-inline'; style-src 'unsafe-inline'; "
@@ -38,7 +66,17 @@ _PAGE_HEADERS = {
     ),
     "Referrer-Policy": "no-referrer",  # the page's address holds the token
 }
-_HOLDER = re.compile(r"[A-Za-z0-9_-]{1,64}")
+# what a browser opening the page with a wrong (or revoked) token reads, instead of JSON
+_REFUSED_PAGE = b"""<!doctype html>
+<html lang="en"><head><meta charset="utf-8">
+<meta name="viewport" content="width=device-width, initial-scale=1">
+<title>dadagger: access refused</title></head>
+<body style="font-family: system-ui, sans-serif; margin: 2rem; max-width: 40rem">
+<h1>Access refused</h1>
+<p>This address's token is not accepted: your access was revoked (or the token is wrong):
+ask the run's owner for a new address.</p>
+</body></html>
+"""
 
 
 class LabelServer(ThreadingHTTPServer):
@@ -53,8 +91,9 @@ class LabelServer(ThreadingHTTPServer):
         port: int,
         token: str,
         tls: ssl.SSLContext | None = None,
+        lock: int | None = None,
     ) -> None:
-        self.run_dir, self.token, self.tls = Path(run_dir), token, tls
+        self.run_dir, self.token, self.tls, self.lock_fd = Path(run_dir), token, tls, lock
         self.queue = LabelQueue(self.run_dir)
         self.lock = threading.Lock()  # one SQLite connection, one request at a time on it
         self.page = resources.files("dadagger.remote").joinpath("page.html").read_bytes()
@@ -62,11 +101,21 @@ class LabelServer(ThreadingHTTPServer):
         if tls is not None:
             self.socket = tls.wrap_socket(self.socket, server_side=True)
 
-    def url_for(self, token: str) -> str:
+    def urls_for(self, token: str) -> list[str]:
+        """The page's addresses with ``token``: one per host another machine may open (for a
+        server on every interface, this machine's addresses and name; never 0.0.0.0)."""
         host, port = self.server_address[:2]
         if isinstance(host, bytes | bytearray):  # typeshed allows it; an AF_INET server has str
             host = host.decode()
-        return f"{'https' if self.tls else 'http'}://{host}:{port}/?token={token}"
+        scheme = "https" if self.tls else "http"
+        return [f"{scheme}://{h}:{port}/?token={token}" for h in reachable_hosts(host)]
+
+    def url_for(self, token: str) -> str:
+        return self.urls_for(token)[0]
+
+    @property
+    def urls(self) -> list[str]:
+        return self.urls_for(self.token)
 
     @property
     def url(self) -> str:
@@ -89,6 +138,8 @@ class LabelServer(ThreadingHTTPServer):
         # statement crashes the process (seen: a segfault in lease), so wait for it
         with self.lock:
             self.queue.close()
+        unclaim(self.lock_fd)
+        self.lock_fd = None
 
 
 def open_server(
@@ -103,10 +154,10 @@ def open_server(
     """Bind the server and write ``RUN_DIR/serve.json`` (mode 0600) with its URL and token; the
     token of an earlier serve.json is kept (labellers go on after a restart) unless
     ``new_token``. With ``certfile`` (and ``keyfile`` unless the cert file holds the key) it
-    serves HTTPS."""
+    serves HTTPS. One serve per run directory: a second one, while the first lives, is
+    refused in one line."""
     run_dir = Path(run_dir)
     run_dir.mkdir(parents=True, exist_ok=True)
-    token = None if new_token else _saved_token(run_dir)
     tls = None
     if certfile is not None:
         tls = ssl.SSLContext(ssl.PROTOCOL_TLS_SERVER)
@@ -116,20 +167,27 @@ def open_server(
             raise UserError(f"dadagger serve: cannot load --certfile/--keyfile ({exc})") from None
     elif keyfile is not None:
         raise UserError("dadagger serve: --keyfile needs --certfile")
+    lock = claim(run_dir)
+    token = None if new_token else _saved_token(run_dir)
     try:
-        server = LabelServer(run_dir, host, port, token or secrets.token_urlsafe(32), tls)
+        server = LabelServer(run_dir, host, port, token or secrets.token_urlsafe(32), tls, lock)
     except OSError as exc:
+        unclaim(lock)
         raise UserError(
             f"dadagger serve: cannot listen on {host}:{port} ({exc.strerror or exc})"
         ) from None
+    except BaseException:
+        unclaim(lock)
+        raise
     info = {
         "url": server.url,
+        "urls": server.urls,
         "host": server.server_address[0],
         "port": server.server_address[1],
         "token": server.token,
         "pid": os.getpid(),
     }
-    _write_private(run_dir / SERVE_FILE, json.dumps(info, indent=2) + "\n")
+    write_private(run_dir / SERVE_FILE, json.dumps(info, indent=2) + "\n")
     return server
 
 
@@ -146,10 +204,15 @@ def serve(
     """Serve until interrupted; each name of ``labellers`` gets its own token (kept across
     restarts) and its own address."""
     labellers = labellers or []
-    tokens = add_labellers(run_dir, labellers)
+    check_names(labellers)
     server = open_server(
         run_dir, host, port, new_token=new_token, certfile=certfile, keyfile=keyfile
     )
+    try:
+        tokens = add_labellers(run_dir, labellers)
+    except BaseException:
+        server.server_close()
+        raise
     if host not in ("127.0.0.1", "localhost", "::1") and server.tls is None:
         print(
             "warning: serving on the network without TLS: the token travels in clear text "
@@ -158,11 +221,11 @@ def serve(
         )
     for name in labellers:
         print(f"labeller {name}: {server.url_for(tokens[name])}")
-    print(
-        f"labelling page: {server.url}\n"
-        f"token and URL in {Path(run_dir) / SERVE_FILE}; Ctrl-C stops",
-        flush=True,
-    )
+    print(f"labelling page: {server.url}")
+    hosts = reachable_hosts(host)
+    if host in WILDCARDS and len(hosts) > 1:
+        print(f"(this machine is also {', '.join(hosts[1:])}: the same address with that host)")
+    print(f"token and URL in {Path(run_dir) / SERVE_FILE}; Ctrl-C stops", flush=True)
     try:
         server.serve_forever()
     except KeyboardInterrupt:
@@ -177,59 +240,6 @@ def _saved_token(run_dir: Path) -> str | None:
     except (OSError, ValueError, AttributeError):
         return None
     return token if isinstance(token, str) and len(token) >= 32 else None
-
-
-def read_labellers(run_dir: str | Path) -> dict[str, str]:
-    """``RUN_DIR/labellers.json``: {name: token}; empty when there is none."""
-    try:
-        found = json.loads((Path(run_dir) / LABELLERS_FILE).read_text())
-    except (OSError, ValueError):
-        return {}
-    if not isinstance(found, dict):
-        return {}
-    return {k: v for k, v in found.items() if isinstance(v, str) and len(v) >= 32}
-
-
-def add_labellers(run_dir: str | Path, names: list[str]) -> dict[str, str]:
-    """Give each new name of ``names`` a token (names known keep theirs); all tokens."""
-    for name in names:
-        if not _HOLDER.fullmatch(name):
-            raise UserError(f"--labeller {name!r}: letters, digits, - and _ only (1 to 64)")
-    run_dir = Path(run_dir)
-    run_dir.mkdir(parents=True, exist_ok=True)
-    tokens = read_labellers(run_dir)
-    new = {name: secrets.token_urlsafe(32) for name in names if name not in tokens}
-    if new:
-        tokens |= new
-        _write_private(run_dir / LABELLERS_FILE, json.dumps(tokens, indent=2) + "\n")
-    return tokens
-
-
-def revoke_labellers(run_dir: str | Path, names: list[str]) -> list[str]:
-    """Remove ``names``' tokens (a running server refuses them from its next request); the
-    names that were not there."""
-    tokens = read_labellers(run_dir)
-    unknown = [name for name in names if name not in tokens]
-    for name in names:
-        tokens.pop(name, None)
-    _write_private(Path(run_dir) / LABELLERS_FILE, json.dumps(tokens, indent=2) + "\n")
-    return unknown
-
-
-def labeller_report(run_dir: str | Path) -> str:
-    """Labels and median seconds per labeller, as a small table."""
-    if not (Path(run_dir) / QUEUE_FILE).exists():
-        raise UserError(f"{run_dir}: no {QUEUE_FILE} (not a --expert remote run)")
-    queue = LabelQueue(run_dir)
-    try:
-        rows = queue.labellers()
-    finally:
-        queue.close()
-    lines = [f"{'labeller':24} {'labels':>7} {'median s':>9}"]
-    for row in rows:
-        median = "-" if row["median_seconds"] is None else f"{row['median_seconds']:.2f}"
-        lines.append(f"{row['labeller'] or '(run token)':24} {row['labels']:>7} {median:>9}")
-    return "\n".join(lines)
 
 
 def task(run_dir: Path, from_env: object) -> dict:
@@ -248,24 +258,19 @@ def task(run_dir: Path, from_env: object) -> dict:
     return out
 
 
-def run_finished(run_dir: Path) -> bool:
-    """Whether state.json records the config's last iteration."""
+def run_progress(run_dir: Path) -> tuple[int | None, bool]:
+    """(the config's number of iterations, or None; whether state.json records the last)."""
     try:
-        completed = json.loads((run_dir / "state.json").read_text())["completed"]
         iterations = json.loads((run_dir / "config.json").read_text())["iterations"]
     except (OSError, ValueError, KeyError, TypeError):
-        return False
-    return isinstance(completed, int) and isinstance(iterations, int) and completed >= iterations
-
-
-def _write_private(path: Path, text: str) -> None:
-    atomic_write_bytes(path, text.encode(), mode=0o600)
-
-
-class _Error(Exception):
-    def __init__(self, status: int, message: str) -> None:
-        super().__init__(message)
-        self.status, self.message = status, message
+        return None, False
+    if not isinstance(iterations, int):
+        return None, False
+    try:
+        completed = json.loads((run_dir / "state.json").read_text())["completed"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return iterations, False
+    return iterations, isinstance(completed, int) and completed >= iterations
 
 
 class _Handler(BaseHTTPRequestHandler):
@@ -290,11 +295,14 @@ class _Handler(BaseHTTPRequestHandler):
             try:
                 query = parse_qs(url.query, max_num_fields=10)
             except ValueError:
-                raise _Error(400, "too many query parameters") from None
+                raise BadRequest(400, "too many query parameters") from None
             self._authorise(query)
             self._route(method, url.path, query)
-        except _Error as exc:
-            self._json(exc.status, {"error": exc.message})
+        except BadRequest as exc:
+            if exc.status == 401 and self._wants_page():
+                self._send(401, _REFUSED_PAGE, "text/html; charset=utf-8", _PAGE_HEADERS)
+            else:
+                self._json(exc.status, {"error": exc.message})
         except Refused as exc:
             self._json(exc.status, {"error": exc.message, "problems": exc.problems})
         except (ConnectionError, TimeoutError):
@@ -303,12 +311,17 @@ class _Handler(BaseHTTPRequestHandler):
             traceback.print_exc(file=sys.stderr)
             self._json(500, {"error": "internal error (see the server's output)"})
 
+    def _wants_page(self) -> bool:
+        """A browser opening the page (a reload included): it reads HTML, not JSON."""
+        path = urlsplit(self.path).path
+        return path in ("/", "/index.html") and "text/html" in self.headers.get("Accept", "")
+
     def _authorise(self, query: dict[str, list[str]]) -> None:
         header = self.headers.get("Authorization", "")
         given = header[7:] if header[:7].lower() == "bearer " else (query.get("token") or [""])[0]
         labeller = self.server.labeller_of(given)
         if labeller is False:
-            raise _Error(
+            raise BadRequest(
                 401, "missing or wrong token: send 'Authorization: Bearer TOKEN' (see serve.json)"
             )
         self.labeller = labeller if isinstance(labeller, str) else None
@@ -318,21 +331,21 @@ class _Handler(BaseHTTPRequestHandler):
         for prefix, allowed in (("/api/v1/labels/", "DELETE"), ("/api/v1/queries/", "GET")):
             if path.startswith(prefix):
                 if method != allowed:
-                    raise _Error(405, f"{method} {path}: use {allowed}")
+                    raise BadRequest(405, f"{method} {path}: use {allowed}")
                 qid = unquote(path[len(prefix) :])
                 with lock:
                     if allowed == "GET":
-                        context = bool(_int_param(query, "context", 0, 0, 1))
-                        clip = _view(query, ("api", "clip")) == "clip"
+                        context = bool(int_param(query, "context", 0, 0, 1))
+                        clip = view_param(query, ("api", "clip")) == "clip"
                         one = queue.query(qid, context=context, clip=clip)
                         return self._send(200, one.encode())
-                    queue.retract(qid, _holder(query))
+                    queue.retract(qid, holder_param(query))
                 return self._json(200, {"retracted": 1})
         routes = {
             "/": "GET",
             "/index.html": "GET",
             "/api/v1/queries": "GET",
-            "/api/v1/labels": "POST",
+            "/api/v1/labels": "GET or POST",
             "/api/v1/status": "GET",
             "/api/v1/task": "GET",
             "/api/v1/labellers": "GET",
@@ -340,14 +353,14 @@ class _Handler(BaseHTTPRequestHandler):
             "/api/v1/release": "POST",
         }
         if path not in routes:
-            raise _Error(404, f"no route {path}")
-        if method != routes[path]:
-            raise _Error(405, f"{method} {path}: use {routes[path]}")
+            raise BadRequest(404, f"no route {path}")
+        if method not in routes[path].split(" or "):
+            raise BadRequest(405, f"{method} {path}: use {routes[path]}")
         if path in ("/", "/index.html"):
             return self._send(200, self.server.page, "text/html; charset=utf-8", _PAGE_HEADERS)
         if path == "/api/v1/status":
             with lock:
-                return self._json(200, self._status(_holder(query)))
+                return self._json(200, self._status(holder_param(query)))
         if path == "/api/v1/task":
             with lock:
                 from_env = queue.meta("task")
@@ -355,68 +368,78 @@ class _Handler(BaseHTTPRequestHandler):
         if path == "/api/v1/labellers":
             with lock:
                 return self._json(200, {"labellers": queue.labellers()})
+        if path == "/api/v1/labels" and method == "GET":
+            holder = holder_param(query)
+            if holder is None:
+                raise BadRequest(400, "GET /api/v1/labels needs holder=HOLDER")
+            with lock:
+                return self._json(200, {"labels": queue.labels_of(holder)})
         if path == "/api/v1/queries":
-            limit = _int_param(query, "limit", 10, 1, MAX_LIMIT)
-            with_context = _int_param(query, "context", 0, 0, 1)
-            view = _view(query, ("api", "page"))
+            limit = int_param(query, "limit", 10, 1, MAX_LIMIT)
+            with_context = int_param(query, "context", 0, 0, 1)
+            view = view_param(query, ("api", "page"))
             with lock:
                 items, remaining = queue.lease(
-                    limit, context=bool(with_context), holder=_holder(query), page=view == "page"
+                    limit,
+                    context=bool(with_context),
+                    holder=holder_param(query),
+                    page=view == "page",
                 )
             listing = '{"queries": [' + ", ".join(items) + f'], "remaining": {remaining}}}'
             return self._send(200, listing.encode())
         body = self._body()
         if path == "/api/v1/labels":
-            labels = _labels(body)
+            labels = labels_field(body)
+            by = None if body.get("holder") is None else holder_field(body)
             with lock:
-                accepted, already = queue.answer(labels, self.labeller)
+                accepted, already = queue.answer(labels, self.labeller, by)
             return self._json(200, {"accepted": accepted, "already": already})
-        holder = _field_holder(body)
+        holder = holder_field(body)
         if path == "/api/v1/heartbeat":
-            _only(body, {"holder"})
+            only(body, {"holder"})
             with lock:
                 queue.heartbeat(holder)
                 return self._json(200, self._status(holder))
-        _only(body, {"holder", "ids", "skipped", "after_seconds"})
+        only(body, {"holder", "ids", "skipped", "after_seconds"})
         ids = body.get("ids")
         if ids is not None and not (
             isinstance(ids, list) and len(ids) <= MAX_LIMIT and all(isinstance(i, str) for i in ids)
         ):
-            raise _Error(400, f"ids must be a list of at most {MAX_LIMIT} query ids")
+            raise BadRequest(400, f"ids must be a list of at most {MAX_LIMIT} query ids")
         skipped = body.get("skipped", False)
         if not isinstance(skipped, bool):
-            raise _Error(400, "skipped must be true or false")
+            raise BadRequest(400, "skipped must be true or false")
         after = body.get("after_seconds", 0)
         if isinstance(after, bool) or not isinstance(after, int | float) or not 0 <= after <= 10:
-            raise _Error(400, "after_seconds must be a number in [0, 10]")
+            raise BadRequest(400, "after_seconds must be a number in [0, 10]")
         with lock:
             released = queue.release(holder, ids, skipped=skipped, after=float(after))
         self._json(200, {"released": released})
 
     def _status(self, holder: str | None) -> dict:
         status = self.server.queue.status(holder)
-        status["finished"] = run_finished(self.server.run_dir)
+        status["iterations"], status["finished"] = run_progress(self.server.run_dir)
         status["labeller"] = self.labeller
         return status
 
     def _body(self) -> dict:
         length = self.headers.get("Content-Length")
         if length is None or not length.isdigit():
-            raise _Error(411, "a Content-Length header is required")
+            raise BadRequest(411, "a Content-Length header is required")
         if int(length) > MAX_BODY:
             self.close_connection = True
-            raise _Error(413, f"request body over {MAX_BODY} bytes")
+            raise BadRequest(413, f"request body over {MAX_BODY} bytes")
         raw = self.rfile.read(int(length))
         try:
             body = json.loads(raw.decode("utf-8"))
         except ValueError as exc:
             if "integer string conversion" in str(exc):  # Python's guard on huge integers
-                raise _Error(400, "body has an integer of over 4300 digits") from None
-            raise _Error(400, f"body is not JSON: {str(exc)[:200]}") from None
+                raise BadRequest(400, "body has an integer of over 4300 digits") from None
+            raise BadRequest(400, f"body is not JSON: {str(exc)[:200]}") from None
         except RecursionError:
-            raise _Error(400, "body is not JSON (or nested too deeply)") from None
+            raise BadRequest(400, "body is not JSON (or nested too deeply)") from None
         if not isinstance(body, dict):
-            raise _Error(400, "expected a JSON object")
+            raise BadRequest(400, "expected a JSON object")
         return body
 
     def _json(self, status: int, obj: object) -> None:
@@ -442,52 +465,3 @@ class _Handler(BaseHTTPRequestHandler):
                 self.wfile.write(body)
         except (ConnectionError, TimeoutError):
             self.close_connection = True
-
-
-def _labels(body: dict) -> list:
-    if not isinstance(body.get("labels"), list):
-        raise _Error(400, 'expected a JSON object {"labels": [{"id": "...", "action": ...}, ...]}')
-    _only(body, {"labels"})
-    if not 0 < len(body["labels"]) <= MAX_LABELS:
-        raise _Error(
-            400, f"between 1 and {MAX_LABELS} labels per request, got {len(body['labels'])}"
-        )
-    return body["labels"]
-
-
-def _only(body: dict, fields: set[str]) -> None:
-    if set(body) - fields:
-        raise _Error(400, f"unknown field(s) {', '.join(sorted(map(str, set(body) - fields)))}")
-
-
-def _holder(query: dict[str, list[str]]) -> str | None:
-    values = query.get("holder")
-    if not values:
-        return None
-    if not _HOLDER.fullmatch(values[0]):
-        raise _Error(400, "holder must be 1 to 64 letters, digits, - or _")
-    return values[0]
-
-
-def _field_holder(body: dict) -> str:
-    holder = body.get("holder")
-    if not isinstance(holder, str) or not _HOLDER.fullmatch(holder):
-        raise _Error(400, "holder must be 1 to 64 letters, digits, - or _")
-    return holder
-
-
-def _view(query: dict[str, list[str]], views: tuple[str, ...]) -> str:
-    view = (query.get("view") or [views[0]])[0]
-    if view not in views:
-        raise _Error(400, f"view must be {' or '.join(views)}, got {view[:20]!r}")
-    return view
-
-
-def _int_param(query: dict[str, list[str]], name: str, default: int, low: int, high: int) -> int:
-    values = query.get(name)
-    if not values:
-        return default
-    text = values[0]
-    if not (text.isascii() and text.isdigit()) or not low <= int(text) <= high:
-        raise _Error(400, f"{name} must be an integer in {low}..{high}, got {text[:20]!r}")
-    return int(text)

@@ -39,26 +39,30 @@ def batch_features(rows: list[tuple[str, str, str]]) -> BatchFeatures:
 
 
 def similar_labels(
-    features: BatchFeatures, answered: list[tuple[str, str]], wanted: list[str]
-) -> dict[str, object]:
-    """For each id of ``wanted``, the label of its nearest answered state (``answered``: id,
-    action JSON) when that one is within ``RADIUS`` (RMS distance of the scaled features).
+    features: BatchFeatures, answered: list[tuple[str, str, str | None]], wanted: list[str]
+) -> dict[str, dict]:
+    """For each id of ``wanted``, the latest label of a nearly identical answered state, one
+    within ``RADIUS`` (RMS distance of the scaled features): ``{"label": action, "by": its
+    labeller's name, or None for the run's own token}``. ``answered``: (id, action JSON,
+    labeller), the latest answer first (a person's later label of a state says what they
+    want now).
 
     Examples:
         >>> batch = batch_features([("a", "null", "[0.0, 1.0]"), ("b", "null", "[0.01, 1.0]"),
-        ...                         ("c", "null", "[1.0, 0.0]")])
-        >>> similar_labels(batch, [("a", "[0.5]")], ["b", "c"])
-        {'b': [0.5]}
+        ...                         ("c", "null", "[1.0, 0.0]"), ("d", "null", "[0.0, 1.0]")])
+        >>> similar_labels(batch, [("d", "[0.3]", "ana"), ("a", "[0.5]", None)], ["b", "c"])
+        {'b': {'label': [0.3], 'by': 'ana'}}
     """
-    done = [(qid, action) for qid, action in answered if qid in features.index]
+    done = [row for row in answered if row[0] in features.index]
     if features.table is None or not done or not wanted:
         return {}
-    labelled = features.table[[features.index[qid] for qid, _ in done]]
-    out: dict[str, object] = {}
+    labelled = features.table[[features.index[qid] for qid, _, _ in done]]
+    out: dict[str, dict] = {}
     for qid in wanted:
         if qid in features.index:
             gaps = np.sqrt(np.mean((labelled - features.table[features.index[qid]]) ** 2, axis=1))
-            k = int(np.argmin(gaps))
-            if gaps[k] <= RADIUS:
-                out[qid] = json.loads(done[k][1])
+            near = np.flatnonzero(gaps <= RADIUS)
+            if near.size:
+                _, action, by = done[int(near[0])]  # the latest of them
+                out[qid] = {"label": json.loads(action), "by": by}
     return out
