@@ -1,5 +1,5 @@
-"""The action space as the API describes it, and the check every label passes before it is
-stored (the loop sees exactly the value stored)."""
+"""The action space as the API describes it, and the checks every label passes before it is
+stored (the loop sees exactly the value stored): its action, its fields, its seconds."""
 
 from __future__ import annotations
 
@@ -9,6 +9,8 @@ import gymnasium as gym
 import numpy as np
 
 from dadagger.errors import UserError
+
+MAX_SECONDS = 86_400.0  # the largest per-label time a client may report
 
 
 def space_json(space: gym.spaces.Space) -> dict:
@@ -74,3 +76,36 @@ def _is_array_of_numbers(value: object, shape: tuple[int, ...]) -> bool:
 def short_json(value: object) -> str:
     text = json.dumps(value)
     return text if len(text) <= 80 else text[:77] + "..."
+
+
+def label_problem(
+    db, space: dict | None, label: object, qid: object, seen: set
+) -> tuple[str | None, int, str | None]:
+    """(problem or None, its status, the stored label's JSON or None)."""
+    if not isinstance(label, dict) or not isinstance(qid, str) or "action" not in label:
+        return 'expected {"id": "...", "action": ...}', 400, None
+    if set(label) - {"id", "action", "seconds"}:
+        return (
+            f"unknown field(s) {', '.join(sorted(set(label) - {'id', 'action', 'seconds'}))}",
+            400,
+            None,
+        )
+    if qid in seen:
+        return "the same id twice in one request", 400, None
+    row = db.execute("SELECT action FROM queries WHERE id = ?", (qid,)).fetchone()
+    if row is None or space is None:
+        return "unknown query id", 404, None
+    return None, 200, row[0]
+
+
+def label_seconds(label: dict, db, qid: str, now: float) -> float | None:
+    """The seconds a labeller spent: as reported by the client, else since the lease."""
+    if "seconds" in label:
+        s = label["seconds"]
+        if isinstance(s, bool) or not isinstance(s, (int, float)) or not 0 <= s <= MAX_SECONDS:
+            raise ValueError(
+                f"seconds must be a number in [0, {MAX_SECONDS:g}], got {short_json(s)}"
+            )
+        return float(s)
+    leased_at = db.execute("SELECT leased_at FROM queries WHERE id = ?", (qid,)).fetchone()[0]
+    return None if leased_at is None else now - leased_at

@@ -18,12 +18,18 @@ import numpy as np
 
 from dadagger.errors import UserError
 from dadagger.remote import schema
-from dadagger.remote.actions import check_action, short_json, space_json
+from dadagger.remote.actions import (
+    MAX_SECONDS,
+    check_action,
+    label_problem,
+    label_seconds,
+    space_json,
+)
 from dadagger.remote.forms import COLUMNS, api_json, clip_json, page_json
-from dadagger.remote.schema import Query
+from dadagger.remote.schema import Query, Transaction
 from dadagger.remote.similar import BatchFeatures, batch_features, similar_labels
 
-__all__ = ["LabelQueue", "Refused", "check_action", "space_json"]
+__all__ = ["MAX_SECONDS", "LabelQueue", "Refused", "check_action", "space_json"]
 
 QUEUE_FILE = "queries.db"
 # A leased query goes back to the queue this long after its holder was last heard of: a page
@@ -34,7 +40,6 @@ SKIP_SECONDS = 10.0  # a skipped query goes to others; back to its skipper after
 # the time it runs out is worth saying; a live holder's lease is renewed on and on
 SILENT_SECONDS = 6.0
 UNDO_SECONDS = 2.0  # the loop takes a finished batch this long after its last answer: undo window
-MAX_SECONDS = 86_400.0  # the largest per-label time a client may report
 
 
 class Refused(Exception):
@@ -65,7 +70,7 @@ class LabelQueue:
         self.db.close()
 
     def _tx(self):
-        return _Transaction(self.db)
+        return Transaction(self.db)
 
     def meta(self, key: str) -> Any:  # a JSON value
         row = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
@@ -293,12 +298,12 @@ class LabelQueue:
         with self._tx() as tx:
             for k, label in enumerate(labels):
                 qid = label.get("id") if isinstance(label, dict) else None
-                problem, status, stored = _label_problem(self.db, space, label, qid, seen)
+                problem, status, stored = label_problem(self.db, space, label, qid, seen)
                 if problem is None:
                     assert isinstance(qid, str)  # _label_problem found no problem with it
                     try:
                         action = check_action(space, label["action"])
-                        seconds = _seconds(label, self.db, qid, now)
+                        seconds = label_seconds(label, self.db, qid, now)
                     except ValueError as exc:
                         problem, status = str(exc), 400
                     else:
@@ -443,56 +448,3 @@ class LabelQueue:
         self.db.execute(
             "INSERT OR REPLACE INTO meta (key, value) VALUES (?, ?)", (key, json.dumps(value))
         )
-
-
-def _label_problem(
-    db, space: dict | None, label: object, qid: object, seen: set
-) -> tuple[str | None, int, str | None]:
-    """(problem or None, its status, the stored label's JSON or None)."""
-    if not isinstance(label, dict) or not isinstance(qid, str) or "action" not in label:
-        return 'expected {"id": "...", "action": ...}', 400, None
-    if set(label) - {"id", "action", "seconds"}:
-        return (
-            f"unknown field(s) {', '.join(sorted(set(label) - {'id', 'action', 'seconds'}))}",
-            400,
-            None,
-        )
-    if qid in seen:
-        return "the same id twice in one request", 400, None
-    row = db.execute("SELECT action FROM queries WHERE id = ?", (qid,)).fetchone()
-    if row is None or space is None:
-        return "unknown query id", 404, None
-    return None, 200, row[0]
-
-
-def _seconds(label: dict, db, qid: str, now: float) -> float | None:
-    """The seconds a labeller spent: as reported by the client, else since the lease."""
-    if "seconds" in label:
-        s = label["seconds"]
-        if isinstance(s, bool) or not isinstance(s, (int, float)) or not 0 <= s <= MAX_SECONDS:
-            raise ValueError(
-                f"seconds must be a number in [0, {MAX_SECONDS:g}], got {short_json(s)}"
-            )
-        return float(s)
-    leased_at = db.execute("SELECT leased_at FROM queries WHERE id = ?", (qid,)).fetchone()[0]
-    return None if leased_at is None else now - leased_at
-
-
-class _Transaction:
-    """BEGIN IMMEDIATE ... COMMIT, rolled back on an exception (or by ``rollback``)."""
-
-    def __init__(self, db: sqlite3.Connection) -> None:
-        self.db, self.done = db, False
-
-    def __enter__(self) -> _Transaction:
-        self.db.execute("BEGIN IMMEDIATE")
-        return self
-
-    def rollback(self) -> None:
-        self.db.execute("ROLLBACK")
-        self.done = True
-
-    def __exit__(self, kind, exc, tb) -> None:
-        if self.done:
-            return
-        self.db.execute("COMMIT" if kind is None else "ROLLBACK")

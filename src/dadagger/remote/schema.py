@@ -1,5 +1,6 @@
 """The label queue's table (``queries.db``): its columns, those added since the first version
-(an older queue gets them on opening), and one query as the loop asks it."""
+(an older queue gets them on opening), one query as the loop asks it, and the transaction each
+change of the queue runs in."""
 
 from __future__ import annotations
 
@@ -68,3 +69,23 @@ class Query:
 
     def id(self, iteration: int) -> str:
         return f"{iteration}-{self.position}-{self.digest[:12]}"
+
+
+class Transaction:
+    """BEGIN IMMEDIATE ... COMMIT, rolled back on an exception (or by ``rollback``)."""
+
+    def __init__(self, db: sqlite3.Connection) -> None:
+        self.db, self.done = db, False
+
+    def __enter__(self) -> Transaction:
+        self.db.execute("BEGIN IMMEDIATE")
+        return self
+
+    def rollback(self) -> None:
+        self.db.execute("ROLLBACK")
+        self.done = True
+
+    def __exit__(self, kind, exc, tb) -> None:
+        if self.done:
+            return
+        self.db.execute("COMMIT" if kind is None else "ROLLBACK")
