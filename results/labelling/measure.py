@@ -11,9 +11,11 @@ first on the path (so that the code before a change can be measured with the sam
 The labeller reads the right answer from the queue (the built-in expert applied to the queried
 state: what a person who knows the task would want), then reaches it on the page with the fewest
 inputs its controls allow: arrow presses (small step 1/40 of the range, Shift 1/10), or, where the
-page lets one type into the highlighted box without clicking it, typing the value; a value counts
-as reached within half a small step (1/80 of the range). Every key press, click or tap counts.
-Enter submits. It reads the page 0.3 s after a query shows (a quick person's reaction).
+page lets one type into the highlighted box without clicking it, typing the value (and, where its
+help says the arrows act in a box too, going on with arrows without leaving the box first); a
+value counts as reached within half a small step (1/80 of the range). Every key press, click or
+tap counts. Enter submits. It reads the page 0.3 s after a query shows (a quick person's
+reaction).
 """
 
 from __future__ import annotations
@@ -130,9 +132,14 @@ def typed(target: float, low: float, high: float) -> str:
     return f"{target:.3f}"
 
 
-def plan(shown: list[float], target: np.ndarray, low, high, can_type: bool) -> list[str]:
-    """The shortest key sequence over the dimensions, each left, nudged or typed."""
+def plan(
+    shown: list[float], target: np.ndarray, low, high, can_type: bool, arrows_in_box: bool = False
+) -> list[str]:
+    """The shortest key sequence over the dimensions, each left, nudged or typed;
+    ``arrows_in_box``: the arrows act in a box too (take its number, then pick or nudge), else
+    Escape leaves the box first."""
     best: list[str] | None = None
+    target = np.clip(target, low, high)  # a value out of range is typed as the range's end
     for methods in itertools.product(
         ("arrows", "type") if can_type else ("arrows",), repeat=len(shown)
     ):
@@ -141,9 +148,9 @@ def plan(shown: list[float], target: np.ndarray, low, high, can_type: bool) -> l
             if abs(shown[k] - target[k]) <= (high[k] - low[k]) / 80 + 1e-9:
                 continue
             if method == "arrows":
-                if in_box:
+                if in_box and not arrows_in_box:
                     keys.append("Escape")
-                    in_box = False
+                in_box = False
                 keys += ["ArrowDown" if k > focus else "ArrowUp"] * abs(k - focus)
                 keys += arrow_plan(shown[k], float(target[k]), low[k], high[k]) or ["?"] * 99
             else:
@@ -189,7 +196,7 @@ def presses(name: str, work: Path) -> dict:
         chromium = browser(p)
         page = chromium.new_page(viewport={"width": 1280, "height": 900})
         page.goto(url)
-        can_type = "typing a number" in page.content()
+        can_type = arrows_in_box = None  # from the help, once a query shows it
         deadline = time.time() + 900
         while time.time() < deadline:
             qid = page.locator("#qid").text_content() or ""
@@ -199,12 +206,15 @@ def presses(name: str, work: Path) -> dict:
                 time.sleep(0.1)
                 continue
             time.sleep(REACTION)
+            if can_type is None:
+                words = page.locator("#help").text_content() or ""
+                can_type, arrows_in_box = "typing a number" in words, "in a box too" in words
             boxes = page.locator(".dim input[type=number]")
             shown = [float(boxes.nth(k).input_value()) for k in range(boxes.count())]
             low = [float(boxes.nth(k).get_attribute("min")) for k in range(boxes.count())]
             high = [float(boxes.nth(k).get_attribute("max")) for k in range(boxes.count())]
             target = target_of(name, db, qid)
-            keys = plan(shown, target, low, high, can_type)
+            keys = plan(shown, target, low, high, bool(can_type), bool(arrows_in_box))
             for key in keys:
                 page.keyboard.press(key)
             records.append(
@@ -233,6 +243,7 @@ def presses(name: str, work: Path) -> dict:
         "accept_as_shown": sum(c == 1 for c in counts),
         "max_label_error": round(max(errors), 4),
         "page_lets_one_type": can_type,
+        "arrows_act_in_a_box": arrows_in_box,
         "labels_detail": records,
     }
 
