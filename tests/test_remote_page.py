@@ -250,7 +250,7 @@ def test_the_label_stored_is_the_one_on_screen_from_box_keys_slider_and_touch(tm
         qid = _next_shown(page, qid)  # 3. a typed value out of range is refused, then fixed
         page.locator("#number-1").fill("7")
         page.keyboard.press("Enter")
-        expect(page.locator("#message")).to_contain_text("out of range [-1, 1]")
+        expect(page.locator(".dim .problem").nth(1)).to_have_text("out of range [-1, 1]")
         page.locator("#number-1").fill("1")
         page.keyboard.press("Enter")
         expected[qid] = [0.0, 1.0]
@@ -302,9 +302,12 @@ def test_a_closed_tab_gives_its_queries_to_another_within_seconds_and_a_reload_k
 def test_a_tab_gone_without_a_word_frees_its_queries_when_its_lease_runs_out(
     tmp_path, browser, monkeypatch
 ):
+    from playwright.sync_api import expect
+
     from dadagger.remote import queue as queue_mod
 
     monkeypatch.setattr(queue_mod, "LEASE_SECONDS", 12.0)
+    monkeypatch.setattr(queue_mod, "SILENT_SECONDS", 3.0)  # not renewed for 3 s: not heard from
     queue = fill_queue(tmp_path, 1)
     with serving(tmp_path) as (base, token):
         a = _open(browser, base, token)
@@ -317,8 +320,8 @@ def test_a_tab_gone_without_a_word_frees_its_queries_when_its_lease_runs_out(
         a.context.close()
         queue.loop_seen()  # as a live loop does
         time.sleep(6)
-        assert _qid(b) == ""  # not released: held until the lease runs out
-        assert "not heard from for a while: free in" in b.locator("#runstate").inner_text()
+        assert _qid(b) == ""  # not released: held until the lease runs out, and said so
+        expect(b.locator("#runstate")).to_contain_text("not heard from for a while: free in")
         assert _shown(b) == held and time.time() - start < 12 + 2 + 3
 
 

@@ -108,18 +108,22 @@ def test_a_box_out_of_range_or_without_a_number_is_refused_by_name(tmp_path, bro
     with serving(tmp_path) as (base, token):
         page = _open(browser, base, token)
         first = _shown(page)
+        problem = page.locator(".dim .problem").first  # said beside the box, until it is fixed
         _press(page, "2", "Enter")
-        expect(page.locator("#message")).to_contain_text("out of range [-1, 1]")
+        expect(problem).to_have_text("out of range [-1, 1]")
         assert page.locator("#number-0").input_value() == "2" and _qid(page) == first
-        _press(page, "Backspace", "-", "Enter")
-        expect(page.locator("#message")).to_contain_text("enter a number")
-        page.locator("#message").evaluate("m => { m.textContent = ''; }")
-        _press(page, "Backspace", "Enter")  # the box empty
-        expect(page.locator("#message")).to_contain_text("enter a number")
-        page.locator("#message").evaluate("m => { m.textContent = ''; }")
+        _press(page, "Backspace")
+        expect(problem).to_have_text("")  # being edited
+        _press(page, "-", "Enter")
+        expect(problem).to_have_text("enter a number")
+        _press(page, "Backspace")
+        expect(problem).to_have_text("")
+        _press(page, "Enter")  # the box empty
+        expect(problem).to_have_text("enter a number")
         _press(page, "7", "Tab")  # out of the box: kept as typed, marked, refused
-        expect(page.locator("#message")).to_contain_text("out of range [-1, 1]")
+        expect(problem).to_have_text("out of range [-1, 1]")
         assert "bad" in page.locator("#number-0").get_attribute("class")
+        assert page.locator("#number-0").input_value() == "7"
         page.locator("#message").evaluate("m => { m.textContent = ''; }")
         page.locator("#submit").click()
         expect(page.locator("#message")).to_contain_text("out of range [-1, 1]")
