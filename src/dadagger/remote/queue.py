@@ -18,20 +18,28 @@ import numpy as np
 
 from dadagger.errors import UserError
 from dadagger.remote import schema
-from dadagger.remote.actions import check_action, short_json, space_json
+from dadagger.remote.actions import (
+    MAX_SECONDS,
+    check_action,
+    label_problem,
+    label_seconds,
+    space_json,
+)
 from dadagger.remote.forms import COLUMNS, api_json, clip_json, page_json
-from dadagger.remote.schema import Query
+from dadagger.remote.schema import Query, Transaction
 from dadagger.remote.similar import BatchFeatures, batch_features, similar_labels
 
-__all__ = ["LabelQueue", "Refused", "check_action", "space_json"]
+__all__ = ["MAX_SECONDS", "LabelQueue", "Refused", "check_action", "space_json"]
 
 QUEUE_FILE = "queries.db"
 # A leased query goes back to the queue this long after its holder was last heard of: a page
 # renews its leases every few seconds (heartbeat) and releases them when it closes.
 LEASE_SECONDS = 20.0
 SKIP_SECONDS = 10.0  # a skipped query goes to others; back to its skipper after this long
+# a lease not renewed for this long: its holder is not heard from (a page renews every 2 s), so
+# the time it runs out is worth saying; a live holder's lease is renewed on and on
+SILENT_SECONDS = 6.0
 UNDO_SECONDS = 2.0  # the loop takes a finished batch this long after its last answer: undo window
-MAX_SECONDS = 86_400.0  # the largest per-label time a client may report
 
 
 class Refused(Exception):
@@ -62,7 +70,7 @@ class LabelQueue:
         self.db.close()
 
     def _tx(self):
-        return _Transaction(self.db)
+        return Transaction(self.db)
 
     def meta(self, key: str) -> Any:  # a JSON value
         row = self.db.execute("SELECT value FROM meta WHERE key = ?", (key,)).fetchone()
@@ -179,15 +187,35 @@ class LabelQueue:
         space = json.dumps(self.meta("action_space"))
         if not page:
             return [api_json(row, space, context) for row in rows], int(remaining)
-        similar: dict[str, object] = {}
+        similar: dict[str, dict] = {}
         for iteration in {row[1] for row in rows}:
             wanted = [row[0] for row in rows if row[1] == iteration]
             answered = self.db.execute(
-                "SELECT id, action FROM queries WHERE iteration = ? AND action IS NOT NULL",
+                "SELECT id, action, labeller FROM queries WHERE iteration = ? "
+                "AND action IS NOT NULL ORDER BY answered_at DESC, position DESC",
                 (iteration,),
             ).fetchall()
             similar |= similar_labels(self._features(iteration), answered, wanted)
         return [page_json(row, space, context, similar.get(row[0])) for row in rows], int(remaining)
+
+    def labels_of(self, holder: str) -> list[dict]:
+        """The labels ``holder`` gave that the loop has not taken, oldest first, each with its
+        query in the page's form: a reloaded page's undo stack."""
+        rows = self.db.execute(
+            f"SELECT {COLUMNS}, action, seconds FROM queries WHERE answered_holder = ? "
+            "AND action IS NOT NULL AND NOT consumed ORDER BY answered_at, position",
+            (holder,),
+        ).fetchall()
+        space = json.dumps(self.meta("action_space"))
+        return [
+            {
+                "id": row[0],
+                "action": json.loads(row[-2]),
+                "seconds": row[-1],
+                "query": json.loads(page_json(row[:-2], space, True)),
+            }
+            for row in rows
+        ]
 
     def _features(self, iteration: int) -> BatchFeatures:
         """The batch's features for :func:`similar_labels`, parsed once (a batch never changes
@@ -254,31 +282,36 @@ class LabelQueue:
             )
         return cur.rowcount
 
-    def answer(self, labels: list[dict], labeller: str | None = None) -> tuple[int, int]:
+    def answer(
+        self, labels: list[dict], labeller: str | None = None, holder: str | None = None
+    ) -> tuple[int, int]:
         """Store every label of a request, or none of them (Refused names each problem);
         (accepted, already): a label equal to the one stored for its id is accepted again, so a
-        client may resend a request whose answer it did not get."""
+        client may resend a request whose answer it did not get. ``holder``: the page that gave
+        them (its reload may undo them)."""
         now = time.time()
         problems: list[dict[str, Any]] = []
-        updates: list[tuple[str, float | None, float, str | None, str]] = []
+        updates: list[tuple[str, float | None, float, str | None, str | None, str]] = []
         seen: set[str] = set()
         already = 0
         space = self.meta("action_space")
         with self._tx() as tx:
             for k, label in enumerate(labels):
                 qid = label.get("id") if isinstance(label, dict) else None
-                problem, status, stored = _label_problem(self.db, space, label, qid, seen)
+                problem, status, stored = label_problem(self.db, space, label, qid, seen)
                 if problem is None:
                     assert isinstance(qid, str)  # _label_problem found no problem with it
                     try:
                         action = check_action(space, label["action"])
-                        seconds = _seconds(label, self.db, qid, now)
+                        seconds = label_seconds(label, self.db, qid, now)
                     except ValueError as exc:
                         problem, status = str(exc), 400
                     else:
                         seen.add(qid)
                         if stored is None:
-                            updates.append((json.dumps(action), seconds, now, labeller, qid))
+                            updates.append(
+                                (json.dumps(action), seconds, now, labeller, holder, qid)
+                            )
                             continue
                         if json.loads(stored) == action:
                             already += 1
@@ -305,7 +338,7 @@ class LabelQueue:
                 )
             self.db.executemany(
                 "UPDATE queries SET action = ?, seconds = ?, answered_at = ?, labeller = ?, "
-                "holder = NULL, leased_until = 0 WHERE id = ?",
+                "answered_holder = ?, holder = NULL, leased_until = 0 WHERE id = ?",
                 updates,
             )
         return len(updates), already
@@ -327,13 +360,15 @@ class LabelQueue:
                 )
             self.db.execute(
                 "UPDATE queries SET action = NULL, seconds = NULL, answered_at = NULL, "
-                "labeller = NULL, leased_at = ?, leased_until = ?, holder = ? WHERE id = ?",
+                "labeller = NULL, answered_holder = NULL, leased_at = ?, leased_until = ?, "
+                "holder = ? WHERE id = ?",
                 (now, now + LEASE_SECONDS, holder or "anonymous-" + secrets.token_hex(8), qid),
             )
 
     def status(self, holder: str | None = None) -> dict:
         """The current batch (the latest iteration asked): its size, labelled and remaining
-        (leased ones included), who holds the leases, and the loop's state."""
+        (leased ones included), who holds the leases (and which of them went silent), what
+        ``holder`` skipped, and the loop's state."""
         now = time.time()
         iteration = self.meta("iteration")
         asked, labelled, leased, mine, free_at = self.db.execute(
@@ -343,6 +378,17 @@ class LabelQueue:
             "MIN(CASE WHEN action IS NULL AND leased_until > ? AND holder IS NOT ? "
             "THEN leased_until END) FROM queries WHERE iteration = ?",
             (now, now, holder, now, holder, iteration),
+        ).fetchone()
+        # another holder's lease not renewed for SILENT_SECONDS: its holder may be gone
+        heard = now + LEASE_SECONDS - SILENT_SECONDS
+        silent, silent_at, skipped, back_at = self.db.execute(
+            "SELECT COALESCE(SUM(leased_until > ? AND holder IS NOT ? AND leased_until < ?), 0), "
+            "MIN(CASE WHEN leased_until > ? AND holder IS NOT ? AND leased_until < ? "
+            "THEN leased_until END), "
+            "COALESCE(SUM(leased_until <= ? AND skipped_by = ? AND skip_until > ?), 0), "
+            "MIN(CASE WHEN leased_until <= ? AND skipped_by = ? AND skip_until > ? "
+            "THEN skip_until END) FROM queries WHERE iteration = ? AND action IS NULL",
+            (now, holder, heard) * 2 + (now, holder, now) * 2 + (iteration,),
         ).fetchone()
         total, remaining = self.db.execute(
             "SELECT COALESCE(SUM(action IS NOT NULL), 0), COALESCE(SUM(action IS NULL), 0) "
@@ -358,6 +404,10 @@ class LabelQueue:
             "held_by_you": mine,
             "held_by_others": leased - mine,
             "free_in": None if free_at is None else round(max(0.0, free_at - now), 1),
+            "held_by_others_silent": silent,
+            "silent_free_in": None if silent_at is None else round(max(0.0, silent_at - now), 1),
+            "skipped_by_you": skipped,
+            "back_in": None if back_at is None else round(max(0.0, back_at - now), 1),
             "taken": self.meta("taken"),
             "labelled_total": total,
             "remaining_total": remaining,
@@ -398,56 +448,3 @@ class LabelQueue:
         self.db.execute(
             "INSERT OR REPLACE INTO meta (key, value) VALUES (?, ?)", (key, json.dumps(value))
         )
-
-
-def _label_problem(
-    db, space: dict | None, label: object, qid: object, seen: set
-) -> tuple[str | None, int, str | None]:
-    """(problem or None, its status, the stored label's JSON or None)."""
-    if not isinstance(label, dict) or not isinstance(qid, str) or "action" not in label:
-        return 'expected {"id": "...", "action": ...}', 400, None
-    if set(label) - {"id", "action", "seconds"}:
-        return (
-            f"unknown field(s) {', '.join(sorted(set(label) - {'id', 'action', 'seconds'}))}",
-            400,
-            None,
-        )
-    if qid in seen:
-        return "the same id twice in one request", 400, None
-    row = db.execute("SELECT action FROM queries WHERE id = ?", (qid,)).fetchone()
-    if row is None or space is None:
-        return "unknown query id", 404, None
-    return None, 200, row[0]
-
-
-def _seconds(label: dict, db, qid: str, now: float) -> float | None:
-    """The seconds a labeller spent: as reported by the client, else since the lease."""
-    if "seconds" in label:
-        s = label["seconds"]
-        if isinstance(s, bool) or not isinstance(s, (int, float)) or not 0 <= s <= MAX_SECONDS:
-            raise ValueError(
-                f"seconds must be a number in [0, {MAX_SECONDS:g}], got {short_json(s)}"
-            )
-        return float(s)
-    leased_at = db.execute("SELECT leased_at FROM queries WHERE id = ?", (qid,)).fetchone()[0]
-    return None if leased_at is None else now - leased_at
-
-
-class _Transaction:
-    """BEGIN IMMEDIATE ... COMMIT, rolled back on an exception (or by ``rollback``)."""
-
-    def __init__(self, db: sqlite3.Connection) -> None:
-        self.db, self.done = db, False
-
-    def __enter__(self) -> _Transaction:
-        self.db.execute("BEGIN IMMEDIATE")
-        return self
-
-    def rollback(self) -> None:
-        self.db.execute("ROLLBACK")
-        self.done = True
-
-    def __exit__(self, kind, exc, tb) -> None:
-        if self.done:
-            return
-        self.db.execute("COMMIT" if kind is None else "ROLLBACK")
