@@ -1,7 +1,8 @@
 """``dadagger serve RUN_DIR``: the labelling page and the JSON API over a run's label queue.
 
-The standard library, numpy and Pillow (through the queue) (ThreadingHTTPServer). Every request needs the token; routes are fixed, so nothing
-outside the run directory is read or written; a bad request gets a 4xx and the server goes on.
+The standard library's ThreadingHTTPServer (the queue brings numpy and Pillow). Every request
+needs the token; routes are fixed, so nothing outside the run directory is read or written; a
+bad request gets a 4xx and the server goes on.
 """
 
 from __future__ import annotations
