@@ -15,17 +15,11 @@ from tests.test_remote_page import (
     _shown,
     _stored,
     _wait_stored,
-    chromium,
+    browser,
     pytestmark,
 )
 
-__all__ = ["pytestmark"]  # the chromium binary's skip
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with chromium() as launched:
-        yield launched
+__all__ = ["browser", "pytestmark"]  # the module-scoped browser; the chromium binary's skip
 
 
 POINT_MASS = BUILT_IN["dadagger/PointMass-v0"]

@@ -18,17 +18,11 @@ from tests.test_remote_page import (
     _shown,
     _stored,
     _wait_stored,
-    chromium,
+    browser,
     pytestmark,
 )
 
-__all__ = ["pytestmark"]  # the chromium binary's skip
-
-
-@pytest.fixture(scope="module")
-def browser():
-    with chromium() as launched:
-        yield launched
+__all__ = ["browser", "pytestmark"]  # the module-scoped browser; the chromium binary's skip
 
 
 def test_a_skipped_last_query_says_when_it_comes_back(tmp_path, browser, monkeypatch):
