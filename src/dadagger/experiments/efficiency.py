@@ -48,6 +48,15 @@ DEFINITION = f"""\
   rule; {TEST_RULE}. DAgger's evaluations lie hundreds of labels apart, so its value between
   two of them is their interpolation, not a measurement (label_efficiency.png draws its points).
 """
+_UNPAIRED = f"""Each rule is compared with the random-querying
+  configuration at the same α and the DAgger configuration that differ from it only in the
+  rule; {TEST_RULE}."""
+assert _UNPAIRED in DEFINITION
+# where the report uses the paired test (report: {test: paired}), its verdicts are the only ones
+DEFINITION_PAIRED = DEFINITION.replace(
+    _UNPAIRED,
+    "Descriptive: the verdicts (AUC against random\n  querying) are the paired test's, below.",
+)
 
 
 # --- one run (pure) ---------------------------------------------------------------------
@@ -274,22 +283,27 @@ def _name(c: Configuration, names: dict[str, str]) -> str:
 
 
 def _efficiency_table(
-    mine: list[Configuration], rows: dict[str, dict], names: dict[str, str]
+    mine: list[Configuration],
+    rows: dict[str, dict],
+    names: dict[str, str],
+    paired: dict[str, str] | None,
 ) -> list[str]:
     seeds = [rows[c.key]["seeds"] for c in mine]
+    against = ("random",) if paired is not None else ("random", "DAgger")
     header = [
         "configuration",
         "seeds",
         *[se_header(f"labels to {lv}%", seeds) for lv in LEVELS],
         se_header("AUC", seeds),
-        "AUC vs random",
-        "AUC vs DAgger",
+        *[f"AUC vs {name}" for name in against],
     ]
     body = []
     for c in mine:
         r = rows[c.key]
-        vs = dict.fromkeys(("random", "DAgger"), "")
-        for name, key in _baselines(c, set(rows)):
+        vs = dict.fromkeys(against, "")
+        if paired is not None:
+            vs["random"] = paired.get(c.key, "")
+        for name, key in _baselines(c, set(rows)) if paired is None else []:
             vs[name] = _word(
                 r["auc_norm"], r["auc_norm_se"], (rows[key]["auc_norm"], rows[key]["auc_norm_se"])
             )
@@ -306,7 +320,7 @@ def _efficiency_table(
 
 
 def _equal_labels_table(
-    mine: list[Configuration], horizon: float, names: dict[str, str]
+    mine: list[Configuration], horizon: float, names: dict[str, str], words: bool
 ) -> list[str]:
     points = label_points(mine, horizon)
     at = {c.key: [_at_labels(c, x) for x in points] for c in mine}
@@ -315,7 +329,8 @@ def _equal_labels_table(
         cells = []
         for k, (value, err) in enumerate(at[c.key]):
             vs = [
-                f"{name}: {_word(value, err, at[key][k])}" for name, key in _baselines(c, set(at))
+                f"{name}: {_word(value, err, at[key][k])}"
+                for name, key in (_baselines(c, set(at)) if words else [])
             ]
             cells.append(
                 _cell(value, err) + (f" ({'; '.join(vs)})" if vs and value is not None else "")
@@ -346,7 +361,10 @@ def _reach_goal(r: dict, base: dict, name: str) -> str:
 
 
 def _goal_lines(
-    mine: list[Configuration], rows: dict[str, dict], names: dict[str, str]
+    mine: list[Configuration],
+    rows: dict[str, dict],
+    names: dict[str, str],
+    paired: dict[str, str] | None,
 ) -> list[str]:
     """The benchmark's goals, each recommended-rule configuration against its baselines."""
     out = []
@@ -364,7 +382,11 @@ def _goal_lines(
         ]
         if "random" in base:
             other = rows[base["random"]]
-            word = _word(r["auc_norm"], r["auc_norm_se"], (other["auc_norm"], other["auc_norm_se"]))
+            word = (
+                _word(r["auc_norm"], r["auc_norm_se"], (other["auc_norm"], other["auc_norm_se"]))
+                if paired is None
+                else paired.get(c.key, "–")
+            )
             parts.append(f"AUC beats random's: {'met' if word == 'above' else 'missed'} ({word})")
         ret, lab = r["pct_of_dagger_return"], r["pct_of_dagger_queries"]  # report.summarise's
         if ret is not None and lab is not None and rows[base["DAgger"]]["final_return_mean"] > 0:
@@ -391,12 +413,17 @@ def markdown(
     experts: dict[str, float],
     horizon: dict[str, float],
     figure: str | None,
+    paired: dict[str, str] | None = None,
 ) -> list[str]:
-    """The report's label-efficiency section; ``rows``: summary rows by configuration key."""
+    """The report's label-efficiency section; ``rows``: summary rows by configuration key.
+    ``paired``: the paired, corrected test's AUC verdict against random by configuration key
+    (``comparisons``), where the report uses that test: then it gives the only verdicts (none
+    against DAgger, none at equal labels)."""
     envs = [env for env in dict.fromkeys(c.env for c in confs) if usable_expert(experts.get(env))]
     if not envs:
         return []
-    lines = ["## Label efficiency: return against expert labels", "", DEFINITION]
+    definition = DEFINITION if paired is None else DEFINITION_PAIRED
+    lines = ["## Label efficiency: return against expert labels", "", definition]
     lines += [f"![{figure}]({figure})", ""] if figure else []
     for env in envs:
         mine = [c for c in confs if c.env == env]
@@ -412,12 +439,17 @@ def markdown(
             ),
             "",
         ]
-        lines += [*_efficiency_table(mine, rows, names), ""]
+        lines += [*_efficiency_table(mine, rows, names, paired), ""]
         lines += [
-            "Return at equal labels, mean ± s.e. over seeds, against random querying at the "
-            "same α and against DAgger at the same label count:",
+            "Return at equal labels, mean ± s.e. over seeds"
+            + (
+                ", against random querying at the same α and against DAgger at the same label "
+                "count:"
+                if paired is None
+                else ":"
+            ),
             "",
         ]
-        lines += [*_equal_labels_table(mine, horizon[env], names), ""]
-        lines += _goal_lines(mine, rows, names)
+        lines += [*_equal_labels_table(mine, horizon[env], names, paired is None), ""]
+        lines += _goal_lines(mine, rows, names, paired)
     return lines

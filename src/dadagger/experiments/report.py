@@ -21,7 +21,7 @@ import numpy as np
 
 from dadagger.atomic import atomic_write_bytes
 from dadagger.errors import UserError
-from dadagger.experiments import efficiency, records
+from dadagger.experiments import comparisons, efficiency, records
 from dadagger.experiments.curves import curves_csv
 from dadagger.experiments.figures import (
     plot_curves,
@@ -615,8 +615,10 @@ def render_markdown(
     histograms: Sequence[str] = (),
     horizon: dict[str, float] | None = None,
     efficiency_plot: str | None = None,
+    paired: list[comparisons.Comparison] | None = None,
 ) -> str:
-    """report.md; ``histograms`` is the label-histogram section (figures.write_histograms)."""
+    """report.md; ``histograms`` is the label-histogram section (figures.write_histograms);
+    ``paired``: the comparisons of the paired test, where the report uses it."""
     finished = [r for r in runs if r["status"] == "finished"]
     lines = _header(meta, runs, sweep_dir, experts)
     lines += [
@@ -649,13 +651,20 @@ def render_markdown(
     for name in plots:
         lines += [f"![{name}]({name})", ""]
     lines += claim_markdown(summary, envs, table, experts)
+    auc = (
+        None
+        if paired is None
+        else {f.conf.key: f.result.verdict() for f in paired if f.measure == "AUC"}
+    )
     lines += efficiency.markdown(
         configurations(runs),
         {r["_key"]: r for r in summary},
         experts,
         horizon or {},
         efficiency_plot,
+        auc,
     )
+    lines += comparisons.markdown(paired or [])
     lines += oneshot_markdown(summary, runs) + list(histograms)
     if finished:
         lines += timing_markdown(phase_times(runs))
@@ -686,6 +695,13 @@ def write_report(
     )
     summary = summarise(runs, experts, horizon)
     written, plots = [root / "summary.csv", root / "runs.csv", root / "curves.csv"], []
+    paired = None
+    if _test(settings) == "paired":
+        paired = comparisons.compare(confs, experts, horizon)
+        written.append(root / "comparisons.csv")
+        atomic_write_bytes(
+            written[-1], csv_text(comparisons.rows(paired), comparisons.COLUMNS).encode()
+        )
     atomic_write_bytes(written[0], summary_csv(summary).encode())
     atomic_write_bytes(written[1], runs_csv(runs_rows(runs, experts, horizon)).encode())
     atomic_write_bytes(written[2], curves_csv(runs).encode())
@@ -706,12 +722,21 @@ def write_report(
     if any("label_histograms.png" in line for line in histograms):
         extra += [root / "label_histograms.png", root / "label_histograms.csv"]
     markdown = render_markdown(
-        meta, runs, summary, root, experts, plots, histograms, horizon, figure
+        meta, runs, summary, root, experts, plots, histograms, horizon, figure, paired
     )
     if against is not None:
         markdown += "\n" + "\n".join(against_markdown(summary, read_summary(against), against))
     atomic_write_bytes(root / "report.md", markdown.encode())
     return [root / "report.md", *written, *(root / p for p in plots), *extra]
+
+
+def _test(settings: dict) -> str:
+    """sweep.yaml's ``report.test``: ``noise`` (the default: twice the combined standard error,
+    unpaired) or ``paired`` (``comparisons``: paired by seed, Holm-corrected)."""
+    test = settings.get("test", "noise")
+    if test not in ("noise", "paired"):
+        raise UserError(f"report.test: noise or paired, got {test!r}")
+    return test
 
 
 # --- against an earlier sweep -------------------------------------------------------------
