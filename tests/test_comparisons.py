@@ -3,11 +3,13 @@
 from __future__ import annotations
 
 import csv
+import json
 import math
 
 import numpy as np
 import pytest
 
+from dadagger.config import RunConfig
 from dadagger.errors import UserError
 from dadagger.experiments import comparisons, records, stats
 from dadagger.experiments.report import write_report
@@ -124,3 +126,48 @@ def test_report_test_is_noise_or_paired(tmp_path):
         write_report(tmp_path)
     (tmp_path / "sweep.yaml").write_text("report: {}\n")
     assert tmp_path / "comparisons.csv" not in write_report(tmp_path)
+
+
+def test_one_shot_returns_at_fixed_labels_are_compared_and_recompute_from_committed_files(
+    tmp_path,
+):
+    from dadagger.experiments.curves import read_curves, read_shots
+
+    runs = _runs()
+    for run in runs:
+        level = run["metrics"][-1]["eval_return_mean"]
+        run["shots"] = [
+            {"labels": 350, "iteration": 1, "eval_return_mean": level / 2, "eval_success_rate": 0.5}
+        ]
+        _write_run(tmp_path, run)
+        (tmp_path / "runs" / run["name"] / "shots.json").write_text(json.dumps(run["shots"]))
+    (tmp_path / "sweep.yaml").write_text(
+        f"report: {{test: paired, expert_return: {{{HOP}: 1000}}}}\n"
+    )
+    written = write_report(tmp_path)
+    assert tmp_path / "shots.csv" in written
+    with open(tmp_path / "comparisons.csv") as fh:
+        committed = list(csv.DictReader(fh))
+    shot = next(
+        r
+        for r in committed
+        if r["configuration"] == "kcenter" and r["measure"] == "one-shot return at 350 labels"
+    )
+    assert float(shot["difference"]) == pytest.approx(np.mean(SHIFT) / 2, rel=1e-5)
+    assert committed[0]["measure"] == "one-shot return at 350 labels"  # the primary measure first
+    # from curves.csv, runs.csv and shots.csv alone, the same comparisons
+    again = read_shots(
+        (tmp_path / "shots.csv").read_text(),
+        read_curves((tmp_path / "curves.csv").read_text(), (tmp_path / "runs.csv").read_text()),
+    )
+    for run in again:  # curves.csv's keys (those the sweep varies), the rest at their defaults
+        run["config"] = RunConfig.from_dict(run["config"]).to_dict()
+    found = comparisons.compare(records.configurations(again), {HOP: 1000.0}, {HOP: 400.0})
+    assert len(found) == len(committed)
+    for f, row in zip(found, committed, strict=True):
+        assert (f.conf.label, f.measure, f.result.verdict()) == (
+            row["configuration"],
+            row["measure"],
+            row["verdict"],
+        )
+        assert f.result.mean == pytest.approx(float(row["difference"]), rel=1e-5, abs=1e-9)

@@ -370,3 +370,54 @@ def test_rollout_reset_options_reach_the_rollouts_only(tmp_path, monkeypatch):
     calls.clear()
     run(tiny(iterations=1), tmp_path / "plain", progress=False)
     assert all(opts is None for _, opts in calls)  # the default passes no options at all
+
+
+def test_oneshot_labels_refit_on_the_first_labels_in_the_order_the_rule_wanted(
+    tmp_path, monkeypatch
+):
+    from dadagger import evaluation
+    from dadagger.loop import Loop
+    from dadagger.runstate import RunState
+
+    seen, shots = {}, []
+    select, shot = Loop.select, evaluation.shot
+
+    def spy_select(self, i, eps, scores):
+        wanted = select(self, i, eps, scores)
+        seen[i] = (len(self.store), eps.obs[wanted])
+        return wanted
+
+    def spy_shot(loop, rows, iteration):
+        shots.append((iteration, rows))
+        return shot(loop, rows, iteration)
+
+    monkeypatch.setattr(Loop, "select", spy_select)
+    monkeypatch.setattr(evaluation, "shot", spy_shot)
+    cfg = tiny(method="kcenter", iterations=3, alpha=0.5, oneshot_labels=[10, 40, 47, 10_000])
+    result = run(cfg, tmp_path, progress=False)
+    cumulative = [m["cumulative_queries"] for m in result.metrics]
+    saved = json.loads((tmp_path / "shots.json").read_text())
+    assert [s["labels"] for s in saved] == [10, 40, 47]  # 10,000: never reached, no refit
+    assert [s["iteration"] for s in saved] == [
+        next(i for i, c in enumerate(cumulative) if c >= n) for n in (10, 40, 47)
+    ]
+    for (i, rows), record in zip(shots, saved, strict=True):
+        before, wanted_obs = seen[i]
+        assert len(rows) == record["labels"] and np.array_equal(rows[:before], np.arange(before))
+        # the rest: this iteration's first labels in the rule's order, not in time order
+        k = len(rows) - before
+        taken = DatasetStore(tmp_path / "dataset").columns["obs"].take(rows[before:])
+        assert np.array_equal(taken, wanted_obs[:k]) if i else k == len(rows)
+        assert record["eval_return_mean"] is not None and len(record["eval_returns"]) == 2
+    state = RunState.read(tmp_path)
+    assert state is not None and list(state.shots) == saved  # committed with the iterations
+
+
+def test_a_oneshot_at_a_label_count_draws_the_same_for_every_rule_of_a_seed(tmp_path):
+    # within the start set (30 labels) every rule's first labels are the same: so is the refit
+    records = []
+    for method in ("random", "dagger", "kcenter"):
+        run(tiny(method=method, oneshot_labels=[25]), tmp_path / method, progress=False)
+        (record,) = json.loads((tmp_path / method / "shots.json").read_text())
+        records.append({k: v for k, v in record.items() if k != "seconds"})
+    assert records[0] == records[1] == records[2]

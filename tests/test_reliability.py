@@ -59,6 +59,10 @@ ARGS = [
     "16",
     "--act",
     "sample",
+    "--oneshot-labels",  # refits inside iterations 0-2: a crash loses none and doubles none
+    "20",
+    "45",
+    "60",
     "--quiet",
 ]
 
@@ -87,7 +91,11 @@ def _outcome(path):
     header = rows[0].split(",")
     keep = [i for i, name in enumerate(header) if not name.endswith("_seconds")]
     metrics = [[r.split(",")[i] for i in keep] for r in rows]
-    return metrics, DatasetStore(path / "dataset").checksum()
+    shots = [
+        {k: v for k, v in s.items() if k != "seconds"}
+        for s in json.loads((path / "shots.json").read_text())
+    ]
+    return metrics, DatasetStore(path / "dataset").checksum(), shots
 
 
 def _asked(tmp_path, out):
@@ -132,9 +140,9 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path, reference, cr
         assert killed.returncode == -signal.SIGKILL, killed.stderr
     resumed = _run(tmp_path, "run", resume=True)
     assert resumed.returncode == 0, resumed.stderr
-    (ref_metrics, ref_data), ref_asked, _ = reference
-    metrics, data = _outcome(tmp_path / "run")
-    assert metrics == ref_metrics and data == ref_data
+    (ref_metrics, ref_data, ref_shots), ref_asked, _ = reference
+    metrics, data, shots = _outcome(tmp_path / "run")
+    assert metrics == ref_metrics and data == ref_data and shots == ref_shots
     asked = _asked(tmp_path, "run")
     assert (
         (asked > ref_asked) if lost else (asked == ref_asked)
@@ -179,7 +187,7 @@ def test_a_run_directory_of_the_single_file_version_resumes(tmp_path, reference,
     _as_old_version(path)
     resumed = _run(tmp_path, "run", resume=True)
     assert resumed.returncode == 0, resumed.stderr
-    (ref_metrics, _), ref_asked, ref_path = reference
+    (ref_metrics, _, _), ref_asked, ref_path = reference
     assert _outcome(path)[0] == ref_metrics and _asked(tmp_path, "run") == ref_asked
     assert _columns_sha256(path) == _columns_sha256(ref_path)
     assert (path / "dataset.h5").exists() and (path / "dataset" / "part-000001.h5").exists()
@@ -363,8 +371,8 @@ def test_hung_expert_is_stopped_and_the_run_resumes_as_if_uninterrupted(tmp_path
     assert _gone(int((tmp_path / "expert.pid").read_text()))
     resumed = _run(tmp_path, "run", resume=True, extra=["--expert-timeout", "30"])
     assert resumed.returncode == 0, resumed.stderr
-    (ref_metrics, ref_data), ref_asked, _ = reference
-    assert _outcome(tmp_path / "run") == (ref_metrics, ref_data)
+    ref_outcome, ref_asked, _ = reference
+    assert _outcome(tmp_path / "run") == ref_outcome
     assert _asked(tmp_path, "run") == ref_asked + int(
         (tmp_path / "run.log").read_text().split()[32]
     )

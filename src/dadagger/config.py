@@ -240,6 +240,13 @@ class RunConfig:
         "After the last iteration, fit a FRESH learner once on the final dataset and evaluate it "
         "(the paper's dataset-construction check); saved in oneshot.json.",
     )
+    oneshot_labels: list[int] = _f(
+        [],
+        "Label counts at which a FRESH learner is fitted once on the first that many labels "
+        "the run bought (the start set, then each iteration's in the order its rule wanted "
+        "them) and evaluated on the evaluation episodes: datasets compared at equal labels, "
+        "whatever the refits before; saved in shots.json.",
+    )
     log: list[LogSink] = _f(
         [],
         "Where the per-iteration metrics go besides metrics.csv (always written): tensorboard "
@@ -450,6 +457,8 @@ def _problems(c: RunConfig):
         yield f"policy must be package.module:attr or path/file.py:attr, got {c.policy!r}"
     if c.policy_kwargs and c.policy is None:
         yield "policy_kwargs are the arguments of a policy factory: the built-in networks take none"
+    if any(n < 1 for n in c.oneshot_labels) or c.oneshot_labels != sorted(set(c.oneshot_labels)):
+        yield f"oneshot_labels must be increasing positive integers, got {c.oneshot_labels}"
     for name in ("hidden", "cnn_channels"):
         if not all(h > 0 for h in getattr(c, name)):
             yield f"{name} must be a list of positive integers, got {getattr(c, name)}"

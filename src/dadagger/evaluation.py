@@ -1,5 +1,6 @@
-"""Measuring a policy or an expert on seeded episodes, outside the loop: an expert on its own, and
-after a run's last iteration its final policy on unseen test episodes and the one-shot refit."""
+"""Measuring a policy or an expert on seeded episodes, outside the loop: an expert on its own,
+after a run's last iteration its final policy on unseen test episodes and the one-shot refit,
+and the one-shot refits at fixed label counts (``oneshot_labels``) as the loop reaches them."""
 
 from __future__ import annotations
 
@@ -7,6 +8,7 @@ import time
 from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
+import torch
 
 from dadagger.config import RunConfig
 from dadagger.envs import make_env
@@ -104,6 +106,35 @@ def oneshot(loop: Loop) -> dict[str, Any]:
         seed_torch(cfg.seed, after, "test")
         record |= _numbers(loop.episodes(held_out_seeds(cfg), drives), "test_")
     return {**record, "seconds": time.perf_counter() - start}
+
+
+def shot(loop: Loop, rows: np.ndarray, iteration: int) -> dict[str, Any]:
+    """A fresh learner fitted once on the dataset's ``rows`` (the first ``len(rows)`` labels
+    the run bought), evaluated on the evaluation seeds. Its draws (init, split, shuffles,
+    masks) are keyed by the label count, not the iteration: every rule of a seed fits at a
+    count with the same draws, so the rules' one-shot returns differ by their datasets only."""
+    from dadagger.learner import Learner
+    from dadagger.training import fit
+
+    cfg, start, labels = loop.cfg, time.perf_counter(), len(rows)
+    draws = rng(cfg.seed, labels, "shot")
+    fresh = Learner(cfg, loop.envs[0].observation_space, loop.envs[0].action_space)
+    order = np.sort(rows)
+    obs, actions = loop.store.columns["obs"].take(order), loop.store["action"][order]
+    train_loss, val_loss = fit(fresh, obs, actions, cfg, draws)
+    torch.manual_seed(int(draws.integers(2**63 - 1)))
+
+    def drives(obs: np.ndarray, _: np.ndarray | None) -> np.ndarray:
+        return fresh.act(obs)
+
+    return {
+        "labels": labels,
+        "iteration": iteration,
+        "train_loss": train_loss,
+        "val_loss": val_loss,
+        **_numbers(loop.episodes(eval_seeds(cfg), drives), "eval_"),
+        "seconds": time.perf_counter() - start,
+    }
 
 
 def _numbers(ev: Episodes, prefix: str) -> dict[str, Any]:

@@ -132,7 +132,8 @@ class Loop:
             eps = self.roll_out(i)
         with phase("score"):
             scores = self.score(i, eps)
-            picked = self.select(i, eps, scores)
+            wanted = self.select(i, eps, scores)
+            picked = np.sort(wanted)  # the expert and the dataset take them in time order
         with phase("query"):
             labels = self.query(i, eps, picked)
             self.aggregate(i, eps, picked, labels, scores)
@@ -140,7 +141,8 @@ class Loop:
             losses = self.fit(i)
         with phase("eval"):
             ev = self.evaluate(i)
-        self.record(i, eps, picked, scores, losses, ev, seconds)
+        shots = self.shots(i, wanted)  # timed each, apart from the loop's phases
+        self.record(i, eps, picked, scores, losses, ev, seconds, shots)
 
     def roll_out(self, i: int) -> Episodes:
         """The learner's ``rollout_episodes`` episodes; in iteration 0, the start set."""
@@ -161,8 +163,8 @@ class Loop:
         return np.full(len(eps.obs), np.nan)
 
     def select(self, i: int, eps: Episodes, scores: np.ndarray) -> np.ndarray:
-        """The positions in ``eps`` the expert is asked about, in time order: the rule's picks,
-        cut to what is left of the label budget; in iteration 0, the whole start set."""
+        """The positions in ``eps`` the expert is asked about, most wanted first: the rule's
+        picks, cut to what is left of the label budget; in iteration 0, the whole start set."""
         if i == 0:
             return np.arange(len(eps.obs))
         context = rules.Context(
@@ -177,7 +179,7 @@ class Loop:
         picked = self.rule.select(scores, context, rng(self.cfg.seed, i, "select"))
         if self.cfg.budget is not None:  # rows before this iteration: the last commit's
             picked = picked[: max(0, self.cfg.budget - self.dir.state.dataset_rows)]
-        return np.sort(picked)
+        return picked
 
     def query(self, i: int, eps: Episodes, picked: np.ndarray) -> np.ndarray | None:
         """The expert's labels on the states ``picked`` (None: none picked). Each is bought once:
@@ -235,6 +237,22 @@ class Loop:
         evaluated = i % self.cfg.eval_every == 0 or i == self.cfg.iterations
         return self.episodes(eval_seeds(self.cfg) if evaluated else (), self.learner_drives)
 
+    def shots(self, i: int, wanted: np.ndarray) -> list[dict]:
+        """The one-shot refits (``oneshot_labels``) at the label counts this iteration reached:
+        each on the labels bought before it and the first of this iteration's in the order
+        the rule ``wanted`` them (the dataset holds them in time order)."""
+        before, after = self.dir.state.dataset_rows, len(self.store)
+        due = [n for n in self.cfg.oneshot_labels if before < n <= after]
+        if not due:
+            return []
+        # this iteration's dataset rows, most wanted first; the start set's in the order bought
+        # (a resumed iteration 0 drives no start set again: ``wanted`` is empty there)
+        ranked = before + (
+            np.arange(after - before) if i == 0 else np.searchsorted(np.sort(wanted), wanted)
+        )
+        rows = np.concatenate([np.arange(before), ranked])
+        return [evaluation.shot(self, rows[:n], i) for n in due]
+
     def record(
         self,
         i: int,
@@ -244,9 +262,10 @@ class Loop:
         losses: tuple[float, float],
         ev: Episodes,
         seconds: dict[str, float],
+        shots: list[dict],
     ) -> None:
-        """Iteration ``i``'s metrics row, committed with its checkpoint and scores, then logged
-        (only committed rows are)."""
+        """Iteration ``i``'s metrics row, committed with its checkpoint, scores and one-shot
+        refits, then logged (only committed rows are)."""
         n_queries = len(self.store) - self.dir.state.dataset_rows  # the dataset's rows of i
         row = {
             "iteration": i,
@@ -266,7 +285,9 @@ class Loop:
             **{f"{k}_seconds": v for k, v in seconds.items()},
         }
         weights = self.learner.net.state_dict()
-        self.dir.commit_iteration(row, scores=scores, weights=weights, store=self.store)
+        self.dir.commit_iteration(
+            row, scores=scores, weights=weights, store=self.store, shots=shots
+        )
         self.sinks.write(row)
 
     def _missed(self, i: int, eps: Episodes, picked: np.ndarray) -> dict:

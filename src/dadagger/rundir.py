@@ -16,7 +16,7 @@ import hashlib
 import io
 import json
 import shutil
-from collections.abc import Callable, Iterable
+from collections.abc import Callable, Iterable, Sequence
 from dataclasses import replace
 from pathlib import Path
 from typing import Any, Literal
@@ -200,9 +200,12 @@ class RunDir:
         scores: np.ndarray,
         weights: dict[str, torch.Tensor],
         store: DatasetStore,
+        shots: Sequence[dict[str, Any]] = (),
     ) -> None:
-        """Iteration ``row["iteration"]``'s files (its scores, config, checkpoints), then
-        state.json, its commit point: a crash before it leaves the last commit as it was."""
+        """Iteration ``row["iteration"]``'s files (its scores, config, checkpoints, and where it
+        made one-shot refits, shots.json: all of the run's so far), then state.json, its commit
+        point: a crash before it leaves the last commit as it was (a resumed iteration makes the
+        same refits again)."""
         i, state = row["iteration"], self.state
         scored = state.scores
         if len(scores) and not np.isnan(scores).all():  # the calibrated rule's history
@@ -213,6 +216,8 @@ class RunDir:
         if best.beaten_by(row["eval_return_mean"]):
             best = Best(i, row["eval_return_mean"], self.save_checkpoint("best", weights))
         recorded = self.rollouts_entry(i) if self._cfg.record_rollouts else None
+        if shots:
+            atomic_write_json(self.path / "shots.json", [*state.shots, *shots])
         crash_point("commit")
         self.state = replace(
             state,
@@ -224,6 +229,7 @@ class RunDir:
             rollouts=state.rollouts if recorded is None else (*state.rollouts, recorded),
             dataset_rows=len(store),
             dataset_sha256=store.checksum(),
+            shots=(*state.shots, *shots),
         )
         self.commit(self.state)
 

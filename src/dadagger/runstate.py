@@ -7,8 +7,10 @@ the last committed iteration (-1: none); ``metrics``, one row per committed iter
 ``dataset_sha256``, the committed prefix of the dataset and its chained checksum; ``best``, the
 iteration with the highest evaluation return so far (``iteration``, ``eval_return_mean``, and its
 checkpoint's ``file`` and ``sha256``; both None before any evaluation); and, once there are any,
-``scores`` and ``rollouts`` (per-iteration files: ``iteration``, ``file``, ``sha256``) and
-``test`` and ``oneshot`` (the post-loop results). Keys of other versions are kept as they are.
+``scores`` and ``rollouts`` (per-iteration files: ``iteration``, ``file``, ``sha256``),
+``shots`` (the one-shot refits at fixed label counts, committed with the iteration that reached
+each) and ``test`` and ``oneshot`` (the post-loop results). Keys of other versions are kept as
+they are.
 
 >>> saved = {"completed": 0, "metrics": [{"iteration": 0, "queries": 40}],
 ...          "checkpoints": [{"file": "checkpoints/iter_0000.pt", "sha256": "ab"}],
@@ -85,6 +87,7 @@ class RunState:
     best: Best = Best()
     scores: tuple[IterationFile, ...] = ()
     rollouts: tuple[IterationFile, ...] = ()
+    shots: tuple[dict[str, Any], ...] = ()
     test: dict[str, Any] | None = None
     oneshot: dict[str, Any] | None = None
     other: Mapping[str, Any] = field(default_factory=dict)
@@ -133,6 +136,7 @@ class RunState:
             ),
             scores=tuple(_iteration_entry(e, "scores") for e in _list(known, "scores")),
             rollouts=tuple(_iteration_entry(e, "rollouts") for e in _list(known, "rollouts")),
+            shots=tuple(_object(s, "a shot") for s in _list(known, "shots")),
             test=None if known.get("test") is None else _object(known["test"], "test"),
             oneshot=None if known.get("oneshot") is None else _object(known["oneshot"], "oneshot"),
             other=rest,
@@ -153,6 +157,7 @@ class RunState:
             "dataset_sha256": self.dataset_sha256,
             "scores": list(self.scores) or None,
             "rollouts": list(self.rollouts) or None,
+            "shots": list(self.shots) or None,
             "test": self.test,
             "oneshot": self.oneshot,
         }
@@ -188,6 +193,7 @@ _FIELDS = [
     "best",
     "scores",
     "rollouts",
+    "shots",
     "test",
     "oneshot",
 ]

@@ -21,6 +21,7 @@ PHASES = {
     "query": 6,
     "test": 7,
     "init": 8,
+    "shot": 9,  # keyed by the label count, not the iteration (evaluation.shot)
 }
 
 

@@ -64,6 +64,14 @@ def _oneshot(run: dict, expert: float | None, horizon: float | None) -> float | 
     return None if value is None else float(value)
 
 
+def _shot(labels: int, key: str) -> Measure:
+    def measure(run: dict, expert: float | None, horizon: float | None) -> float | None:
+        value = next((s[key] for s in run.get("shots") or [] if s["labels"] == labels), None)
+        return None if value is None else float(value)
+
+    return measure
+
+
 MEASURES: dict[str, Measure] = {
     "AUC": _auc,
     "final return": _final("eval_return_mean"),
@@ -71,6 +79,19 @@ MEASURES: dict[str, Measure] = {
     "one-shot return": _oneshot,
     "error capture": _capture,
 }
+
+
+def measures(confs: list[Configuration]) -> dict[str, Measure]:
+    """``MEASURES``, and the one-shot return and success at each label count of
+    ``oneshot_labels`` that a run reached (the benchmark's primary measure), first."""
+    counts = sorted({s["labels"] for c in confs for r in c.runs for s in r.get("shots") or []})
+    shots = {
+        f"one-shot {what} at {n:,} labels": _shot(n, f"eval_{key}")
+        for n in counts
+        for what, key in (("return", "return_mean"), ("success", "success_rate"))
+    }
+    return shots | MEASURES
+
 
 DEFINITION = f"""\
 Each configuration against the random-querying configuration that differs from it only in the
@@ -80,8 +101,10 @@ its standard error; *p*: the paired t-test's two-sided p-value; *Holm p*: adjust
 step-down method over all {{m}} comparisons of this report, so that the chance of any false
 "above" or "below" among them is at most {ALPHA:g}. A verdict is *above* or *below* where the
 Holm p is at most {ALPHA:g}, else *within the noise*. The measures: *AUC* (label efficiency's
-area, below), *final return* and *final success* (the last evaluation), *one-shot return* (a
-fresh learner fitted once on the run's final dataset, `oneshot`), *error capture* (the share of
+area, below), *final return* and *final success* (the last evaluation), *one-shot return at N
+labels* (a fresh learner fitted once on the first N labels the run bought, in the order its rule
+wanted them, `oneshot_labels`: datasets compared at equal labels, whatever the refits before),
+*one-shot return* (the same on the run's final dataset, `oneshot`), *error capture* (the share of
 the learner's action error the selected states hold over the share selected, averaged over
 iterations; random's is 1 in expectation; `diagnose_missed` runs). *detectable*: the smallest
 mean difference this test finds with probability {POWER:g} at Holm's strictest threshold, from
@@ -124,13 +147,13 @@ def compare(
 ) -> list[Comparison]:
     """Every configuration against its random baseline on every measure both have over at least
     two common seeds, Holm-corrected over the whole family."""
-    by_key = {c.key: c for c in confs}
+    by_key, family = {c.key: c for c in confs}, measures(confs)
     found = []
     for c in confs:
         base = by_key.get(_baseline_key(c) or "")
         if base is None:
             continue
-        for name, measure in MEASURES.items():
+        for name, measure in family.items():
             args = (experts.get(c.env), horizon.get(c.env))
             mine, theirs = _per_seed(c, measure, *args), _per_seed(base, measure, *args)
             if len(set(mine) & set(theirs)) >= 2:
@@ -202,7 +225,7 @@ def rows(found: list[Comparison]) -> list[dict]:
 
 
 def _digits(measure: str) -> int:
-    return 0 if "return" in measure else 3
+    return 0 if "return" in measure else 2 if "success" in measure else 3
 
 
 def markdown(found: list[Comparison]) -> list[str]:

@@ -1,6 +1,8 @@
 """curves.csv: every run's per-iteration figures, one row per (run, iteration), so that each
 figure of a report (return and success against iterations and labels, the label efficiency, the
-missed shares) can be recomputed from committed files without the run directories.
+missed shares) can be recomputed from committed files without the run directories; shots.csv
+likewise holds the one-shot refits at fixed label counts (``oneshot_labels``), one row per (run,
+label count).
 
 Pure functions of run records (``records``); ``read_curves`` gives the rows back as run records
 that ``efficiency`` and ``report.summarise`` take.
@@ -81,6 +83,37 @@ def curves_csv(runs: list[dict]) -> str:
     for row in rows:
         writer.writerow([_cell(c, row.get(c)) for c in columns])
     return buf.getvalue()
+
+
+SHOT_COLUMNS = ["labels", "iteration", "eval_return_mean", "eval_success_rate", "seconds"]
+
+
+def shots_csv(runs: list[dict]) -> str:
+    """One row per one-shot refit of every run: its name, env, method, seed, the keys the sweep
+    varies, then ``SHOT_COLUMNS``."""
+    keys = varying_keys(runs)
+    rows = []
+    for run in (r for r in runs if r["config"]):
+        cfg = run["config"]
+        head = {"name": run["name"], "env": cfg["env"], "method": cfg["method"]}
+        head |= {"seed": cfg["seed"], **{k: cfg.get(k) for k in keys}}
+        rows += [{**head, **{c: s.get(c) for c in SHOT_COLUMNS}} for s in run.get("shots") or []]
+    columns = [*(rows[0] if rows else {"name": None}), *([] if rows else SHOT_COLUMNS)]
+    buf = io.StringIO()
+    writer = csv.writer(buf, lineterminator="\n")
+    writer.writerow(columns)
+    for row in rows:
+        writer.writerow([_cell(c, row.get(c)) for c in columns])
+    return buf.getvalue()
+
+
+def read_shots(text: str, runs: list[dict]) -> list[dict]:
+    """``runs`` (run records, e.g. from ``read_curves``) with ``shots`` from shots.csv's text."""
+    by_name: dict[str, list[dict]] = {}
+    for row in csv.DictReader(io.StringIO(text)):
+        shot = {c: _decode(row[c]) for c in SHOT_COLUMNS}
+        by_name.setdefault(row["name"], []).append(shot)
+    return [{**run, "shots": by_name.get(run["name"], [])} for run in runs]
 
 
 def read_curves(text: str, runs_csv: str | None = None) -> list[dict]:

@@ -3,7 +3,8 @@ into configurations that the report, its figures and runs.csv share; what a conf
 is comes from ``rules``, and how reports and ``dadagger methods`` name a rule, and which one the
 benchmark recommends, is here.
 
-A run record is a plain dict ``{name, path, config, metrics, test, oneshot, status, detail}``;
+A run record is a plain dict ``{name, path, config, metrics, test, oneshot, shots, status,
+detail}``;
 everything after ``read_sweep_dir`` is a pure function of such records.
 """
 
@@ -37,7 +38,8 @@ _INT_METRICS = {"iteration", "visited_states", "queries", "cumulative_queries", 
 
 def read_sweep_dir(sweep_dir: str | Path) -> tuple[dict, list[dict]]:
     """``(sweep.yaml as a dict or {}, runs)``; ``status`` of a run is one of finished, partial,
-    not started, unreadable; ``test``/``oneshot`` its test.json/oneshot.json or None; ``path``
+    not started, unreadable; ``test``/``oneshot`` its test.json/oneshot.json or None, ``shots``
+    its shots.json (the one-shot refits at fixed label counts) or []; ``path``
     is under ``sweep_dir`` as given (relative stays relative)."""
     root = Path(sweep_dir)
     if not root.is_dir():
@@ -61,6 +63,7 @@ def _read_run(path: Path, name: str, config: dict | None) -> dict:
         "metrics": [],
         "test": None,
         "oneshot": None,
+        "shots": [],
         "status": "not started",
         "detail": "",
     }
@@ -69,7 +72,7 @@ def _read_run(path: Path, name: str, config: dict | None) -> dict:
             record["config"] = json.loads((path / "config.json").read_text())
         if (path / "metrics.csv").exists():
             record["metrics"] = parse_metrics((path / "metrics.csv").read_text())
-        for extra in ("test", "oneshot"):
+        for extra in ("test", "oneshot", "shots"):
             if (path / f"{extra}.json").exists():
                 record[extra] = json.loads((path / f"{extra}.json").read_text())
     except (OSError, ValueError) as exc:

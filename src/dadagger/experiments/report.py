@@ -22,7 +22,7 @@ import numpy as np
 from dadagger.atomic import atomic_write_bytes
 from dadagger.errors import UserError
 from dadagger.experiments import comparisons, efficiency, records
-from dadagger.experiments.curves import curves_csv
+from dadagger.experiments.curves import curves_csv, shots_csv
 from dadagger.experiments.figures import (
     plot_curves,
     plot_label_efficiency,
@@ -283,6 +283,7 @@ def _seconds(run: dict) -> dict:
     out = {p: sum(row.get(f"{p}_seconds") or 0.0 for row in run["metrics"]) for p in PHASE_NAMES}
     for extra in ("test", "oneshot"):
         out[extra] = (run.get(extra) or {}).get("seconds") or 0.0
+    out["oneshot"] += sum(s.get("seconds") or 0.0 for s in run.get("shots") or [])
     return out | {"total": sum(out.values())}
 
 
@@ -304,6 +305,7 @@ def phase_times(runs: list[dict]) -> dict:
     return {
         "rows": rows,
         "runs_counted": len(counted),
+        "shots": any(r.get("shots") for r in runs),
         "sweep_hours": sum(s["total"] for s in counted) / 3600,
     }
 
@@ -553,8 +555,9 @@ def timing_markdown(times: dict) -> list[str]:
         "",
         "Mean wall time per run of each phase of the loop, summed over its iterations "
         "(`*_seconds` in metrics.csv and runs.csv; test: the final policy's test episodes; "
-        "oneshot: the one-shot refit and its evaluation), over finished runs; start-up and "
-        "checkpoint writing are not timed.",
+        "oneshot: the one-shot refit and its evaluation"
+        + (", and those at fixed label counts" if times["shots"] else "")
+        + "), over finished runs; start-up and checkpoint writing are not timed.",
         "",
     ]
     lines += _md_table(
@@ -674,10 +677,11 @@ def render_markdown(
 def write_report(
     sweep_dir: str | Path, *, expert_return: Any = None, against: str | Path | None = None
 ) -> list[Path]:
-    """Write report.md, summary.csv, runs.csv, curves.csv (``curves``: per run and iteration),
-    return.png (and success.png where success is defined, test_success.png where runs have test
-    episodes, label_efficiency.png where the expert's return is known, label_histograms.png
-    where the action is 1-D steering).
+    """Write report.md, summary.csv, runs.csv, curves.csv (``curves``: per run and iteration;
+    shots.csv where runs made one-shot refits at fixed label counts; comparisons.csv where
+    sweep.yaml's ``report.test`` is ``paired``), return.png (and success.png where success is
+    defined, test_success.png where runs have test episodes, label_efficiency.png where the
+    expert's return is known, label_histograms.png where the action is 1-D steering).
     ``expert_return`` overrides sweep.yaml's ``report.expert_return``; ``against``, an earlier
     sweep's summary.csv, adds a section comparing each configuration with its figures there."""
     root = Path(sweep_dir)
@@ -695,6 +699,9 @@ def write_report(
     )
     summary = summarise(runs, experts, horizon)
     written, plots = [root / "summary.csv", root / "runs.csv", root / "curves.csv"], []
+    if any(r.get("shots") for r in runs):
+        written.append(root / "shots.csv")
+        atomic_write_bytes(written[-1], shots_csv(runs).encode())
     paired = None
     if _test(settings) == "paired":
         paired = comparisons.compare(confs, experts, horizon)
