@@ -122,6 +122,7 @@ CRASHES = [
     ),  # after writing iteration 1's segment, before its rename
     ({"DADAGGER_CRASH_AT": "fit:2"}, False),  # during iteration 1's fit: its labels are on disk
     ({"DADAGGER_CRASH_AT": "commit:3"}, False),  # after iteration 2's checkpoint, before its commit
+    ({"DADAGGER_CRASH_AT": "state:4"}, False),  # the last row in metrics.csv, not in state.json
 ]
 
 

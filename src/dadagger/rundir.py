@@ -148,6 +148,8 @@ class RunDir:
             if old != cfg:
                 atomic_write_json(self.config_path, cfg.to_dict())
         self.cfg, self.state = cfg, saved or RunState()
+        if saved is not None:  # without a row of an iteration killed before its commit
+            self.write_metrics(saved.metrics)
         return self.state
 
     def check_dataset(self, store: DatasetStore) -> None:
@@ -243,8 +245,12 @@ class RunDir:
         self.commit(self.state)
 
     def commit(self, state: RunState) -> None:
-        atomic_write_json(self.path / FILE, state.to_json())
+        """state.json, the commit point, after metrics.csv: killed between the two, a run holds
+        one metrics row beyond its commit (rewritten when it resumes), never one short of it, so
+        a run whose state.json says it is finished has every row."""
         self.write_metrics(state.metrics)
+        crash_point("state")
+        atomic_write_json(self.path / FILE, state.to_json())
         if self.on_commit is not None:
             self.on_commit()
 
