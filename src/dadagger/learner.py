@@ -10,6 +10,7 @@ from __future__ import annotations
 import inspect
 from collections.abc import Callable
 from dataclasses import dataclass
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
@@ -19,6 +20,7 @@ from torch import nn
 
 from dadagger import rules, scoring
 from dadagger.config import RunConfig
+from dadagger.data import SOURCES
 from dadagger.errors import UserError
 from dadagger.plugins import import_attr
 from dadagger.policies import ModulePolicy, Net, cnn, mlp
@@ -318,6 +320,21 @@ class Learner:
         return self.coding.actions(out)
 
     @torch.inference_mode()
+    def mean_actions(self, obs: np.ndarray) -> np.ndarray:
+        """The actions of ``act: mean``: dropout off, members averaged."""
+        self.net.set_dropout(False)
+        chunks = (
+            torch.as_tensor(obs[i : i + 4096]).to(self.device) for i in range(0, len(obs), 4096)
+        )
+        parts = [self.coding.actions(self.net(x)) for x in chunks]
+        return np.concatenate(parts) if parts else np.zeros((0, *self.coding.action_shape))
+
+    def errors(self, obs: np.ndarray, labels: np.ndarray) -> np.ndarray:
+        """``(N,)`` the action error (``ActionCoding.error``) of this learner's ``mean_actions``
+        against the expert's ``labels``."""
+        return self.coding.error(self.mean_actions(obs), labels) if len(obs) else np.zeros(0)
+
+    @torch.inference_mode()
     def scores(self, obs: np.ndarray) -> np.ndarray:
         """Disagreement per state ``(N,)`` from M dropout masks (dropout ON) or M members."""
         self.net.set_dropout(self.members == 1)
@@ -341,3 +358,55 @@ class Learner:
             for start in range(0, len(obs), 4096)
         ]
         return torch.cat(parts).numpy().astype(np.float64) if parts else np.zeros((0, 0))
+
+
+class PastLearners:
+    """The learners of earlier iterations, for the rules that look at what they did: iteration
+    j's weights (``weights(j)``) loaded into a scratch learner made by ``make``. The loop and the
+    replay screen both ask here, so their rules see the same numbers.
+
+    ``errors_before`` (``rules.Context.past_errors``): for each iteration j >= 1, the states
+    queried in j and the error on them of the learner that drove j's roll-out, measured before it
+    learnt their labels (iteration j-1's weights); each iteration's computed once.
+    ``change`` (``rules.Context.action_change``): how far the learner's last fit moved its
+    action on each state."""
+
+    def __init__(
+        self, make: Callable[[], Learner], weights: Callable[[int], dict[str, torch.Tensor]]
+    ) -> None:
+        self._make, self._weights = make, weights
+        self._scratch: Learner | None = None
+        self._errors: dict[int, np.ndarray] = {}
+
+    def errors_before(
+        self, i: int, store: Any, features: Callable[[np.ndarray], np.ndarray]
+    ) -> rules.PastErrors:
+        """``rules.PastErrors`` of the queried rows of ``store`` from iterations 1..i-1, their
+        states in the feature space of ``features`` (the current learner's)."""
+        iteration, source = np.asarray(store["iteration"]), np.asarray(store["source"])
+        rows = np.flatnonzero((iteration >= 1) & (iteration < i) & (source == SOURCES["queried"]))
+        if not len(rows):
+            return rules.PastErrors(np.zeros((0, 0)), np.zeros(0), np.zeros(0, int))
+        obs, labels = store.columns["obs"].take(rows), store.columns["action"].take(rows)
+        errors = np.empty(len(rows))
+        for j in np.unique(iteration[rows]):
+            mine = iteration[rows] == j
+            if j not in self._errors:
+                self._errors[j] = self._learner_of(j - 1).errors(obs[mine], labels[mine])
+            errors[mine] = self._errors[j]
+        return rules.PastErrors(features(obs), errors, iteration[rows].astype(int))
+
+    def change(self, i: int, obs: np.ndarray, current: Learner) -> np.ndarray:
+        """``(N,)`` on iteration i's states ``obs``: the distance (``ActionCoding.error``) between
+        the action of ``current``, the learner that drove (iteration i-1's), and that of the one
+        before it (i-2's), both dropout off; empty at iteration 1, which has no learner before."""
+        if i < 2:
+            return np.zeros(0)
+        return current.errors(obs, self._learner_of(i - 2).mean_actions(obs))
+
+    def _learner_of(self, iteration: int) -> Learner:
+        with torch.random.fork_rng(devices=[]):  # a new net's init draws: the run's stay its own
+            if self._scratch is None:
+                self._scratch = self._make()
+            self._scratch.net.load_state_dict(self._weights(iteration))
+        return self._scratch

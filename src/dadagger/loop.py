@@ -23,11 +23,12 @@ from dadagger.data import SOURCES, DatasetStore
 from dadagger.envs import make_env, warn_unless_reproducible
 from dadagger.faults import crash_point
 from dadagger.labelling import Labeller
-from dadagger.learner import Learner
+from dadagger.learner import Learner, PastLearners
 from dadagger.metric_sinks import open_sinks
 from dadagger.remote.initial import load_initial
 from dadagger.rollout import Driver, Episodes, expert_driver, run_episodes
 from dadagger.rundir import RunDir
+from dadagger.runstate import FileEntry
 from dadagger.seeding import eval_seeds, rng, rollout_seeds, seed_torch
 from dadagger.training import fit
 
@@ -115,6 +116,10 @@ class Loop:
         # torch's default seed differs per process: seed the first net (an empty start acts with it)
         seed_torch(cfg.seed, 0, "init")
         self.learner = Learner(cfg, self.envs[0].observation_space, self.envs[0].action_space)
+        self.past_learners = PastLearners(
+            lambda: Learner(cfg, self.envs[0].observation_space, self.envs[0].action_space),
+            lambda j: run_dir.load_checkpoint(_committed(run_dir.state.checkpoint_of(j))),
+        )
         self.store = DatasetStore(run_dir.dataset_path)
         run_dir.check_dataset(self.store)
         if run_dir.state.completed >= 0:
@@ -173,6 +178,11 @@ class Loop:
                 _spread_rows(self.store.columns["obs"], 20_000)
             ),
             past_scores=lambda: self.dir.past_scores(i),
+            past_errors=lambda: self.past_learners.errors_before(
+                i, self.store, self.learner.features
+            ),
+            action_change=lambda: self.past_learners.change(i, eps.obs, self.learner),
+            episode_ends=lambda: episode_ends(eps),
         )
         picked = self.rule.select(scores, context, rng(self.cfg.seed, i, "select"))
         if self.cfg.budget is not None:  # rows before this iteration: the last commit's
@@ -358,6 +368,21 @@ class Loop:
             record_steps=record,
             reset_options=options,
         )
+
+
+def _committed(entry: FileEntry | None) -> FileEntry:
+    assert entry is not None  # every committed iteration's weights are in state.json
+    return entry
+
+
+def episode_ends(eps: Episodes) -> rules.EpisodeEnds:
+    """How each of the roll-out's episodes ended, as a rule sees it."""
+    assert eps.terminated is not None and eps.truncated is not None  # played by run_episodes
+    return rules.EpisodeEnds(
+        terminated=eps.terminated,
+        truncated=eps.truncated,
+        success=np.array([np.nan if s is None else float(s) for s in eps.successes]),
+    )
 
 
 def _spread_rows(column, limit: int) -> np.ndarray:

@@ -47,7 +47,9 @@ class Steps:
 @dataclass(frozen=True)
 class Episodes:
     """``obs (N, *obs_shape)``, ``expert_input (N, ...)`` or None, ``actions (N, ...)`` executed;
-    one entry per episode in ``returns``, ``lengths``, ``successes`` (None: env reports none)."""
+    one entry per episode in ``returns``, ``lengths``, ``successes`` (None: env reports none) and
+    ``terminated``, ``truncated`` (its last step's flags; both False where the runner cut it
+    short; None: not played here)."""
 
     obs: np.ndarray
     expert_input: np.ndarray | None
@@ -56,6 +58,8 @@ class Episodes:
     lengths: np.ndarray
     successes: list[bool | None]
     steps: Steps | None = None
+    terminated: np.ndarray | None = None
+    truncated: np.ndarray | None = None
 
     @property
     def success_rate(self) -> float | None:
@@ -137,6 +141,7 @@ def run_episodes(
                 s["steps"].append((float(reward), bool(terminated), bool(truncated)))
             if terminated or truncated or recorded == max_steps:
                 s["success"] = episode_success(s["info"])
+                s["end"] = (bool(terminated), bool(truncated))
                 done_eps[s["ep"]] = s
                 start(i)
     return _collect([done_eps[k] for k in sorted(done_eps)], record_expert_input, record_steps)
@@ -172,6 +177,8 @@ def _collect(eps: list[dict], with_input: bool, with_steps: bool) -> Episodes:
         lengths=np.array([len(e["rec_obs"]) for e in eps]),
         successes=[e["success"] for e in eps],
         steps=steps,
+        terminated=np.array([e["end"][0] for e in eps], bool),
+        truncated=np.array([e["end"][1] for e in eps], bool),
     )
 
 
@@ -180,7 +187,8 @@ def rollout_record(
 ) -> dict[str, np.ndarray]:
     """A roll-out played with ``record_steps`` as flat columns (``rollouts/iter_NNNN.npz``): the
     ``Episodes`` and ``Steps`` fields, and per step ``queried`` (the expert was asked),
-    ``expert_action`` (its answer; NaN where not asked) and ``scores`` (NaN where not scored)."""
+    ``expert_action`` (its answer; NaN where not asked) and ``scores`` (NaN where not scored),
+    and per episode ``successes`` (1, 0, NaN where the env reports none)."""
     if eps.steps is None:
         raise ValueError("rollout_record needs episodes played with record_steps=True")
     queried = np.zeros(len(eps.obs), bool)
@@ -197,6 +205,7 @@ def rollout_record(
         "queried": queried,
         "expert_action": expert_action,
         "scores": np.asarray(scores, np.float64),
+        "successes": np.array([np.nan if s is None else float(s) for s in eps.successes]),
         **{
             name: getattr(eps.steps, name)
             for name in ("rewards", "terminated", "truncated", "final_obs", "seeds")

@@ -61,6 +61,52 @@ def _empty() -> np.ndarray:
 
 
 @dataclass(frozen=True)
+class PastErrors:
+    """The states queried in earlier iterations (the start set's excepted), each with the action
+    error that the learner of its time (the one that drove that roll-out, before it learnt the
+    label) made there against the expert's label: ``features (P, F)`` in the current learner's
+    feature space, ``errors (P,)`` (``ActionCoding.error`` of its action, dropout off, members
+    averaged), ``iteration (P,)`` the iteration each was queried in."""
+
+    features: np.ndarray
+    errors: np.ndarray
+    iteration: np.ndarray
+
+
+def _no_errors() -> PastErrors:
+    return PastErrors(np.zeros((0, 0)), np.zeros(0), np.zeros(0, int))
+
+
+@dataclass(frozen=True)
+class EpisodeEnds:
+    """How each of the E roll-out episodes ended: ``terminated (E,)`` and ``truncated (E,)``
+    (Gymnasium's flags on its last step; both False for an episode cut short by the runner),
+    ``success (E,)`` 1.0, 0.0 or NaN where the env reports none (or a recording predates it).
+    ``failed``: terminated without success (truncated alone, by a time limit, is no failure).
+
+    >>> ends = EpisodeEnds(np.array([True, True, False]), np.array([False, False, True]),
+    ...                    np.array([np.nan, 1.0, np.nan]))
+    >>> ends.failed.tolist()
+    [True, False, False]
+    """
+
+    terminated: np.ndarray
+    truncated: np.ndarray
+    success: np.ndarray
+
+    @property
+    def failed(self) -> np.ndarray:
+        return np.asarray(self.terminated, bool) & ~(np.asarray(self.success) == 1.0)
+
+
+def _no_ends() -> EpisodeEnds:
+    raise UserError(
+        "this rule reads how the roll-out episodes ended (Context.episode_ends), which this "
+        "Context was not given (the loop and the replay screen give it)"
+    )
+
+
+@dataclass(frozen=True)
 class Context:
     """What a rule may look at besides the scores, for the N states of one iteration's roll-outs.
 
@@ -68,7 +114,12 @@ class Context:
     ``features()``: ``(N, F)`` the states in the learner's feature space (standardised
     observations for vectors, the CNN's embedding for images); ``labelled_features()``: the
     dataset's states in the same space; ``past_scores()``: the disagreement of every state
-    visited in earlier iterations. The three are callables, computed only if a rule asks.
+    visited in earlier iterations; ``past_errors()``: the earlier queried states with the error
+    the learner of their time made there (``PastErrors``); ``action_change()``: ``(N,)`` how far
+    the learner's last fit moved its action on each state (the distance, in units of the action
+    range, between the actions of the learner that drove and of the one before it, dropout off;
+    empty at iteration 1); ``episode_ends()``: how each episode ended (``EpisodeEnds``). The six
+    are callables, computed only if a rule asks.
     """
 
     iteration: int
@@ -76,6 +127,9 @@ class Context:
     features: Callable[[], np.ndarray] = field(default=_empty)
     labelled_features: Callable[[], np.ndarray] = field(default=_empty)
     past_scores: Callable[[], np.ndarray] = field(default=lambda: np.zeros(0))
+    past_errors: Callable[[], PastErrors] = field(default=_no_errors)
+    action_change: Callable[[], np.ndarray] = field(default=lambda: np.zeros(0))
+    episode_ends: Callable[[], EpisodeEnds] = field(default=_no_ends)
 
 
 class Rule(abc.ABC):
@@ -268,6 +322,66 @@ class NovelDisagreement(AlphaRule):
         return selection.top_alpha(combined, self.alpha, rng)
 
 
+@dataclass(frozen=True, kw_only=True)
+class PredictedError(AlphaRule):
+    """the alpha fraction with the largest predicted action error: the mean error of the
+    `neighbours` nearest earlier queried states (feature space), each the error the learner of
+    its time made there (SafeDAgger's learned deviation); by disagreement until there are any"""
+
+    name = "predicted-error"
+    neighbours: int = 10
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.neighbours < 1:
+            raise ValueError(f"neighbours must be >= 1, got {self.neighbours}")
+
+    def _select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> Any:
+        past = context.past_errors()
+        if not len(past.errors):
+            return selection.top_alpha(scores, self.alpha, rng)
+        predicted = selection.nearest_mean(
+            context.features(), past.features, past.errors, self.neighbours
+        )
+        return selection.top_alpha(predicted, self.alpha, rng)
+
+
+@dataclass(frozen=True, kw_only=True)
+class ActionChange(AlphaRule):
+    """the alpha fraction whose action the learner's last fit moved most (its action against
+    the previous iteration's learner's, dropout off: two iterates as an ensemble); by
+    disagreement at the first iteration"""
+
+    name = "action-change"
+
+    def _select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> Any:
+        change = context.action_change()
+        return selection.top_alpha(change if len(change) else scores, self.alpha, rng)
+
+
+@dataclass(frozen=True, kw_only=True)
+class FailureAware(AlphaRule):
+    """the last `window` states before each failed end (terminated without success; a time
+    limit is no failure), nearest the end first, then the rest by disagreement"""
+
+    name = "failure-aware"
+    window: int = 20
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.window < 1:
+            raise ValueError(f"window must be >= 1, got {self.window}")
+
+    def _select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> Any:
+        k = selection.n_selected(self.alpha, len(scores))
+        to_end = selection.steps_to_end(context.episode)
+        before_failure = context.episode_ends().failed[context.episode] & (to_end < self.window)
+        # first key: before a failure; then nearer its end; then disagreement; then at random
+        near = np.where(before_failure, to_end, self.window)
+        order = np.lexsort((rng.permutation(len(scores)), -scores, near, ~before_failure))
+        return order[:k]
+
+
 def _novelty(context: Context) -> np.ndarray:
     """Each visited state's distance to its nearest labelled state, in feature space (0 for all
     when nothing is labelled yet, so no state is preferred)."""
@@ -287,6 +401,9 @@ RULES: dict[str, type[Rule]] = {
         Calibrated,
         Novelty,
         NovelDisagreement,
+        PredictedError,
+        ActionChange,
+        FailureAware,
     )
 }
 

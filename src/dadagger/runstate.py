@@ -167,6 +167,13 @@ class RunState:
         """The expert's labels in the committed iterations."""
         return sum(row["queries"] for row in self.metrics)
 
+    def checkpoint_of(self, iteration: int) -> FileEntry | None:
+        """The weights committed with ``iteration`` (``checkpoints/iter_NNNN.pt``; the latest
+        entry of that name), None where there are none."""
+        name = f"iter_{iteration:04d}.pt"
+        found = [e for e in self.checkpoints if Path(e["file"]).name == name]
+        return found[-1] if found else None
+
     def scores_before(self, iteration: int) -> list[IterationFile]:
         """The score files of the committed iterations before ``iteration``."""
         return [e for e in self.scores if e["iteration"] < iteration]

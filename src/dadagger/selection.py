@@ -109,6 +109,45 @@ def nearest_distance(queries: np.ndarray, points: np.ndarray, chunk: int = 2048)
     return out
 
 
+def nearest_mean(
+    queries: np.ndarray, points: np.ndarray, values: np.ndarray, k: int, chunk: int = 1024
+) -> np.ndarray:
+    """For each query ``(N, F)``, the mean of ``values (L,)`` at its ``k`` nearest points
+    ``(L, F)`` (Euclidean; all L where L <= k): a k-nearest-neighbour regression.
+
+    Examples:
+        >>> points = np.array([[0.0], [1.0], [10.0], [11.0]])
+        >>> nearest_mean(np.array([[0.2], [10.4]]), points, np.array([1.0, 3.0, 5.0, 7.0]), 2)
+        array([2., 6.])
+    """
+    k = min(k, len(points))
+    if k == 0:
+        raise ValueError("nearest_mean needs at least one point")
+    q, p = queries.astype(np.float64), points.astype(np.float64)
+    v = np.asarray(values, np.float64)
+    p_sq = (p * p).sum(axis=1)
+    out = np.empty(len(q))
+    for start in range(0, len(q), chunk):
+        block = q[start : start + chunk]
+        d2 = (block * block).sum(axis=1)[:, None] - 2 * block @ p.T + p_sq[None, :]
+        nearest = np.argpartition(d2, k - 1, axis=1)[:, :k]
+        out[start : start + chunk] = v[nearest].mean(axis=1)
+    return out
+
+
+def steps_to_end(episode: np.ndarray) -> np.ndarray:
+    """For states in time order within episodes (``episode (N,)`` ascending), how many steps
+    each is before its episode's last state (0 for the last).
+
+    Examples:
+        >>> steps_to_end(np.array([0, 0, 0, 1, 1])).tolist()
+        [2, 1, 0, 1, 0]
+    """
+    episode = np.asarray(episode)
+    last = np.searchsorted(episode, episode, side="right") - 1
+    return last - np.arange(len(episode))
+
+
 def quantile_threshold(history: np.ndarray, current: np.ndarray, rate: float) -> float:
     """ThriftyDAgger's calibration: the (1 - rate) quantile of every score seen so far (earlier
     iterations' visited states and this roll-out's), so the query rate tracks ``rate`` while the

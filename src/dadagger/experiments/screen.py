@@ -14,6 +14,7 @@ and a few runs tell which rules are worth the full benchmark.
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import functools
 import json
 import math
@@ -65,6 +66,7 @@ class Replayed:
     queried: np.ndarray
     online: float | None
     scores_source: str
+    successes_recorded: bool = True
 
 
 @dataclass(frozen=True)
@@ -239,7 +241,7 @@ def replay(
 
     from dadagger.data import DatasetStore
     from dadagger.envs import make_env
-    from dadagger.learner import Learner
+    from dadagger.learner import Learner, PastLearners
     from dadagger.rundir import RunDir
 
     torch.set_num_threads(cfg.threads)  # the run's: its scores then come back bitwise
@@ -250,6 +252,10 @@ def replay(
     run_dir = RunDir(path)  # its lock: a run is not screened while it writes
     try:
         state = run_dir.read_state() or RunState()
+        past_learners = PastLearners(  # as the loop has them
+            lambda: Learner(cfg.replace(device="cpu", members=members), *spaces),
+            lambda j: run_dir.load_checkpoint(_checkpoint(state, j, path)),
+        )
         entries = sorted(
             (e for e in state.rollouts if 1 <= e["iteration"] <= state.completed),
             key=lambda e: e["iteration"],
@@ -269,6 +275,16 @@ def replay(
             recorded_ok = members == cfg.members
             scores, source = _scores(learner, rec, cfg.seed, i, needs_scores, recorded_ok)
             context = _context(learner, rec, store, int(np.sum(labelled < i)), past, i)
+            context = dataclasses.replace(
+                context,
+                past_errors=functools.cache(
+                    lambda i=i: past_learners.errors_before(i, store, learner.features)
+                ),
+                action_change=functools.cache(
+                    lambda i=i, obs=rec["obs"]: past_learners.change(i, obs, learner)
+                ),
+                episode_ends=functools.partial(_episode_ends, rec),
+            )
             row = metrics[i]
             share = row["queries"] / row["visited_states"] if row["visited_states"] else math.nan
             yield (
@@ -282,6 +298,7 @@ def replay(
                     queried=rec["queried"],
                     online=None if (found := online.get(i)) is None else found / share,
                     scores_source=source,
+                    successes_recorded="successes" in rec,
                 ),
                 gap,
             )
@@ -292,14 +309,25 @@ def replay(
 
 
 def _checkpoint(state: RunState, iteration: int, path: Path) -> FileEntry:
-    name = f"iter_{iteration:04d}.pt"
-    found = [e for e in state.checkpoints if Path(e["file"]).name == name]
-    if not found:
+    found = state.checkpoint_of(iteration)
+    if found is None:
         raise UserError(
-            f"{path}: no checkpoint {name} in state.json (the learner of iteration "
-            f"{iteration + 1}'s roll-out)"
+            f"{path}: no checkpoint iter_{iteration:04d}.pt in state.json (the learner of "
+            f"iteration {iteration + 1}'s roll-out)"
         )
-    return found[-1]
+    return found
+
+
+def _episode_ends(rec: dict[str, np.ndarray]) -> rules.EpisodeEnds:
+    """How each recorded episode ended, as the loop's rule saw it: its last step's flags, and
+    its success where the recording has one (recordings of older versions have none: NaN)."""
+    last = np.cumsum(rec["lengths"]) - 1
+    success = rec["successes"] if "successes" in rec else np.full(len(last), np.nan)
+    return rules.EpisodeEnds(
+        terminated=np.asarray(rec["terminated"][last], bool),
+        truncated=np.asarray(rec["truncated"][last], bool),
+        success=np.asarray(success, np.float64),
+    )
 
 
 def _load_rollout(run_dir: Any, entry: IterationFile) -> dict[str, np.ndarray]:
@@ -472,6 +500,7 @@ def screen(
     own = _own_rule(cfg, overrides)
     rows: list[dict[str, Any]] = []
     gaps: list[float] = []
+    failed, episodes, unknown = 0, 0, 0  # how the roll-outs ended (for the failure rules)
     with _opened_expert(spec, cfg) as expert:
         for path in runs:
             run_cfg = configs[path]
@@ -492,8 +521,20 @@ def screen(
                 gaps.append(gap)
                 rows.append(expected_random(it, alpha))
                 rows += [measure(it, c, own) for c in chosen]
+                ends = it.context.episode_ends()
+                failed, episodes = failed + int(ends.failed.sum()), episodes + len(ends.failed)
+                unknown += 0 if it.successes_recorded else len(ends.failed)
             if echo:
                 echo(f"{path}: replayed")
+    notes.append(
+        f"episode ends: {failed} of {episodes} roll-out episodes failed (terminated without "
+        "success; a time limit's end is none)"
+        + (
+            f"; {unknown} were recorded before successes were, so a terminated one counts as failed"
+            if unknown
+            else ""
+        )
+    )
     return Screen(rows, notes, cfg, [p.name for p in runs], spec, max(gaps, default=0.0))
 
 
