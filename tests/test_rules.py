@@ -3,6 +3,7 @@ rules' fixed-seed runs are pinned in test_golden_runs.py)."""
 
 import json
 import math
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -356,3 +357,143 @@ def test_a_random_rules_other_stream_draws_other_states_and_stream_0_is_the_runs
     assert picks() == picks(stream=0) == picks()
     assert picks(stream=1) != picks() and picks(stream=1) == picks(stream=1)
     assert picks(stream=1) != picks(stream=2) and len(picks(stream=1)) == 20
+
+
+def test_predicted_error_ranks_states_like_past_high_error_states_first():
+    rng = np.random.default_rng(0)
+    # the learner of their time erred much near x=5 and little near x=0
+    past = rules.PastErrors(
+        features=np.array([[0.0], [0.1], [5.0], [5.1]]),
+        errors=np.array([0.1, 0.1, 2.0, 2.2]),
+        iteration=np.array([1, 1, 2, 2]),
+    )
+    visited = np.array([[0.05], [4.9], [0.2], [5.2], [-0.1]])
+    scores = np.array([0.9, 0.1, 0.8, 0.2, 0.7])  # disagreement says otherwise
+    ctx = rules.Context(
+        iteration=3, episode=np.zeros(5, int), features=lambda: visited, past_errors=lambda: past
+    )
+    rule = rules.PredictedError(alpha=0.4, neighbours=2)
+    assert sorted(rule.select(scores, ctx, rng).tolist()) == [1, 3]
+    first = rules.Context(iteration=1, episode=np.zeros(5, int), features=lambda: visited)
+    assert rule.select(scores, first, rng).tolist() == [0, 2]  # no past errors: disagreement
+    with pytest.raises(ValueError, match="neighbours must be >= 1"):
+        rules.PredictedError(neighbours=0)
+    assert selection.nearest_mean(visited, past.features, past.errors, 9) == pytest.approx(
+        [1.1] * 5
+    )
+
+
+def test_failure_aware_picks_the_states_before_a_failed_end_and_ignores_a_time_limit():
+    rng = np.random.default_rng(0)
+    episode = np.repeat([0, 1, 2, 3], 10)  # 0 fell, 1 hit its time limit, 2 succeeded, 3 fell
+    ends = rules.EpisodeEnds(
+        terminated=np.array([True, False, True, True]),
+        truncated=np.array([False, True, False, False]),
+        success=np.array([np.nan, np.nan, 1.0, 0.0]),
+    )
+    scores = np.linspace(1.0, 0.0, 40)  # disagreement alone would take episode 0's first states
+    ctx = rules.Context(iteration=1, episode=episode, episode_ends=lambda: ends)
+    picked = rules.FailureAware(alpha=0.1, window=2).select(scores, ctx, rng)
+    assert picked.tolist() == [9, 39, 8, 38]  # the last 2 of each fall, nearest the end first
+    more = rules.FailureAware(alpha=0.2, window=2).select(scores, ctx, rng)
+    assert more[:4].tolist() == [9, 39, 8, 38] and more[4:].tolist() == [0, 1, 2, 3]
+    nothing_failed = rules.EpisodeEnds(ends.terminated & False, ends.truncated, ends.success)
+    calm = rules.Context(iteration=1, episode=episode, episode_ends=lambda: nothing_failed)
+    assert rules.FailureAware(alpha=0.1).select(scores, calm, rng).tolist() == [0, 1, 2, 3]
+    with pytest.raises(UserError, match=r"Context\.episode_ends"):  # a Context built without them
+        rules.FailureAware().select(scores, rules.Context(iteration=1, episode=episode), rng)
+
+
+def test_action_change_picks_where_the_last_fit_moved_the_action_most():
+    rng = np.random.default_rng(0)
+    scores = np.array([0.9, 0.1, 0.5, 0.2])
+    change = np.array([0.0, 3.0, 0.1, 2.0])
+    ctx = rules.Context(iteration=2, episode=np.zeros(4, int), action_change=lambda: change)
+    assert rules.ActionChange(alpha=0.5).select(scores, ctx, rng).tolist() == [1, 3]
+    first = rules.Context(iteration=1, episode=np.zeros(4, int))  # no learner before: disagreement
+    assert rules.ActionChange(alpha=0.5).select(scores, first, rng).tolist() == [0, 2]
+
+
+SEEN: list = []
+
+
+@dataclass(frozen=True, kw_only=True)
+class Recorder(rules.AlphaRule):
+    """random querying that keeps what the loop gave it (for the test below)"""
+
+    name = "recorder"
+    needs_scores = False
+
+    def _select(self, scores, context, rng):
+        SEEN.append(
+            (
+                context.iteration,
+                context.past_errors(),
+                context.action_change(),
+                context.episode_ends(),
+            )
+        )
+        return selection.random_alpha(len(scores), self.alpha, rng)
+
+
+def test_the_loop_gives_the_errors_of_the_learner_that_acted_and_how_episodes_ended(tmp_path):
+    """Past errors are those of the learner that drove each roll-out (its recorded actions
+    against the labels), not of a later, refitted one; the episode ends are the recorded ones;
+    the action change is that of the last two checkpoints."""
+    from dadagger.learner import Learner
+
+    SEEN.clear()
+    cfg = tiny(method="tests.test_rules:Recorder", iterations=3, record_rollouts=True)
+    run(cfg, tmp_path, progress=False)
+    recs = {i: dict(np.load(tmp_path / "rollouts" / f"iter_{i:04d}.npz")) for i in (1, 2, 3)}
+    learner = Learner(cfg, *_spaces(cfg))
+
+    def actions_of(iteration, obs):
+        weights = torch.load(tmp_path / "checkpoints" / f"iter_{iteration:04d}.pt")
+        learner.net.load_state_dict(weights)
+        return learner.mean_actions(obs)
+
+    for i, past, change, ends in SEEN:
+        last = np.cumsum(recs[i]["lengths"]) - 1
+        assert ends.terminated.tolist() == recs[i]["terminated"][last].tolist()
+        assert ends.truncated.tolist() == recs[i]["truncated"][last].tolist()
+        np.testing.assert_array_equal(ends.success, recs[i]["successes"])
+        if i == 1:
+            assert len(past.errors) == 0 and len(change) == 0
+            continue
+        queried = [recs[j]["queried"] for j in range(1, i)]
+        acted = np.concatenate([recs[j]["actions"][q] for j, q in enumerate(queried, 1)])
+        labels = np.concatenate([recs[j]["expert_action"][q] for j, q in enumerate(queried, 1)])
+        obs = np.concatenate([recs[j]["obs"][q] for j, q in enumerate(queried, 1)])
+        honest = learner.coding.error(acted, labels)  # act: mean, so the recorded actions
+        np.testing.assert_allclose(past.errors, honest, rtol=1e-5, atol=1e-7)
+        assert past.iteration.tolist() == [j for j, q in enumerate(queried, 1) for _ in q[q]]
+        refitted = learner.coding.error(actions_of(3, obs), labels)  # the last learner's
+        assert not np.allclose(past.errors, refitted)
+        now, before = (actions_of(j, recs[i]["obs"]) for j in (i - 1, i - 2))
+        np.testing.assert_allclose(change, learner.coding.error(now, before), rtol=1e-6)
+    assert [s[0] for s in SEEN] == [1, 2, 3]
+
+
+def _spaces(cfg):
+    from dadagger.envs import make_env
+
+    env = make_env(cfg.env)
+    spaces = env.observation_space, env.action_space
+    env.close()
+    return spaces
+
+
+@pytest.mark.parametrize("method", ["predicted-error", "action-change"])
+def test_a_resumed_run_of_a_rule_that_reads_past_learners_equals_an_uninterrupted_one(
+    tmp_path, method
+):
+    """A resumed process rebuilds the past learners from their checkpoints."""
+    whole = run(tiny(method=method, iterations=3), tmp_path / "whole", progress=False)
+    run(tiny(method=method, iterations=1), tmp_path / "parts", progress=False)
+    parts = run(tiny(method=method, iterations=3), tmp_path / "parts", resume=True, progress=False)
+    from dadagger.data import DatasetStore
+
+    stores = (DatasetStore(tmp_path / name / "dataset") for name in ("whole", "parts"))
+    assert columns_sha(next(stores)) == columns_sha(next(stores))
+    assert [r["queries"] for r in whole.metrics] == [r["queries"] for r in parts.metrics]

@@ -19,6 +19,7 @@ from dadagger.loop import run
 from tests.conftest import tiny
 
 DIAGNOSED = {"diagnose_missed": True, "record_rollouts": True, "iterations": 3}
+OWN = ["dadagger", "novelty", "calibrated", "predicted-error", "action-change", "failure-aware"]
 
 # A test-only rule given the true errors as its scores: the learner's action error on each
 # state, computed by the test (not the screen) and saved in ``folder``.
@@ -50,11 +51,13 @@ class Oracle(AlphaRule):
 def runs(tmp_path_factory):
     """Runs of one seed with the expert asked about every state (diagnose_missed) and the
     roll-outs recorded, each driven by another rule: one that scores (dadagger), one that reads
-    the labelled set and never scores (novelty), one that reads past scores (calibrated)."""
+    the labelled set and never scores (novelty), one that reads past scores (calibrated), and
+    those that read the past learners' errors (predicted-error), the last fit's change
+    (action-change) and how the episodes ended (failure-aware)."""
     root = tmp_path_factory.mktemp("screen")
     return {
         method: run(tiny(method=method, **DIAGNOSED), root / method, progress=False)
-        for method in ("dadagger", "novelty", "calibrated")
+        for method in OWN
     }
 
 
@@ -62,7 +65,7 @@ def _own_rows(result):
     return [r for r in result.rows if r["own_rule"]]
 
 
-@pytest.mark.parametrize("method", ["dadagger", "novelty", "calibrated"])
+@pytest.mark.parametrize("method", OWN)
 def test_screen_reproduces_the_runs_own_selection_and_online_capture(runs, method):
     result = screen([runs[method].path], methods=[method], draws=0)
     own = _own_rows(result)
@@ -209,3 +212,29 @@ def test_the_command_writes_its_files_and_prints_the_table(runs, tmp_path, capsy
         summary = {row["rule"]: row for row in csv.DictReader(f)}
     assert float(summary["dadagger"]["selected_share_mean"]) == pytest.approx(0.5, abs=0.02)
     assert "reproduced" not in (out / "screen.md").read_text()
+
+
+def test_a_recording_without_successes_still_screens_and_says_so(runs, tmp_path):
+    """Recordings of versions before ``successes`` was a column: a terminated episode counts as
+    failed, and the notes say so."""
+    import hashlib
+    import json
+    import shutil
+
+    path = tmp_path / "old"
+    shutil.copytree(runs["failure-aware"].path, path)
+    state = json.loads((path / "state.json").read_text())
+    for entry in state["rollouts"]:
+        with np.load(path / entry["file"]) as f:
+            rec = {k: f[k] for k in f.files if k != "successes"}
+        np.savez(path / entry["file"], **rec)
+        entry["sha256"] = hashlib.sha256((path / entry["file"]).read_bytes()).hexdigest()
+    (path / "state.json").write_text(json.dumps(state))
+    result = screen([path], methods=["failure-aware"], draws=0)
+    note = next(n for n in result.notes if n.startswith("episode ends"))
+    assert "recorded before successes were" in note
+    fresh = screen([runs["failure-aware"].path], methods=["failure-aware"], draws=0)
+    assert "recorded before" not in next(n for n in fresh.notes if n.startswith("episode ends"))
+    assert [r["capture"] for r in result.rows] == pytest.approx(
+        [r["capture"] for r in fresh.rows], nan_ok=True
+    )  # PointMass: a terminated episode never succeeded
