@@ -383,6 +383,30 @@ def test_predicted_error_ranks_states_like_past_high_error_states_first():
     )
 
 
+def test_novel_error_wants_both_a_predicted_error_and_distance_from_the_labelled_set():
+    rng = np.random.default_rng(0)
+    past = rules.PastErrors(np.array([[0.0], [5.0]]), np.array([0.1, 2.0]), np.array([1, 1]))
+    visited = np.array([[0.1], [4.9], [0.2], [5.5], [-3.0]])
+    labelled = np.array([[0.0], [5.0]])
+    ctx = rules.Context(
+        iteration=2,
+        episode=np.zeros(5, int),
+        features=lambda: visited,
+        labelled_features=lambda: labelled,
+        past_errors=lambda: past,
+    )
+    scores = np.full(5, np.nan)  # it reads no disagreement
+    # 3: near the high errors and the farthest of those from the labelled set
+    assert rules.NovelError(alpha=0.2, neighbours=1).select(scores, ctx, rng).tolist() == [3]
+    first = rules.Context(
+        iteration=1,
+        episode=np.zeros(5, int),
+        features=lambda: visited,
+        labelled_features=lambda: labelled,
+    )
+    assert rules.NovelError(alpha=0.2).select(scores, first, rng).tolist() == [4]  # novelty
+
+
 def test_failure_aware_picks_the_states_before_a_failed_end_and_ignores_a_time_limit():
     rng = np.random.default_rng(0)
     episode = np.repeat([0, 1, 2, 3], 10)  # 0 fell, 1 hit its time limit, 2 succeeded, 3 fell

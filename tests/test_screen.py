@@ -19,7 +19,15 @@ from dadagger.loop import run
 from tests.conftest import tiny
 
 DIAGNOSED = {"diagnose_missed": True, "record_rollouts": True, "iterations": 3}
-OWN = ["dadagger", "novelty", "calibrated", "predicted-error", "action-change", "failure-aware"]
+OWN = [
+    "dadagger",
+    "novelty",
+    "calibrated",
+    "predicted-error",
+    "novel-error",
+    "action-change",
+    "failure-aware",
+]
 
 # A test-only rule given the true errors as its scores: the learner's action error on each
 # state, computed by the test (not the screen) and saved in ``folder``.
@@ -52,7 +60,7 @@ def runs(tmp_path_factory):
     """Runs of one seed with the expert asked about every state (diagnose_missed) and the
     roll-outs recorded, each driven by another rule: one that scores (dadagger), one that reads
     the labelled set and never scores (novelty), one that reads past scores (calibrated), and
-    those that read the past learners' errors (predicted-error), the last fit's change
+    those that read the past learners' errors (predicted-error, novel-error), the last fit's change
     (action-change) and how the episodes ended (failure-aware)."""
     root = tmp_path_factory.mktemp("screen")
     return {

@@ -91,7 +91,7 @@ class RunConfig:
     rule_kwargs: dict[str, Any] = _f(
         {},
         "The rule's own hyperparameters besides alpha and threshold: its constructor's arguments "
-        "by name, e.g. --rule-kwargs window=3 (the built-in rules have none).",
+        "by name, e.g. --rule-kwargs window=3 (see `dadagger methods` for the built-in rules').",
     )
     disagreement: Literal["auto", "variance", "entropy"] = _f(
         "auto",

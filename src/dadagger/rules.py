@@ -347,6 +347,25 @@ class PredictedError(AlphaRule):
 
 
 @dataclass(frozen=True, kw_only=True)
+class NovelError(PredictedError):
+    """the alpha fraction ranked by predicted error (predicted-error's) times novelty (distance
+    to the labelled set), each as a rank fraction; by novelty until there are past errors"""
+
+    name = "novel-error"
+    needs_scores = False
+
+    def _select(self, scores: np.ndarray, context: Context, rng: np.random.Generator) -> Any:
+        past, novelty = context.past_errors(), _novelty(context)
+        if not len(past.errors):
+            return selection.top_alpha(novelty, self.alpha, rng)
+        predicted = selection.nearest_mean(
+            context.features(), past.features, past.errors, self.neighbours
+        )
+        combined = selection.rank_fraction(predicted) * selection.rank_fraction(novelty)
+        return selection.top_alpha(combined, self.alpha, rng)
+
+
+@dataclass(frozen=True, kw_only=True)
 class ActionChange(AlphaRule):
     """the alpha fraction whose action the learner's last fit moved most (its action against
     the previous iteration's learner's, dropout off: two iterates as an ensemble); by
@@ -402,6 +421,7 @@ RULES: dict[str, type[Rule]] = {
         Novelty,
         NovelDisagreement,
         PredictedError,
+        NovelError,
         ActionChange,
         FailureAware,
     )
