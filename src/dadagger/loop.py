@@ -182,7 +182,7 @@ class Loop:
                 i, self.store, self.learner.features
             ),
             action_change=lambda: self.past_learners.change(i, eps.obs, self.learner),
-            episode_ends=lambda: episode_ends(eps),
+            episode_ends=lambda: _episode_ends(eps),
         )
         picked = self.rule.select(scores, context, rng(self.cfg.seed, i, "select"))
         if self.cfg.budget is not None:  # rows before this iteration: the last commit's
@@ -375,7 +375,7 @@ def _committed(entry: FileEntry | None) -> FileEntry:
     return entry
 
 
-def episode_ends(eps: Episodes) -> rules.EpisodeEnds:
+def _episode_ends(eps: Episodes) -> rules.EpisodeEnds:
     """How each of the roll-out's episodes ended, as a rule sees it."""
     assert eps.terminated is not None and eps.truncated is not None  # played by run_episodes
     return rules.EpisodeEnds(

@@ -62,7 +62,7 @@ def _empty() -> np.ndarray:
 
 @dataclass(frozen=True)
 class PastErrors:
-    """The states queried in earlier iterations (the start set's excepted), each with the action
+    """The states queried in earlier iterations (not the start set's), each with the action
     error that the learner of its time (the one that drove that roll-out, before it learnt the
     label) made there against the expert's label: ``features (P, F)`` in the current learner's
     feature space, ``errors (P,)`` (``ActionCoding.error`` of its action, dropout off, members
@@ -326,7 +326,8 @@ class NovelDisagreement(AlphaRule):
 class PredictedError(AlphaRule):
     """the alpha fraction with the largest predicted action error: the mean error of the
     `neighbours` nearest earlier queried states (feature space), each the error the learner of
-    its time made there (SafeDAgger's learned deviation); by disagreement until there are any"""
+    its time made there (SafeDAgger's learned deviation); by disagreement until there are past
+    errors"""
 
     name = "predicted-error"
     neighbours: int = 10
