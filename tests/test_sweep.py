@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import csv
 import fcntl
+import json
 import os
 import signal
 import subprocess
@@ -361,6 +362,23 @@ def test_a_multi_env_sweep_names_runs_by_env_not_by_the_keys_that_follow_it():
         "dadagger-PointMass-v0-a0.2-s0",
         "dagger-Chain-v0-s0",
     ]
+
+
+def test_benchmark_v2_pairs_every_rule_with_random_on_every_env():
+    from dadagger.experiments import records
+
+    runs = load_sweep("benchmark-v2").runs
+    configs = [c.to_dict() for _, c in runs]
+    envs = {(c["env"], json.dumps(c["env_kwargs"])) for c in configs}
+    assert len(envs) == 5 and len(runs) == 5 * 9 * 10  # 9 configurations, 10 seeds
+    keys = {records.group_key(c) for c in configs}
+    for c in configs:
+        assert c["diagnose_missed"] and c["oneshot_labels"]
+        if c["method"] not in ("random", "dagger"):
+            assert records.counterpart_key(c, "random") in keys, c["method"]
+    aa = [c for c in configs if (c.get("rule_kwargs") or {}).get("stream")]
+    assert len(aa) == 5 * 10 and all(c["method"] == "random" for c in aa)
+    assert load_sweep("benchmark-v2").report["test"] == "paired"
 
 
 def test_committed_results_are_of_the_presets_as_shipped():
