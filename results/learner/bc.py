@@ -3,13 +3,16 @@ number of expert labels, per env and recipe, from a report's runs.csv.
 
     python results/learner/bc.py results/learner/pilot
 
-writes bc.csv (one row per env, recipe and label count: seeds, mean and s.e. over seeds of the
-return and of its share of the expert) and bc.png in that folder, and prints the table.
+writes bc.csv (one row per env, recipe and label count: seeds, the mean and s.e. over seeds of
+the return's share of the expert's, or of the success rate where the env has no expert return)
+and bc.png in that folder, and prints the table. The recipe is read from each run's config in
+sweep.yaml, against the default learner of round 1.
 """
 
 from __future__ import annotations
 
 import csv
+import json
 import math
 import sys
 from collections import defaultdict
@@ -21,23 +24,32 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import yaml
 
+from dadagger.config import RunConfig
+
 DEFAULT = {
-    "hidden": "[256, 128]",
+    "hidden": [256, 128],
     "activation": "tanh",
-    "dropout": "0.1",
+    "dropout": 0.1,
     "output": "linear",
-    "fit_steps": "",
+    "fit_steps": None,
     "lr_schedule": "constant",
-    "patience": "3",
+    "patience": 3,
+    "weight_decay": 0.0,
 }
 
 
-def recipe(row: dict) -> str:
-    """The recipe's difference from the default, in words ("default" for none)."""
+def _shown(value) -> str:
+    if value is None:
+        return "none"
+    if isinstance(value, float):
+        return f"{value:g}"
+    return json.dumps(value) if isinstance(value, list) else str(value)
+
+
+def recipe(config: dict) -> str:
+    """The recipe's difference from the default learner, in words ("default" for none)."""
     changed = [
-        f"{key}={row[key] or 'none'}"
-        for key, value in DEFAULT.items()
-        if row.get(key, value) != value
+        f"{key}={_shown(config[key])}" for key, value in DEFAULT.items() if config[key] != value
     ]
     return ", ".join(changed) or "default"
 
@@ -50,26 +62,39 @@ def _se(xs: list[float]) -> float:
 
 
 def table(folder: Path) -> list[dict]:
-    experts = yaml.safe_load((folder / "sweep.yaml").read_text())["report"]["expert_return"]
+    """Per (env, recipe, labels): the seeds' mean and s.e. of the return's share of the expert's
+    (``report.expert_return``), or of the success rate in % where the sweep gives the env no
+    expert return (Meta-World: its episodes end at success, so success is the measure)."""
+    sweep = yaml.safe_load((folder / "sweep.yaml").read_text())
+    experts = (sweep.get("report") or {}).get("expert_return") or {}
+    configs = sweep["runs"]
     cells: dict[tuple, list[float]] = defaultdict(list)
     with open(folder / "runs.csv") as fh:
         for row in csv.DictReader(fh):
             if row["status"] == "finished":
-                key = (row["env"], recipe(row), int(row["start_labels"]))
-                cells[key].append(float(row["final_return"]))
+                config = RunConfig.from_dict(configs[row["name"]]).to_dict()
+                key = (row["env"], recipe(config), int(row["start_labels"]))
+                ret = float(row["final_return"])
+                value = (
+                    100 * ret / experts[row["env"]]
+                    if row["env"] in experts
+                    else 100 * float(row["final_success_rate"])
+                )
+                cells[key].append((ret, value))
     out = []
-    for (env, name, labels), returns in sorted(cells.items()):
-        mean, se = sum(returns) / len(returns), _se(returns)
+    for (env, name, labels), pairs in sorted(cells.items()):
+        returns, values = [r for r, _ in pairs], [v for _, v in pairs]
         out.append(
             {
                 "env": env,
                 "recipe": name,
                 "labels": labels,
-                "seeds": len(returns),
-                "return_mean": round(mean, 1),
-                "return_se": round(se, 1),
-                "pct_expert_mean": round(100 * mean / experts[env], 1),
-                "pct_expert_se": round(100 * se / experts[env], 1),
+                "seeds": len(values),
+                "return_mean": round(sum(returns) / len(returns), 1),
+                "return_se": round(_se(returns), 1),
+                "measure": "% of expert" if env in experts else "success %",
+                "mean": round(sum(values) / len(values), 1),
+                "se": round(_se(values), 1),
             }
         )
     return out
@@ -84,15 +109,15 @@ def plot(rows: list[dict], path: Path) -> None:
             pts = [r for r in mine if r["recipe"] == name]
             ax.errorbar(
                 [r["labels"] for r in pts],
-                [r["pct_expert_mean"] for r in pts],
-                yerr=[0 if math.isnan(r["pct_expert_se"]) else r["pct_expert_se"] for r in pts],
+                [r["mean"] for r in pts],
+                yerr=[0 if math.isnan(r["se"]) else r["se"] for r in pts],
                 marker="o",
                 capsize=3,
                 label=name,
             )
         ax.set_xscale("log")
         ax.set_xlabel("expert labels (behaviour cloning on the first N steps)")
-        ax.set_ylabel("return, % of the expert (mean ± s.e. over seeds)")
+        ax.set_ylabel(f"{mine[0]['measure']} (mean ± s.e. over seeds)")
         ax.set_title(env)
         ax.axhline(100, color="grey", lw=0.5)
         ax.legend(fontsize=7)
@@ -108,13 +133,13 @@ def main() -> None:
         writer.writeheader()
         writer.writerows(rows)
     plot(rows, folder / "bc.png")
-    print("| env | recipe | labels | seeds | return (mean ± s.e.) | % of expert (mean ± s.e.) |")
-    print("|---|---|---|---|---|---|")
+    print("| env | recipe | labels | seeds | return (mean ± s.e.) | measure | mean ± s.e. |")
+    print("|---|---|---|---|---|---|---|")
     for r in rows:
         print(
             f"| {r['env']} | {r['recipe']} | {r['labels']:,} | {r['seeds']} | "
-            f"{r['return_mean']:,.0f} ± {r['return_se']:,.0f} | "
-            f"{r['pct_expert_mean']:.0f} ± {r['pct_expert_se']:.0f} |"
+            f"{r['return_mean']:,.0f} ± {r['return_se']:,.0f} | {r['measure']} | "
+            f"{r['mean']:.0f} ± {r['se']:.0f} |"
         )
 
 
