@@ -39,10 +39,11 @@ def _best_of(fn: Callable[[], object], repeats: int) -> float:
 
 
 def _learner(obs_space: gym.spaces.Box, action_space: gym.spaces.Box, **cfg):
-    from dadagger.config import RunConfig
+    from dadagger.config import NetConfig, RunConfig, ScoringConfig
     from dadagger.learner import Learner
 
-    return Learner(RunConfig(members=25, **cfg), obs_space, action_space)
+    run = RunConfig(members=25, **cfg)
+    return Learner(run.part(NetConfig), run.part(ScoringConfig), obs_space, action_space)
 
 
 @torch.inference_mode()
@@ -141,6 +142,7 @@ def fit_speed(samples: int, repeats: int) -> dict[str, float | str]:
     (car-racing-tuned: 48x48 frames, batch 64, 20 classes, bf16), in fp32 and bf16; the best
     of ``repeats`` one-epoch fits of each, interleaved. CPU time of this one-thread process, not
     wall time, so that other jobs on a shared machine inflate it less."""
+    from dadagger.config import FitConfig, NetConfig, ScoringConfig
     from dadagger.experiments.sweep import load_sweep
     from dadagger.learner import Learner
     from dadagger.training import fit
@@ -153,12 +155,14 @@ def fit_speed(samples: int, repeats: int) -> dict[str, float | str]:
     steering = rng.uniform(-1, 1, (samples, 1)).astype(np.float32)
     space = gym.spaces.Box(0, 255, (48, 48, 3), np.uint8), gym.spaces.Box(-1, 1, (1,), np.float32)
     configs = {p: cfg.replace(precision=p) for p in ("fp32", "bf16")}
-    learners = {p: Learner(c, *space) for p, c in configs.items()}
+    learners = {
+        p: Learner(c.part(NetConfig), c.part(ScoringConfig), *space) for p, c in configs.items()
+    }
     best = dict.fromkeys(configs, float("inf"))
     for r in range(repeats + 1):  # the first round warms up (oneDNN builds its kernels)
         for p, c in configs.items():
             start = time.process_time()
-            fit(learners[p], frames, steering, c, np.random.default_rng(r))
+            fit(learners[p], frames, steering, c.part(FitConfig), np.random.default_rng(r))
             if r:
                 best[p] = min(best[p], time.process_time() - start)
     per_1k = {p: t / (samples * (1 - cfg.val_fraction) / 1000) for p, t in best.items()}

@@ -8,6 +8,7 @@ import re
 import tomllib
 from pathlib import Path
 
+import gymnasium as gym
 import numpy as np
 import pytest
 
@@ -29,6 +30,14 @@ def tiny(**changes) -> RunConfig:
         "alpha": 0.2,
     }
     return RunConfig(**(base | changes))
+
+
+def learner_of(cfg: RunConfig, obs_space: gym.spaces.Space, action_space: gym.spaces.Space):
+    """The learner a run of ``cfg`` builds: from its network and scoring parts."""
+    from dadagger.config import NetConfig, ScoringConfig
+    from dadagger.learner import Learner
+
+    return Learner(cfg.part(NetConfig), cfg.part(ScoringConfig), obs_space, action_space)
 
 
 class SpyExpert:

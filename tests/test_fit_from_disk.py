@@ -9,9 +9,9 @@ import pytest
 import torch
 
 from dadagger import training
+from dadagger.config import FitConfig
 from dadagger.data import Column, DatasetStore
-from dadagger.learner import Learner
-from tests.conftest import tiny
+from tests.conftest import learner_of, tiny
 
 VECTOR = gym.spaces.Box(-np.inf, np.inf, (3,), np.float64)
 PIXELS = gym.spaces.Box(0, 255, (8, 8, 3), np.uint8)
@@ -27,8 +27,8 @@ def _store(path, obs: np.ndarray, actions: np.ndarray, cuts: list[int]) -> Datas
 
 def _fit(cfg, space, obs, actions) -> tuple[tuple[float, float], dict[str, torch.Tensor]]:
     torch.manual_seed(0)
-    learner = Learner(cfg, space, STEER)
-    losses = training.fit(learner, obs, actions, cfg, np.random.default_rng(7))
+    learner = learner_of(cfg, space, STEER)
+    losses = training.fit(learner, obs, actions, cfg.part(FitConfig), np.random.default_rng(7))
     return losses, learner.net.state_dict()
 
 

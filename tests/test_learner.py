@@ -11,10 +11,11 @@ import pytest
 import torch
 
 from dadagger import RunConfig, run, training
+from dadagger.config import FitConfig
 from dadagger.data import DatasetStore
 from dadagger.errors import UserError
-from dadagger.learner import Learner, resolve_device
-from tests.conftest import tiny
+from dadagger.learner import resolve_device
+from tests.conftest import learner_of, tiny
 
 CUDA = torch.cuda.is_available()
 MPS = bool(getattr(torch.backends, "mps", None) and torch.backends.mps.is_available())
@@ -78,10 +79,11 @@ def test_an_unknown_device_name_is_rejected_by_the_config():
 def test_cuda_places_fitting_scoring_and_acting_on_the_gpu():
     cfg = _pixels(device="cuda", epochs=2)
     obs_space = gym.spaces.Box(0, 255, (16, 16, 3), np.uint8)
-    learner = Learner(cfg, obs_space, gym.spaces.Box(-1, 1, (2,), np.float32))
+    learner = learner_of(cfg, obs_space, gym.spaces.Box(-1, 1, (2,), np.float32))
     rng = np.random.default_rng(0)
     obs = rng.integers(0, 256, (40, 16, 16, 3), dtype=np.uint8)
-    losses = training.fit(learner, obs, rng.uniform(-1, 1, (40, 2)).astype(np.float32), cfg, rng)
+    actions = rng.uniform(-1, 1, (40, 2)).astype(np.float32)
+    losses = training.fit(learner, obs, actions, cfg.part(FitConfig), rng)
     assert all(np.isfinite(losses))
     assert all(p.device.type == "cuda" for p in learner.net.parameters())
     actions, scores = learner.act(obs[:4]), learner.scores(obs)
@@ -99,7 +101,7 @@ def test_weights_saved_from_a_cuda_run_load_and_resume_on_the_cpu(tmp_path):
     assert all(t.device.type == "cpu" for t in weights.values())
     result = run(_pixels(device="cuda", iterations=2), tmp_path, resume=True, progress=False)
     assert [r["iteration"] for r in result.metrics] == [0, 1, 2]
-    cpu = Learner(
+    cpu = learner_of(
         _pixels(device="cpu"),
         gym.spaces.Box(0, 255, (16, 16, 3), np.uint8),
         gym.spaces.Box(-1, 1, (2,), np.float32),

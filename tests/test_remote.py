@@ -470,8 +470,8 @@ def test_a_vector_state_travels_with_its_replayed_picture_and_the_frames_around_
     )
     remote = RemoteExpert.open(
         tmp_path,
-        cfg,
         envs[0].action_space,
+        run=cfg.to_dict(),
         template=None,
         make_env=lambda **kw: make_env("Pendulum-v1", max_episode_steps=12, **kw),
     )

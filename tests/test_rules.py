@@ -9,6 +9,7 @@ import pytest
 import torch
 
 from dadagger import rules, run, selection
+from dadagger.config import RuleConfig
 from dadagger.errors import UserError
 from dadagger.experiments.records import RECOMMENDED, describe_rule, parse_metrics
 from dadagger.experiments.sweep import normalise
@@ -28,11 +29,13 @@ def test_every_rule_is_listed_with_its_keys_and_one_is_recommended():
 
 def test_a_rule_is_built_with_its_parameters_from_the_config():
     assert rules.KCenter(alpha=0.1).get_params() == {"alpha": 0.1}
-    assert rules.from_config(tiny(method="kcenter", alpha=0.3)) == rules.KCenter(alpha=0.3)
-    assert rules.from_config(tiny(method="dagger", alpha=0.3)) == rules.Dagger()
-    assert rules.from_config(tiny(method="threshold", threshold=0.5)) == rules.Threshold(
-        threshold=0.5
+    assert rules.from_config(tiny(method="kcenter", alpha=0.3).part(RuleConfig)) == rules.KCenter(
+        alpha=0.3
     )
+    assert rules.from_config(tiny(method="dagger", alpha=0.3).part(RuleConfig)) == rules.Dagger()
+    assert rules.from_config(
+        tiny(method="threshold", threshold=0.5).part(RuleConfig)
+    ) == rules.Threshold(threshold=0.5)
     with pytest.raises(UserError, match="method=threshold needs --threshold"):
         tiny(method="threshold")
     with pytest.raises(ValueError, match=r"alpha must be in \(0, 1\]"):
@@ -304,7 +307,9 @@ def test_a_new_rule_with_its_own_hyperparameter_is_one_file(tmp_path, monkeypatc
     rule_file = tmp_path / "every_kth.py"
     rule_file.write_text(EVERY_KTH)
     spec = f"{rule_file}:EveryKth"
-    assert rules.from_config(tiny(method=spec, rule_kwargs={"k": 3})).get_params() == {"k": 3}
+    assert rules.from_config(
+        tiny(method=spec, rule_kwargs={"k": 3}).part(RuleConfig)
+    ).get_params() == {"k": 3}
     with pytest.raises(UserError, match="k must be >= 1, got 0"):
         tiny(method=spec, rule_kwargs={"k": 0})
     with pytest.raises(UserError, match="rule_kwargs k must be int, got 'three'"):

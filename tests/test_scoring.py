@@ -7,6 +7,7 @@ import torch
 from dadagger import scoring
 from dadagger.config import RunConfig
 from dadagger.learner import Learner
+from tests.conftest import learner_of
 
 
 def test_variance_sums_over_action_dims():
@@ -28,7 +29,7 @@ def test_vote_entropy():
 def _learner(**kw) -> Learner:
     cfg = RunConfig(**({"hidden": [32, 32], "members": 8} | kw))
     obs = gym.spaces.Box(-1, 1, (3,), np.float32)
-    return Learner(cfg, obs, gym.spaces.Box(-1, 1, (2,), np.float32))
+    return learner_of(cfg, obs, gym.spaces.Box(-1, 1, (2,), np.float32))
 
 
 def test_dropout_scores_positive_and_zero_without_dropout():
@@ -51,7 +52,7 @@ def test_identical_ensemble_members_score_zero():
 
 def test_classification_scores_are_vote_entropies():
     cfg = RunConfig(head="classification", bins=5, hidden=[16], dropout=0.5, members=6)
-    learner = Learner(
+    learner = learner_of(
         cfg, gym.spaces.Box(-1, 1, (3,), np.float32), gym.spaces.Box(-1, 1, (1,), np.float32)
     )
     scores = learner.scores(np.random.default_rng(0).normal(size=(30, 3)).astype(np.float32))

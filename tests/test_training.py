@@ -10,8 +10,9 @@ import pytest
 import torch
 
 from dadagger import run, training
+from dadagger.config import FitConfig
 from dadagger.learner import Learner
-from tests.conftest import tiny
+from tests.conftest import learner_of, tiny
 
 OBS = gym.spaces.Box(-np.inf, np.inf, (3,), np.float64)
 ACT = gym.spaces.Box(-1, 1, (2,), np.float32)
@@ -30,7 +31,7 @@ def _weights(learner: Learner) -> torch.Tensor:
 
 def _fit(learner: Learner, cfg, seed: int = 0) -> tuple[float, float]:
     obs, actions = _data()
-    return training.fit(learner, obs, actions, cfg, np.random.default_rng(seed))
+    return training.fit(learner, obs, actions, cfg.part(FitConfig), np.random.default_rng(seed))
 
 
 def _count_epochs(monkeypatch, val_losses: list[float] | None = None) -> list[int]:
@@ -48,9 +49,9 @@ def _count_epochs(monkeypatch, val_losses: list[float] | None = None) -> list[in
 def test_a_first_finetune_fit_starts_fresh_whatever_the_global_rng(tmp_path):
     cfg = tiny(fit="finetune")
     torch.manual_seed(1)
-    a = Learner(cfg, OBS, ACT)
+    a = learner_of(cfg, OBS, ACT)
     torch.manual_seed(2)  # another init at construction: the fit must not depend on it
-    b = Learner(cfg, OBS, ACT)
+    b = learner_of(cfg, OBS, ACT)
     assert not torch.equal(_weights(a), _weights(b))
     assert _fit(a, cfg) == _fit(b, cfg)
     assert torch.equal(_weights(a), _weights(b)) and a.fitted and b.fitted
@@ -59,7 +60,7 @@ def test_a_first_finetune_fit_starts_fresh_whatever_the_global_rng(tmp_path):
 def test_finetune_starts_from_the_last_fit_and_scratch_does_not(monkeypatch):
     for fit, same in (("finetune", True), ("scratch", False)):
         cfg = tiny(fit=fit, epochs=3, finetune_epochs=1, lr=1e-12, patience=None)
-        learner = Learner(cfg, OBS, ACT)
+        learner = learner_of(cfg, OBS, ACT)
         _fit(learner, cfg)
         before = _weights(learner)
         epochs = _count_epochs(monkeypatch)
@@ -76,7 +77,7 @@ def test_patience_stops_after_epochs_without_improvement_and_keeps_the_best(
     cfg = tiny(epochs=8, patience=patience)
     val = [1.0, 0.5, 0.6, 0.7, 0.8, 0.9, 0.95, 0.99]  # best at the second epoch
     epochs = _count_epochs(monkeypatch, val)
-    learner = Learner(cfg, OBS, ACT)
+    learner = learner_of(cfg, OBS, ACT)
     _, val_loss = _fit(learner, cfg)
     assert len(epochs) == epochs_run and val_loss == 0.5
 
@@ -88,7 +89,7 @@ def test_best_epoch_weights_are_restored_after_an_early_stop(monkeypatch):
     for patience in (None, 2):
         _count_epochs(monkeypatch, val)
         cfg = tiny(epochs=8, patience=patience)
-        learner = Learner(cfg, OBS, ACT)
+        learner = learner_of(cfg, OBS, ACT)
         results.append((_fit(learner, cfg), _weights(learner)))
         monkeypatch.undo()
     assert results[0][0] == results[1][0] and torch.equal(results[0][1], results[1][1])
@@ -98,21 +99,23 @@ def test_bf16_fits_the_cnn_and_leaves_the_weights_fp32():
     cfg = tiny(
         precision="bf16", hidden=[8], cnn_channels=[4, 4], epochs=2, head="classification", bins=5
     )
-    learner = Learner(cfg, PIXELS, gym.spaces.Box(-1, 1, (1,), np.float32))
+    learner = learner_of(cfg, PIXELS, gym.spaces.Box(-1, 1, (1,), np.float32))
     rng = np.random.default_rng(0)
     obs = rng.integers(0, 256, (50, 16, 16, 3), dtype=np.uint8)
     train_loss, val_loss = training.fit(
-        learner, obs, rng.uniform(-1, 1, (50, 1)).astype(np.float32), cfg, rng
+        learner, obs, rng.uniform(-1, 1, (50, 1)).astype(np.float32), cfg.part(FitConfig), rng
     )
     assert np.isfinite(train_loss) and np.isfinite(val_loss)
     assert all(p.dtype == torch.float32 for p in learner.net.parameters())
-    fp32 = Learner(cfg.replace(precision="fp32"), PIXELS, gym.spaces.Box(-1, 1, (1,), np.float32))
+    fp32 = learner_of(
+        cfg.replace(precision="fp32"), PIXELS, gym.spaces.Box(-1, 1, (1,), np.float32)
+    )
     rng = np.random.default_rng(0)
     training.fit(
         fp32,
         rng.integers(0, 256, (50, 16, 16, 3), dtype=np.uint8),
         rng.uniform(-1, 1, (50, 1)).astype(np.float32),
-        cfg.replace(precision="fp32"),
+        cfg.replace(precision="fp32").part(FitConfig),
         rng,
     )
     assert not torch.equal(_weights(learner), _weights(fp32))  # autocast did change the arithmetic
@@ -157,7 +160,7 @@ def _spy_loss(monkeypatch) -> list[dict]:
 
 def test_the_fit_learns_a_smooth_function():
     cfg = tiny(epochs=40, hidden=[32, 32])
-    learner = Learner(cfg, OBS, ACT)
+    learner = learner_of(cfg, OBS, ACT)
     _fit(learner, cfg)
     obs, actions = _data(200, seed=1)  # unseen states
     error = np.abs(learner.act(obs) - actions).mean()
@@ -173,8 +176,10 @@ def test_val_fraction_holds_out_that_share_and_zero_trains_on_everything(
     cfg = tiny(epochs=3, val_fraction=val_fraction)
     calls = _spy_loss(monkeypatch)
     obs, actions = _data(n)
-    learner = Learner(cfg, OBS, ACT)
-    train_loss, val_loss = training.fit(learner, obs, actions, cfg, np.random.default_rng(0))
+    learner = learner_of(cfg, OBS, ACT)
+    train_loss, val_loss = training.fit(
+        learner, obs, actions, cfg.part(FitConfig), np.random.default_rng(0)
+    )
     trained = sum(c["n"] for c in calls if c["grad"])
     validated = sum(c["n"] for c in calls if not c["grad"])
     assert trained == 3 * (n - held_out) and validated == 3 * held_out
@@ -194,8 +199,8 @@ def test_class_weighting_weighs_each_class_by_one_over_its_count_plus_one(monkey
     for weighting in (False, True):
         cfg = tiny(epochs=20, class_weighting=weighting)
         calls = _spy_loss(monkeypatch)
-        learner = Learner(cfg, OBS, space)
-        training.fit(learner, obs, labels, cfg, np.random.default_rng(0))
+        learner = learner_of(cfg, OBS, space)
+        training.fit(learner, obs, labels, cfg.part(FitConfig), np.random.default_rng(0))
         weights = {
             None if c["class_weights"] is None else tuple(c["class_weights"].tolist())
             for c in calls
@@ -216,7 +221,7 @@ def test_class_weighting_weighs_each_class_by_one_over_its_count_plus_one(monkey
 def test_bootstrap_fits_each_member_on_its_own_resample_of_the_training_split(monkeypatch):
     cfg = tiny(uncertainty="bootstrap", members=4, epochs=2)
     calls = _spy_loss(monkeypatch)
-    learner = Learner(cfg, OBS, ACT)
+    learner = learner_of(cfg, OBS, ACT)
     _fit(learner, cfg)
     per_epoch = len([c for c in calls if c["grad"]]) // 2
     first_epoch = [c["sample_weights"] for c in calls if c["grad"]][:per_epoch]
@@ -266,7 +271,9 @@ def test_fit_steps_fixes_a_fits_gradient_steps_whatever_the_dataset_size(monkeyp
     for n in (100, 1000):
         obs, actions = _data(n)
         cfg = tiny(fit_steps=40, batch_size=32, val_fraction=0.0)
-        training.fit(Learner(cfg, OBS, ACT), obs, actions, cfg, np.random.default_rng(0))
+        training.fit(
+            learner_of(cfg, OBS, ACT), obs, actions, cfg.part(FitConfig), np.random.default_rng(0)
+        )
         counts.append(len(lrs))
         lrs.clear()
     # whole epochs: 100 rows are 4 minibatches (10 epochs), 1000 rows 32 (2 epochs)
@@ -277,19 +284,25 @@ def test_a_cosine_schedule_anneals_the_learning_rate_to_zero_over_the_fit(monkey
     lrs = _steps(monkeypatch)
     cfg = tiny(epochs=5, lr=0.01, lr_schedule="cosine", batch_size=32, val_fraction=0.0)
     obs, actions = _data(128)
-    training.fit(Learner(cfg, OBS, ACT), obs, actions, cfg, np.random.default_rng(0))
+    training.fit(
+        learner_of(cfg, OBS, ACT), obs, actions, cfg.part(FitConfig), np.random.default_rng(0)
+    )
     assert len(lrs) == 20 and lrs[0] == pytest.approx(0.01)
     assert all(a > b for a, b in itertools.pairwise(lrs)) and lrs[-1] < 1e-3
     lrs.clear()
     training.fit(
-        Learner(tiny(epochs=2), OBS, ACT), obs, actions, tiny(epochs=2), np.random.default_rng(0)
+        learner_of(tiny(epochs=2), OBS, ACT),
+        obs,
+        actions,
+        tiny(epochs=2).part(FitConfig),
+        np.random.default_rng(0),
     )
     assert set(lrs) == {tiny().lr}  # constant by default
 
 
 def test_a_tanh_output_keeps_every_action_and_prediction_inside_the_bounds():
     space = gym.spaces.Box(np.array([-2, 0], np.float32), np.array([2, 1], np.float32))
-    learner = Learner(tiny(output="tanh", members=4), OBS, space)
+    learner = learner_of(tiny(output="tanh", members=4), OBS, space)
     with torch.no_grad():
         for p in learner.net.parameters():
             p.mul_(100.0)  # raw outputs far outside the bounds
@@ -301,7 +314,7 @@ def test_a_tanh_output_keeps_every_action_and_prediction_inside_the_bounds():
     zero = learner.coding.split(torch.zeros(1, 1, 2))
     assert torch.equal(zero, torch.tensor([[[0.0, 0.5]]]))  # the bounds' midpoint
     with pytest.raises(Exception, match="finite Box bounds"):
-        Learner(tiny(output="tanh"), OBS, gym.spaces.Box(-np.inf, np.inf, (2,), np.float32))
+        learner_of(tiny(output="tanh"), OBS, gym.spaces.Box(-np.inf, np.inf, (2,), np.float32))
 
 
 def test_zero_iterations_is_behaviour_cloning_on_the_start_set(tmp_path):

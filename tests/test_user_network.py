@@ -20,10 +20,9 @@ from torch import nn
 from dadagger import RunConfig, run
 from dadagger.data import DatasetStore
 from dadagger.errors import UserError
-from dadagger.learner import Learner
 from dadagger.policies import ModulePolicy
 from dadagger.rundir import RunDir
-from tests.conftest import tiny
+from tests.conftest import learner_of, tiny
 
 RESNET = f"{Path(__file__).parent.parent / 'examples' / 'resnet_policy.py'}:resnet"
 PIXELS = gym.spaces.Box(0, 255, shape=(16, 16, 3), dtype=np.uint8)
@@ -77,7 +76,7 @@ def test_a_user_resnet_runs_the_loop_and_its_checkpoint_restores(tmp_path, chang
     assert all(s.abs().sum() > 0 for s in stats)  # the fit's batch statistics are saved
     if members > 1:  # each member is its own factory call, its own init
         assert not torch.equal(weights["nets.0.head.1.weight"], weights["nets.1.head.1.weight"])
-    restored = Learner(cfg, PIXELS, ACTION)
+    restored = learner_of(cfg, PIXELS, ACTION)
     restored.net.load_state_dict(weights)
     obs = DatasetStore(tmp_path / "dataset")["obs"]
     before = {k: v.clone() for k, v in restored.net.state_dict().items()}
@@ -197,11 +196,6 @@ VECTOR = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
 @pytest.mark.parametrize(
     "body, changes, message",
     [
-        (
-            "def make(obs_space, action_space, out_dim, cfg):\n    return Tiny(out_dim, 0.0)",
-            {},
-            "no nn.Dropout module with p > 0.*--uncertainty ensemble",
-        ),
         ("def make(obs_space, out_dim):\n    return Tiny(out_dim)", {}, "cannot be called as"),
         (
             "def make(obs_space, action_space, out_dim, cfg):\n    return Tiny(out_dim)",
@@ -211,26 +205,34 @@ VECTOR = gym.spaces.Box(-1.0, 1.0, shape=(2,), dtype=np.float32)
         ("def make(*args):\n    return 'a net'", {}, "returned a str, not a torch.nn.Module"),
         ("make = 3", {}, r"not callable \(int\); it must be a factory"),
     ],
-    ids=["no-dropout", "signature", "kwargs", "not-a-module", "not-callable"],
+    ids=["signature", "kwargs", "not-a-module", "not-callable"],
 )
 def test_a_bad_factory_is_one_line_naming_the_option(tmp_path, body, changes, message):
     cfg = tiny(policy=_factory(tmp_path, body), **changes)
     with pytest.raises(UserError, match=f"^--policy '.*net.py:make': .*{message}"):
-        Learner(cfg, VECTOR, ACTION)
+        learner_of(cfg, VECTOR, ACTION)
 
 
 def test_dropout_is_needed_only_to_score_by_dropout(tmp_path):
+    """The loop, which knows both the rule and the network, refuses a network without dropout
+    for a rule that scores dropout samples, before any label is bought."""
     spec = _factory(tmp_path, "def make(o, a, out_dim, cfg):\n    return Tiny(out_dim, 0.0)")
     for changes in ({"method": "dagger"}, {"uncertainty": "ensemble"}):  # no dropout samples
-        Learner(tiny(policy=spec, **changes), VECTOR, ACTION)
-    # dropout=0 is the built-in nets' rate: the config leaves a user's network to the learner
-    with pytest.raises(UserError, match=r"no nn\.Dropout module"):
-        Learner(tiny(policy=spec, dropout=0.0), VECTOR, ACTION)
+        run(tiny(policy=spec, iterations=0, **changes), tmp_path / str(changes), progress=False)
+    # dropout=0 is the built-in nets' rate: the config leaves a user's network to the loop
+    for changes in ({}, {"dropout": 0.0}):
+        with pytest.raises(
+            UserError,
+            match=r"^--policy '.*net.py:make': the network has no nn\.Dropout module with p > 0, "
+            r"so its dropout samples cannot disagree; add one, or use --uncertainty ensemble$",
+        ):
+            run(tiny(policy=spec, **changes), tmp_path / "refused", progress=False)
+        assert not (tmp_path / "refused").exists()
 
 
 def test_a_wrong_output_shape_and_config_mistakes_are_user_errors(tmp_path):
     spec = _factory(tmp_path, "def make(o, a, out_dim, cfg):\n    return Tiny(out_dim + 1)")
-    learner = Learner(tiny(policy=spec), VECTOR, ACTION)
+    learner = learner_of(tiny(policy=spec), VECTOR, ACTION)
     with pytest.raises(
         UserError,
         match=r"returned \(4, 2\) for a batch of 4; it must return \(B, out_dim\) = \(4, 1\)",

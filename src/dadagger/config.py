@@ -1,6 +1,18 @@
-"""The run configuration: one frozen dataclass, validated on construction, saved as config.json.
+"""The run configuration: the flat keys of config files, ``--options`` and config.json, declared
+in groups, one per layer that reads them, so that each layer is handed its group and nothing else.
 
-Every field's ``help`` is the documentation of the matching ``--option`` and config-file key.
+- ``LoopConfig`` (``loop``): the env, the iterations, the start set and budget, the roll-outs,
+  the diagnostics, what is recorded and logged, the seed and threads;
+- ``ExpertConfig`` (``labelling``, ``remote``): who answers the queries and how long they may take;
+- ``RuleConfig`` (``rules``): the query rule and its parameters;
+- ``ScoringConfig`` (``learner``): where disagreement comes from and how it is measured;
+- ``NetConfig`` (``learner``): the network, its action head, how it acts and on which device;
+- ``FitConfig`` (``training``): how a fit trains, stops and normalises observations;
+- ``EvalConfig`` (``seeding``, ``evaluation``): the evaluation and test episodes and their seeds.
+
+``RunConfig`` is all of them at once (it inherits every group): the user's one flat config,
+validated on construction; ``cfg.part(FitConfig)`` is the group a layer is handed. Every field's
+``help`` is the documentation of the matching ``--option`` and config-file key.
 """
 
 from __future__ import annotations
@@ -9,10 +21,11 @@ import dataclasses
 import json
 import math
 import tomllib
+from collections.abc import Iterable, Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import UnionType
-from typing import Any, Literal, Union, get_args, get_origin, get_type_hints
+from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
 
 import yaml
 
@@ -58,45 +71,25 @@ def resume_refusals(saved: RunConfig, new: RunConfig, completed: int = -1) -> li
 
 
 @dataclass(frozen=True, kw_only=True)
-class RunConfig:
-    """Everything a run depends on; a run is a pure function of this and its seed."""
+class _Group:
+    """A group of config keys, validated on construction: each value against its annotation,
+    then the group's own checks (``_problems``), all of them in one one-line ``UserError``."""
+
+    def __post_init__(self) -> None:
+        _validate(self, [f.name for f in dataclasses.fields(self)])
+
+    def _problems(self) -> Iterator[str]:
+        """What is wrong with the group's values, one phrase naming the key each."""
+        yield from ()
+
+
+@dataclass(frozen=True, kw_only=True)
+class LoopConfig(_Group):
+    """The loop's own keys (``loop``): the env, the iterations, the start set and budget, the
+    roll-outs, the diagnostics, what is recorded and logged, the seed and threads."""
 
     env: str = _f("dadagger/PointMass-v0", "Gymnasium environment id.")
     env_kwargs: dict[str, Any] = _f({}, "Keyword arguments for gymnasium.make.")
-    expert: str = _f(
-        "point-mass",
-        "Expert: a built-in name, package.module:attr, path/file.py:attr, sb3:PATH.zip, "
-        "gaussian-pkl:PATH, or remote (people label through `dadagger serve RUN_DIR`; remote:SPEC "
-        "also imports the expert SPEC, never calling it, for its env registration and "
-        "uses_privileged).",
-    )
-    method: str = _f(
-        "dadagger",
-        "Query rule: a name from `dadagger methods` (dadagger, random, dagger, kcenter, ...) or a "
-        "user's rule class as package.module:attr or path/file.py:attr.",
-    )
-    uncertainty: Uncertainty = _f(
-        "dropout",
-        "Disagreement source: dropout (M masks of one net), ensemble (M separately initialised "
-        "nets, all fitted on the whole dataset) or bootstrap (M members, each fitted on its own "
-        "resample of it).",
-    )
-    members: int = _f(10, "M: dropout samples or ensemble members scored per state.")
-    alpha: float = _f(
-        0.1,
-        "Fraction of visited states the rule sends to the expert (for calibrated: the target "
-        "query rate); in (0, 1]. Rules that ignore it: see `dadagger methods`.",
-    )
-    threshold: float | None = _f(None, "Absolute disagreement threshold for method=threshold.")
-    rule_kwargs: dict[str, Any] = _f(
-        {},
-        "The rule's own hyperparameters besides alpha and threshold: its constructor's arguments "
-        "by name, e.g. --rule-kwargs window=3 (the built-in rules have none).",
-    )
-    disagreement: Literal["auto", "variance", "entropy"] = _f(
-        "auto",
-        "auto (variance for regression, entropy of votes for classes), variance, or entropy.",
-    )
     iterations: int = _f(
         5, "Number of roll-out/query/fit iterations after the start set's (0: behaviour cloning)."
     )
@@ -130,24 +123,151 @@ class RunConfig:
         "or test episodes), e.g. start=random for dadagger/CarRacing-v0: each roll-out starts "
         "at a random point of its track.",
     )
-    eval_episodes: int = _f(
-        5, "Evaluation episodes per iteration (fixed seeds, separate from roll-outs)."
-    )
-    eval_every: int = _f(
-        1,
-        "Evaluate iteration 0, every Nth iteration and the last; the others record no evaluation "
-        "(best.pt is the best evaluated iterate).",
-    )
-    eval_seed: int = _f(
-        1_000_000, "First evaluation reset seed; episodes use eval_seed, eval_seed+1, ..."
-    )
-    test_episodes: int = _f(
-        0,
-        "After the last iteration, evaluate the final policy (and the one-shot learner) on this "
-        "many further unseen episodes, seeds eval_seed-K .. eval_seed-1; saved in test.json.",
-    )
     num_envs: int = _f(4, "Environments stepped together for batched inference.")
     max_episode_steps: int | None = _f(None, "Cap on episode length (None: the env's own limit).")
+    diagnose_missed: bool = _f(
+        False,
+        "Measure the authors' failure mode each iteration: ask the expert (counted apart as "
+        "diagnostic_queries, never stored or learnt from) about every visited state, and log the "
+        "share of states the learner got wrong (wrong_share), of those the rule did not select "
+        "(missed_wrong_share), and the share of the learner's total action error (distance to the "
+        "expert's action in units of the action range) held by the selected states "
+        "(error_capture; random querying holds about queries / visited_states).",
+    )
+    wrong_tolerance: float = _f(
+        0.1,
+        "For diagnose_missed: a learner action is wrong when it differs from the expert's by more "
+        "than this fraction of the action range (Box) or is another class (Discrete).",
+    )
+    log: list[LogSink] = _f(
+        [],
+        "Where the per-iteration metrics go besides metrics.csv (always written): tensorboard "
+        "(event files in RUN_DIR/tb/, step = cumulative expert queries), wandb (Weights & Biases, "
+        "if installed); e.g. --log tensorboard, or log: [tensorboard] in a config file.",
+    )
+    record_rollouts: bool = _f(
+        False,
+        "Keep each iteration's roll-out episodes (observations, actions, rewards, ends, and the "
+        "expert's label on the queried steps) in RUN_DIR/rollouts/, for `dadagger export --format "
+        "minari` and `dadagger screen` (every rule's error capture replayed on them).",
+    )
+    seed: int = _f(0, "Run seed; all randomness derives from it and the iteration.")
+    threads: int = _f(1, "torch threads (1 per run lets N runs share N cores).")
+
+    def _problems(self) -> Iterator[str]:
+        for name in ("initial_steps", "budget"):
+            if getattr(self, name) is not None and getattr(self, name) < 0:
+                yield f"{name} must be >= 0, got {getattr(self, name)}"
+        if self.iterations < 0:
+            yield (
+                "iterations must be >= 0 (0: behaviour cloning on the start set), "
+                f"got {self.iterations}"
+            )
+        for name in ("num_envs", "threads"):
+            if getattr(self, name) < 1:
+                yield f"{name} must be >= 1, got {getattr(self, name)}"
+        for name in ("initial_episodes", "rollout_episodes"):
+            if getattr(self, name) < 0:
+                yield f"{name} must be >= 0, got {getattr(self, name)}"
+        if self.rollout_episodes < 1:
+            yield "rollout_episodes must be >= 1"
+        empty = (
+            self.initial_episodes == 0 if self.initial_steps is None else self.initial_steps == 0
+        )
+        if empty and self.iterations < 1:
+            yield "an empty start needs at least one iteration"
+        if not self.wrong_tolerance > 0:
+            yield f"wrong_tolerance must be > 0, got {self.wrong_tolerance}"
+        if self.seed < 0:
+            yield f"seed must be >= 0, got {self.seed}"
+        if self.max_episode_steps is not None and self.max_episode_steps < 1:
+            yield "max_episode_steps must be >= 1"
+
+
+@dataclass(frozen=True, kw_only=True)
+class ExpertConfig(_Group):
+    """Who answers the queries (``labelling``, ``remote``): the expert, and how it is loaded."""
+
+    expert: str = _f(
+        "point-mass",
+        "Expert: a built-in name, package.module:attr, path/file.py:attr, sb3:PATH.zip, "
+        "gaussian-pkl:PATH, or remote (people label through `dadagger serve RUN_DIR`; remote:SPEC "
+        "also imports the expert SPEC, never calling it, for its env registration and "
+        "uses_privileged).",
+    )
+    expert_timeout: float = _f(
+        600.0,
+        "Seconds the expert may take to load or to answer one batch; it runs in a child process, "
+        "killed when it takes longer, and the run stops (resumable).",
+    )
+    trust_pickle: bool = _f(
+        False,
+        "Load sb3: zips with Stable-Baselines3's own loader, which unpickles them (a crafted zip "
+        "runs its code); without it the standard MLP policies are rebuilt from the zip's plain "
+        "fields and tensors.",
+    )
+
+    def _problems(self) -> Iterator[str]:
+        if self.expert_timeout <= 0:
+            yield f"expert_timeout must be > 0, got {self.expert_timeout}"
+
+
+@dataclass(frozen=True, kw_only=True)
+class RuleConfig(_Group):
+    """The query rule and its parameters (``rules.from_config``)."""
+
+    method: str = _f(
+        "dadagger",
+        "Query rule: a name from `dadagger methods` (dadagger, random, dagger, kcenter, ...) or a "
+        "user's rule class as package.module:attr or path/file.py:attr.",
+    )
+    alpha: float = _f(
+        0.1,
+        "Fraction of visited states the rule sends to the expert (for calibrated: the target "
+        "query rate); in (0, 1]. Rules that ignore it: see `dadagger methods`.",
+    )
+    threshold: float | None = _f(None, "Absolute disagreement threshold for method=threshold.")
+    rule_kwargs: dict[str, Any] = _f(
+        {},
+        "The rule's own hyperparameters besides alpha and threshold: its constructor's arguments "
+        "by name, e.g. --rule-kwargs window=3 (the built-in rules have none).",
+    )
+
+    def _problems(self) -> Iterator[str]:
+        from dadagger import rules  # the rule says what it needs; config never tests rule names
+
+        yield from rules.problems(self)
+        if not (0.0 < self.alpha <= 1.0) or math.isnan(self.alpha):
+            yield f"alpha must be in (0, 1], got {self.alpha}"
+
+
+@dataclass(frozen=True, kw_only=True)
+class ScoringConfig(_Group):
+    """How the learner scores a state's disagreement (``learner``): the M predictions' source,
+    their number, and the measure of their spread."""
+
+    uncertainty: Uncertainty = _f(
+        "dropout",
+        "Disagreement source: dropout (M masks of one net), ensemble (M separately initialised "
+        "nets, all fitted on the whole dataset) or bootstrap (M members, each fitted on its own "
+        "resample of it).",
+    )
+    members: int = _f(10, "M: dropout samples or ensemble members scored per state.")
+    disagreement: Literal["auto", "variance", "entropy"] = _f(
+        "auto",
+        "auto (variance for regression, entropy of votes for classes), variance, or entropy.",
+    )
+
+    def _problems(self) -> Iterator[str]:
+        if self.members < 1:
+            yield f"members must be >= 1, got {self.members}"
+
+
+@dataclass(frozen=True, kw_only=True)
+class NetConfig(_Group):
+    """The learner's network (``learner``): its action head, its architecture (built-in, or the
+    user's factory, which is handed this), how it acts, and the device it runs on."""
+
     act: Literal["mean", "sample"] = _f(
         "mean",
         "How the learner acts: mean (dropout off / ensemble mean) or sample (one dropout mask / "
@@ -185,6 +305,33 @@ class RunConfig:
     cnn_channels: list[int] = _f(
         [24, 36, 48, 64], "Channels of the CNN's 4x4 stride-2 convolutions."
     )
+    device: Literal["auto", "cpu", "cuda", "mps"] = _f(
+        "auto",
+        "Where fitting, scoring and acting run: auto (cuda, else mps, else cpu), cpu, cuda or "
+        "mps; on the CPU every choice gives the same run bitwise.",
+    )
+
+    def _problems(self) -> Iterator[str]:
+        if not 0.0 <= self.dropout < 1.0:
+            yield f"dropout must be in [0, 1), got {self.dropout}"
+        if self.bins < 1:
+            yield f"bins must be >= 1, got {self.bins}"
+        if self.policy is not None and ":" not in self.policy:
+            yield f"policy must be package.module:attr or path/file.py:attr, got {self.policy!r}"
+        if self.policy_kwargs and self.policy is None:
+            yield (
+                "policy_kwargs are the arguments of a policy factory: the built-in networks take "
+                "none"
+            )
+        for name in ("hidden", "cnn_channels"):
+            if not all(h > 0 for h in getattr(self, name)):
+                yield f"{name} must be a list of positive integers, got {getattr(self, name)}"
+
+
+@dataclass(frozen=True, kw_only=True)
+class FitConfig(_Group):
+    """How the learner is fitted on the dataset (``training.fit``)."""
+
     normalize_obs: bool = _f(True, "Standardise vector observations by dataset statistics.")
     fit: Literal["scratch", "finetune"] = _f(
         "scratch", "Retrain from scratch each iteration, or finetune the previous weights."
@@ -221,61 +368,124 @@ class RunConfig:
         False, "Weight the class loss by 1/(class count + 1), as the authors did."
     )
     val_fraction: float = _f(0.1, "Share of the dataset held out for validation (best epoch).")
-    diagnose_missed: bool = _f(
-        False,
-        "Measure the authors' failure mode each iteration: ask the expert (counted apart as "
-        "diagnostic_queries, never stored or learnt from) about every visited state, and log the "
-        "share of states the learner got wrong (wrong_share), of those the rule did not select "
-        "(missed_wrong_share), and the share of the learner's total action error (distance to the "
-        "expert's action in units of the action range) held by the selected states "
-        "(error_capture; random querying holds about queries / visited_states).",
+
+    def _problems(self) -> Iterator[str]:
+        for name in ("epochs", "batch_size"):
+            if getattr(self, name) < 1:
+                yield f"{name} must be >= 1, got {getattr(self, name)}"
+        for name in ("finetune_epochs", "patience", "fit_steps"):
+            if getattr(self, name) is not None and getattr(self, name) < 1:
+                yield f"{name} must be >= 1 (or null), got {getattr(self, name)}"
+        if not 0.0 <= self.val_fraction < 1.0:
+            yield f"val_fraction must be in [0, 1), got {self.val_fraction}"
+        if self.lr <= 0:
+            yield f"lr must be > 0, got {self.lr}"
+        if self.weight_decay < 0:
+            yield f"weight_decay must be >= 0, got {self.weight_decay}"
+
+
+@dataclass(frozen=True, kw_only=True)
+class EvalConfig(_Group):
+    """The evaluation and test episodes, and their reset seeds (``seeding``, ``evaluation``)."""
+
+    eval_episodes: int = _f(
+        5, "Evaluation episodes per iteration (fixed seeds, separate from roll-outs)."
     )
-    wrong_tolerance: float = _f(
-        0.1,
-        "For diagnose_missed: a learner action is wrong when it differs from the expert's by more "
-        "than this fraction of the action range (Box) or is another class (Discrete).",
+    eval_every: int = _f(
+        1,
+        "Evaluate iteration 0, every Nth iteration and the last; the others record no evaluation "
+        "(best.pt is the best evaluated iterate).",
+    )
+    eval_seed: int = _f(
+        1_000_000, "First evaluation reset seed; episodes use eval_seed, eval_seed+1, ..."
+    )
+    test_episodes: int = _f(
+        0,
+        "After the last iteration, evaluate the final policy (and the one-shot learner) on this "
+        "many further unseen episodes, seeds eval_seed-K .. eval_seed-1; saved in test.json.",
     )
     oneshot: bool = _f(
         False,
         "After the last iteration, fit a FRESH learner once on the final dataset and evaluate it "
         "(the paper's dataset-construction check); saved in oneshot.json.",
     )
-    log: list[LogSink] = _f(
-        [],
-        "Where the per-iteration metrics go besides metrics.csv (always written): tensorboard "
-        "(event files in RUN_DIR/tb/, step = cumulative expert queries), wandb (Weights & Biases, "
-        "if installed); e.g. --log tensorboard, or log: [tensorboard] in a config file.",
-    )
-    record_rollouts: bool = _f(
-        False,
-        "Keep each iteration's roll-out episodes (observations, actions, rewards, ends, and the "
-        "expert's label on the queried steps) in RUN_DIR/rollouts/, for `dadagger export --format "
-        "minari` and `dadagger screen` (every rule's error capture replayed on them).",
-    )
-    expert_timeout: float = _f(
-        600.0,
-        "Seconds the expert may take to load or to answer one batch; it runs in a child process, "
-        "killed when it takes longer, and the run stops (resumable).",
-    )
-    trust_pickle: bool = _f(
-        False,
-        "Load sb3: zips with Stable-Baselines3's own loader, which unpickles them (a crafted zip "
-        "runs its code); without it the standard MLP policies are rebuilt from the zip's plain "
-        "fields and tensors.",
-    )
-    seed: int = _f(0, "Run seed; all randomness derives from it and the iteration.")
-    threads: int = _f(1, "torch threads (1 per run lets N runs share N cores).")
-    device: Literal["auto", "cpu", "cuda", "mps"] = _f(
-        "auto",
-        "Where fitting, scoring and acting run: auto (cuda, else mps, else cpu), cpu, cuda or "
-        "mps; on the CPU every choice gives the same run bitwise.",
-    )
+
+    def _problems(self) -> Iterator[str]:
+        if self.eval_every < 1:
+            yield f"eval_every must be >= 1, got {self.eval_every}"
+        for name in ("eval_episodes", "test_episodes"):
+            if getattr(self, name) < 0:
+                yield f"{name} must be >= 0, got {getattr(self, name)}"
+        if self.test_episodes > self.eval_seed:
+            yield (
+                f"test_episodes ({self.test_episodes}) uses the seeds below eval_seed "
+                f"({self.eval_seed}): lower it or raise eval_seed"
+            )
+        if self.eval_seed < 0:
+            yield f"eval_seed must be >= 0, got {self.eval_seed}"
+
+
+GROUPS: tuple[type[_Group], ...] = (
+    LoopConfig,
+    ExpertConfig,
+    RuleConfig,
+    ScoringConfig,
+    NetConfig,
+    FitConfig,
+    EvalConfig,
+)
+G = TypeVar("G", bound=_Group)
+
+# The flat keys in the order of --help, `dadagger config-keys`, to_dict and the tokens of sweep
+# run names: the order of the config before it was grouped, kept so that no name changes.
+KEYS: tuple[str, ...] = (
+    *("env", "env_kwargs", "expert", "method", "uncertainty", "members", "alpha", "threshold"),
+    *("rule_kwargs", "disagreement", "iterations", "initial_episodes", "initial_steps"),
+    *("initial_data", "budget", "rollout_episodes", "rollout_reset_options", "eval_episodes"),
+    *("eval_every", "eval_seed", "test_episodes", "num_envs", "max_episode_steps", "act", "head"),
+    *("bins", "output", "policy", "policy_kwargs", "hidden", "activation", "dropout"),
+    *("cnn_channels", "normalize_obs", "fit", "epochs", "finetune_epochs", "patience"),
+    *("precision", "fit_steps", "batch_size", "lr", "lr_schedule", "optimizer", "weight_decay"),
+    *("class_weighting", "val_fraction", "diagnose_missed", "wrong_tolerance", "oneshot", "log"),
+    *("record_rollouts", "expert_timeout", "trust_pickle", "seed", "threads", "device"),
+)
+
+
+@dataclass(frozen=True, kw_only=True, repr=False)
+class RunConfig(
+    LoopConfig, ExpertConfig, RuleConfig, ScoringConfig, NetConfig, FitConfig, EvalConfig
+):
+    """Everything a run depends on, every group's keys flat; a run is a pure function of this
+    and its seed."""
 
     def __post_init__(self) -> None:
-        _check_types(self)
-        problems = list(dict.fromkeys(_problems(self)))  # the rule may repeat a check of alpha
-        if problems:
-            raise UserError("invalid config: " + "; ".join(problems))
+        _validate(self, KEYS)
+
+    def _problems(self) -> Iterator[str]:
+        """Each group's problems, then those of keys of two groups."""
+        from dadagger import rules
+
+        for group in GROUPS:
+            yield from group._problems(self)
+        needs_scores = rules.rule_class(self.method).needs_scores
+        if needs_scores and self.members < 2:
+            yield (
+                f"members (M) must be >= 2 to measure disagreement with {self.uncertainty}, "
+                f"got {self.members}"
+            )
+        # (a user's network has its own dropout modules: the loop checks them)
+        if needs_scores and self.uncertainty == "dropout" and self.dropout <= 0 and not self.policy:
+            yield "dropout scoring needs dropout > 0 (or use uncertainty=ensemble)"
+        if self.diagnose_missed and self.expert.startswith("remote"):
+            yield (
+                "diagnose_missed asks the expert about every visited state: it needs a "
+                "programmatic expert, not remote"
+            )
+
+    def part(self, group: type[G]) -> G:
+        """This config's keys of ``group`` (one of ``GROUPS``): what the layer that reads them
+        is handed."""
+        return group(**{f.name: getattr(self, f.name) for f in dataclasses.fields(group)})
 
     @classmethod
     def from_dict(cls, data: dict[str, Any], source: str = "config") -> RunConfig:
@@ -286,10 +496,23 @@ class RunConfig:
         return cls(**data)
 
     def to_dict(self) -> dict[str, Any]:
-        return dataclasses.asdict(self)
+        values = dataclasses.asdict(self)
+        return {k: values[k] for k in KEYS}
+
+    def __repr__(self) -> str:
+        return f"RunConfig({', '.join(f'{k}={getattr(self, k)!r}' for k in KEYS)})"
 
     def replace(self, **changes: Any) -> RunConfig:
         return dataclasses.replace(self, **changes)
+
+
+def _validate(cfg: _Group, names: Iterable[str]) -> None:
+    """Raise the ``UserError`` of ``cfg``: the first value of ``names`` whose type is wrong, else
+    every problem ``cfg._problems()`` finds (once each: a rule may repeat a check of alpha)."""
+    _check_types(cfg, names)
+    problems = list(dict.fromkeys(cfg._problems()))
+    if problems:
+        raise UserError("invalid config: " + "; ".join(problems))
 
 
 def load_config_file(path: str | Path) -> dict[str, Any]:
@@ -326,21 +549,21 @@ def parse_mapping(text: str, suffix: str, where: str) -> dict[str, Any]:
     return data
 
 
-def _check_types(cfg: RunConfig) -> None:
-    """Each value against its annotation: Literal choices, ``X | None``, ``list[int]``, finite
-    floats (an int is accepted for a float and converted)."""
-    hints = get_type_hints(RunConfig)
-    for f in dataclasses.fields(cfg):
-        value, hint = getattr(cfg, f.name), hints[f.name]
+def _check_types(cfg: _Group, names: Iterable[str]) -> None:
+    """Each value of ``names`` against its annotation: Literal choices, ``X | None``,
+    ``list[int]``, finite floats (an int is accepted for a float and converted)."""
+    hints = get_type_hints(type(cfg))
+    for name in names:
+        value, hint = getattr(cfg, name), hints[name]
         problem = type_problem(value, hint)
         if problem:
-            raise UserError(f"invalid config: {f.name} must be {problem}, got {value!r}")
+            raise UserError(f"invalid config: {name} must be {problem}, got {value!r}")
         if (
             float in hint_alternatives(hint)
             and isinstance(value, int)
             and not isinstance(value, bool)
         ):
-            object.__setattr__(cfg, f.name, float(value))
+            object.__setattr__(cfg, name, float(value))
 
 
 def hint_alternatives(hint: Any) -> tuple[Any, ...]:
@@ -392,64 +615,3 @@ def _describe(hint: Any) -> str:
     if hint is dict or origin is dict:
         return "a mapping"
     return getattr(hint, "__name__", str(hint))
-
-
-def _problems(c: RunConfig):
-    from dadagger import rules  # the rule says what it needs; config never tests rule names
-
-    yield from rules.problems(c)
-    if not (0.0 < c.alpha <= 1.0) or math.isnan(c.alpha):
-        yield f"alpha must be in (0, 1], got {c.alpha}"
-    for name in ("initial_steps", "budget"):
-        if getattr(c, name) is not None and getattr(c, name) < 0:
-            yield f"{name} must be >= 0, got {getattr(c, name)}"
-    if not 0.0 <= c.dropout < 1.0:
-        yield f"dropout must be in [0, 1), got {c.dropout}"
-    if c.iterations < 0:
-        yield f"iterations must be >= 0 (0: behaviour cloning on the start set), got {c.iterations}"
-    for name in ("num_envs", "epochs", "batch_size", "bins", "threads", "eval_every"):
-        if getattr(c, name) < 1:
-            yield f"{name} must be >= 1, got {getattr(c, name)}"
-    for name in ("finetune_epochs", "patience", "fit_steps"):
-        if getattr(c, name) is not None and getattr(c, name) < 1:
-            yield f"{name} must be >= 1 (or null), got {getattr(c, name)}"
-    for name in ("initial_episodes", "rollout_episodes", "eval_episodes", "test_episodes"):
-        if getattr(c, name) < 0:
-            yield f"{name} must be >= 0, got {getattr(c, name)}"
-    if c.rollout_episodes < 1:
-        yield "rollout_episodes must be >= 1"
-    if c.test_episodes > c.eval_seed:
-        yield (
-            f"test_episodes ({c.test_episodes}) uses the seeds below eval_seed ({c.eval_seed}): "
-            "lower it or raise eval_seed"
-        )
-    if (
-        c.initial_episodes == 0 if c.initial_steps is None else c.initial_steps == 0
-    ) and c.iterations < 1:
-        yield "an empty start needs at least one iteration"
-    if not 0.0 <= c.val_fraction < 1.0:
-        yield f"val_fraction must be in [0, 1), got {c.val_fraction}"
-    if c.diagnose_missed and c.expert.startswith("remote"):
-        yield (
-            "diagnose_missed asks the expert about every visited state: it needs a programmatic "
-            "expert, not remote"
-        )
-    if not c.wrong_tolerance > 0:
-        yield f"wrong_tolerance must be > 0, got {c.wrong_tolerance}"
-    for name in ("lr", "expert_timeout"):
-        if getattr(c, name) <= 0:
-            yield f"{name} must be > 0, got {getattr(c, name)}"
-    for name in ("seed", "eval_seed", "members"):
-        if getattr(c, name) < (1 if name == "members" else 0):
-            yield f"{name} must be >= {1 if name == 'members' else 0}, got {getattr(c, name)}"
-    if c.weight_decay < 0:
-        yield f"weight_decay must be >= 0, got {c.weight_decay}"
-    if c.max_episode_steps is not None and c.max_episode_steps < 1:
-        yield "max_episode_steps must be >= 1"
-    if c.policy is not None and ":" not in c.policy:
-        yield f"policy must be package.module:attr or path/file.py:attr, got {c.policy!r}"
-    if c.policy_kwargs and c.policy is None:
-        yield "policy_kwargs are the arguments of a policy factory: the built-in networks take none"
-    for name in ("hidden", "cnn_channels"):
-        if not all(h > 0 for h in getattr(c, name)):
-            yield f"{name} must be a list of positive integers, got {getattr(c, name)}"

@@ -8,7 +8,7 @@ from typing import TYPE_CHECKING, Any, Literal
 
 import numpy as np
 
-from dadagger.config import RunConfig
+from dadagger.config import EvalConfig
 from dadagger.envs import make_env
 from dadagger.experts import CheckedExpert, open_expert
 from dadagger.rollout import Episodes, expert_driver, run_episodes
@@ -61,33 +61,35 @@ def evaluate_expert(
     }
 
 
-def stale(state: RunState, name: Literal["test", "oneshot"], cfg: RunConfig) -> bool:
+def stale(
+    state: RunState, name: Literal["test", "oneshot"], cfg: EvalConfig, iterations: int
+) -> bool:
     """Whether the run's ``test`` / ``oneshot`` record is missing, or from another final
-    iteration or test episode count (a run extended, or resumed with another ``test_episodes``)."""
+    iteration than ``iterations`` or another test episode count (a run extended, or resumed with
+    another ``test_episodes``)."""
     record = getattr(state, name) or {}
     tests = len(record.get("returns" if name == "test" else "test_returns", []))
-    return record.get("iteration") != cfg.iterations or tests != cfg.test_episodes
+    return record.get("iteration") != iterations or tests != cfg.test_episodes
 
 
 def final_test(loop: Loop) -> dict[str, Any]:
     """The final policy on ``test_episodes`` further unseen episodes (seeds below eval_seed)."""
     cfg, start = loop.cfg, time.perf_counter()
     seed_torch(cfg.seed, cfg.iterations, "test")
-    ev = loop.episodes(held_out_seeds(cfg), loop.learner_drives)
+    ev = loop.episodes(held_out_seeds(loop.eval_cfg), loop.learner_drives)
     return {"iteration": cfg.iterations, **_numbers(ev, ""), "seconds": time.perf_counter() - start}
 
 
 def oneshot(loop: Loop) -> dict[str, Any]:
     """The paper's dataset-construction check: a fresh learner, fitted once on the final
     dataset, evaluated on the evaluation seeds (and on the test seeds, if any)."""
-    from dadagger.learner import Learner
     from dadagger.training import fit
 
     cfg, start, after = loop.cfg, time.perf_counter(), loop.cfg.iterations + 1
     seed_torch(cfg.seed, after, "rollout")  # its init
-    fresh = Learner(cfg, loop.envs[0].observation_space, loop.envs[0].action_space)
+    fresh = loop.new_learner()
     obs, actions = loop.store.columns["obs"], loop.store["action"]
-    train_loss, val_loss = fit(fresh, obs, actions, cfg, rng(cfg.seed, after, "fit"))
+    train_loss, val_loss = fit(fresh, obs, actions, loop.fit_cfg, rng(cfg.seed, after, "fit"))
     seed_torch(cfg.seed, after, "eval")
 
     def drives(obs: np.ndarray, _: np.ndarray | None) -> np.ndarray:
@@ -98,11 +100,11 @@ def oneshot(loop: Loop) -> dict[str, Any]:
         "dataset_size": len(loop.store),
         "train_loss": train_loss,
         "val_loss": val_loss,
-        **_numbers(loop.episodes(eval_seeds(cfg), drives), "eval_"),
+        **_numbers(loop.episodes(eval_seeds(loop.eval_cfg), drives), "eval_"),
     }
     if cfg.test_episodes:
         seed_torch(cfg.seed, after, "test")
-        record |= _numbers(loop.episodes(held_out_seeds(cfg), drives), "test_")
+        record |= _numbers(loop.episodes(held_out_seeds(loop.eval_cfg), drives), "test_")
     return {**record, "seconds": time.perf_counter() - start}
 
 

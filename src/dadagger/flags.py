@@ -21,9 +21,10 @@ from typing import Annotated, Any, Literal, get_args, get_origin, get_type_hints
 import typer
 from typer.core import TyperCommand
 
-from dadagger.config import RunConfig, hint_alternatives
+from dadagger.config import KEYS, RunConfig, hint_alternatives
 
-FIELDS = {f.name: f for f in dataclasses.fields(RunConfig)}
+_BY_NAME = {f.name: f for f in dataclasses.fields(RunConfig)}
+FIELDS = {name: _BY_NAME[name] for name in KEYS}  # in the order of --help and config-keys
 HINTS = get_type_hints(RunConfig)
 _MANY = "\x00many:"  # marks the tokens of ``--hidden 64 64`` gathered by ConfigCommand
 

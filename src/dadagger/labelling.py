@@ -7,27 +7,29 @@ from __future__ import annotations
 from collections.abc import Callable
 from contextlib import ExitStack
 from pathlib import Path
+from typing import Any
 
 import gymnasium as gym
 import numpy as np
 
-from dadagger.config import RunConfig
+from dadagger.config import ExpertConfig
 from dadagger.experts import CheckedExpert, load_expert, open_expert
 from dadagger.experts.base import Expert
 from dadagger.remote.expert import RemoteExpert, is_remote
 from dadagger.rollout import Episodes
 
 
-def start(cfg: RunConfig, opened: ExitStack) -> Expert | None:
+def start(cfg: ExpertConfig, *, threads: int, opened: ExitStack) -> Expert | None:
     """What must come before the run's envs are made: the expert's process, started (it loads
-    meanwhile), or for a person with ``remote:SPEC`` the expert SPEC, loaded and never called
-    (for its env and inputs). Its module, imported here, may register the env. Returns that
-    expert (None: plain ``remote``); what must be stopped goes on ``opened``."""
+    meanwhile; torch ``threads`` in it), or for a person with ``remote:SPEC`` the expert SPEC,
+    loaded and never called (for its env and inputs). Its module, imported here, may register
+    the env. Returns that expert (None: plain ``remote``); what must be stopped goes on
+    ``opened``."""
     if is_remote(cfg.expert):
         spec = cfg.expert.removeprefix("remote:")
         return None if cfg.expert == "remote" else load_expert(spec, trust_pickle=cfg.trust_pickle)
     expert = open_expert(
-        cfg.expert, timeout=cfg.expert_timeout, threads=cfg.threads, trust_pickle=cfg.trust_pickle
+        cfg.expert, timeout=cfg.expert_timeout, threads=threads, trust_pickle=cfg.trust_pickle
     )
     if hasattr(expert, "close"):
         opened.callback(expert.close)
@@ -46,20 +48,24 @@ class Labeller:
     @classmethod
     def open(
         cls,
-        cfg: RunConfig,
+        cfg: ExpertConfig,
         run_dir: Path,
         action_space: gym.spaces.Space,
         started: Expert | None,
         *,
+        run: dict[str, Any],
         make_env: Callable[..., gym.Env],
         opened: ExitStack,
     ) -> Labeller:
         """The labeller of the run in ``run_dir``, from what :func:`start` returned; a person's
-        queue is opened in the run directory (``make_env(**overrides)`` renders what they see)."""
+        queue is opened in the run directory, bound to the run's config ``run`` (its
+        ``to_dict()``; ``make_env(**overrides)`` renders what they see)."""
         if not is_remote(cfg.expert):
             assert started is not None  # the expert start() opened
             return cls(CheckedExpert(started, action_space, spec=cfg.expert))
-        remote = RemoteExpert.open(run_dir, cfg, action_space, template=started, make_env=make_env)
+        remote = RemoteExpert.open(
+            run_dir, action_space, run=run, template=started, make_env=make_env
+        )
         opened.callback(remote.close)
         return cls(CheckedExpert(remote, action_space, spec=cfg.expert), remote)
 

@@ -17,8 +17,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from dadagger import rules, scoring
-from dadagger.config import RunConfig
+from dadagger import scoring
+from dadagger.config import NetConfig, ScoringConfig
 from dadagger.errors import UserError
 from dadagger.plugins import import_attr
 from dadagger.policies import ModulePolicy, Net, cnn, mlp
@@ -196,8 +196,9 @@ def resolve_device(name: str) -> torch.device:
 def policy_factory(spec: str) -> Callable[..., nn.Module]:
     """The user's network factory named by ``--policy`` (``package.module:attr`` or
     ``path/file.py:attr``): called as ``factory(obs_space, action_space, out_dim, cfg,
-    **cfg.policy_kwargs)`` once per ensemble member, it returns a ``torch.nn.Module`` that maps a
-    preprocessed batch ``(B, ...)`` to ``(B, out_dim)`` (``ModulePolicy`` makes it a policy)."""
+    **cfg.policy_kwargs)`` once per ensemble member (``cfg``: the run's ``NetConfig``), it returns
+    a ``torch.nn.Module`` that maps a preprocessed batch ``(B, ...)`` to ``(B, out_dim)``
+    (``ModulePolicy`` makes it a policy)."""
     factory = import_attr(spec, "--policy")
     if not callable(factory):
         raise UserError(
@@ -209,44 +210,42 @@ def policy_factory(spec: str) -> Callable[..., nn.Module]:
 
 
 class Learner:
-    """A policy with its action coding; builds fresh networks from the config (for scratch fits).
+    """A policy with its action coding; builds fresh networks from ``cfg`` (for scratch fits),
+    and scores states as ``scoring`` says.
 
     ``fitted`` says whether ``net`` has been trained (or loaded) yet: a warm-started fit needs
-    something to start from. The net lives on ``device``; observations in, and actions and
-    scores out, are numpy arrays on the CPU.
+    something to start from. ``bootstrap``: each member is fitted on its own resample of the
+    dataset. The net lives on ``device``; observations in, and actions and scores out, are numpy
+    arrays on the CPU.
     """
 
     def __init__(
-        self, cfg: RunConfig, obs_space: gym.spaces.Space, action_space: gym.spaces.Space
+        self,
+        cfg: NetConfig,
+        scoring: ScoringConfig,
+        obs_space: gym.spaces.Space,
+        action_space: gym.spaces.Space,
     ) -> None:
         if not isinstance(obs_space, gym.spaces.Box) or len(obs_space.shape) not in (1, 3):
             raise UserError(
                 f"unsupported observation space {obs_space}: need a Box of shape (D,) or (H, W, C)"
             )
         if (
-            cfg.disagreement == "variance"
+            scoring.disagreement == "variance"
             and cfg.head == "auto"
             and isinstance(action_space, gym.spaces.Discrete)
         ):
             raise UserError("--disagreement variance: Discrete actions are unordered; use entropy")
         self.cfg, self.obs_space = cfg, obs_space
         self.coding = ActionCoding.for_space(action_space, cfg.head, cfg.bins, cfg.output)
-        self.rule = cfg.disagreement
-        self.members = cfg.members if cfg.uncertainty != "dropout" else 1
+        self.rule = scoring.disagreement
+        self.samples = scoring.members  # scored predictions per state
+        self.members = scoring.members if scoring.uncertainty != "dropout" else 1
+        self.bootstrap = scoring.uncertainty == "bootstrap"
         self.device = resolve_device(cfg.device)
         self.factory = None if cfg.policy is None else policy_factory(cfg.policy)
         self.net: Net = self.new_net()
         self.fitted = False
-        if (
-            isinstance(self.net, ModulePolicy)
-            and cfg.uncertainty == "dropout"
-            and not self.net.has_dropout
-            and rules.rule_class(cfg.method).needs_scores
-        ):
-            raise UserError(
-                f"--policy {cfg.policy!r}: the network has no nn.Dropout module with p > 0, so "
-                "its dropout samples cannot disagree; add one, or use --uncertainty ensemble"
-            )
 
     def new_net(self) -> Net:
         c = self.cfg
@@ -321,11 +320,11 @@ class Learner:
     def scores(self, obs: np.ndarray) -> np.ndarray:
         """Disagreement per state ``(N,)`` from M dropout masks (dropout ON) or M members."""
         self.net.set_dropout(self.members == 1)
-        chunk = max(1, 8192 // self.cfg.members)  # M x chunk rows stay in cache: ~1.3x faster
+        chunk = max(1, 8192 // self.samples)  # M x chunk rows stay in cache: ~1.3x faster
         parts = []
         for start in range(0, len(obs), chunk):
             x = torch.as_tensor(obs[start : start + chunk]).to(self.device)
-            out = self.net(x) if self.members > 1 else self.net.sample(x, self.cfg.members)
+            out = self.net(x) if self.members > 1 else self.net.sample(x, self.samples)
             parts.append(self.coding.disagreement(out, self.rule))
         return torch.cat(parts).cpu().numpy().astype(np.float64) if parts else np.zeros(0)
 

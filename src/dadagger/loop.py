@@ -18,13 +18,23 @@ import torch
 from tqdm.auto import tqdm
 
 from dadagger import evaluation, labelling, rules
-from dadagger.config import RunConfig
+from dadagger.config import (
+    EvalConfig,
+    ExpertConfig,
+    FitConfig,
+    NetConfig,
+    RuleConfig,
+    RunConfig,
+    ScoringConfig,
+)
 from dadagger.data import SOURCES, DatasetStore
 from dadagger.envs import make_env, warn_unless_reproducible
+from dadagger.errors import UserError
 from dadagger.faults import crash_point
 from dadagger.labelling import Labeller
 from dadagger.learner import Learner
 from dadagger.metric_sinks import open_sinks
+from dadagger.policies import ModulePolicy
 from dadagger.remote.initial import load_initial
 from dadagger.rollout import Driver, Episodes, expert_driver, run_episodes
 from dadagger.rundir import RunDir
@@ -63,9 +73,13 @@ def run(
         for i in bar:
             loop.iteration(i, bar)
         # after the loop, once each (a resumed run does again only what is missing or outdated)
-        if cfg.test_episodes and evaluation.stale(run_dir.state, "test", cfg):
+        if cfg.test_episodes and evaluation.stale(
+            run_dir.state, "test", loop.eval_cfg, cfg.iterations
+        ):
             run_dir.finish("test", evaluation.final_test(loop))
-        if cfg.oneshot and evaluation.stale(run_dir.state, "oneshot", cfg):
+        if cfg.oneshot and evaluation.stale(
+            run_dir.state, "oneshot", loop.eval_cfg, cfg.iterations
+        ):
             run_dir.finish("oneshot", evaluation.oneshot(loop))
         failed = False
         return RunResult(run_dir.path, list(run_dir.state.metrics), run_dir.state.best.iteration)
@@ -82,10 +96,12 @@ def run(
 
 
 class Loop:
-    """The loop of ``cfg`` in ``run_dir``, from its committed state (``run_dir.state``)."""
+    """The loop of ``cfg`` in ``run_dir``, from its committed state (``run_dir.state``): it reads
+    the loop's keys itself and hands each layer its part of ``cfg``."""
 
     def __init__(self, cfg: RunConfig, run_dir: RunDir, resume: bool) -> None:
         self.cfg, self.dir = cfg, run_dir
+        self.fit_cfg, self.eval_cfg = cfg.part(FitConfig), cfg.part(EvalConfig)
         run_dir.open(cfg, resume=resume)
         torch.set_num_threads(cfg.threads)
         self._opened = ExitStack()  # the expert's process, the metric sinks: closed by close()
@@ -100,21 +116,33 @@ class Loop:
 
     def _open(self, cfg: RunConfig, run_dir: RunDir) -> None:
         # before the envs: its process loads meanwhile, and its module may register the env
-        started = labelling.start(cfg, self._opened)
+        expert_cfg = cfg.part(ExpertConfig)
+        started = labelling.start(expert_cfg, threads=cfg.threads, opened=self._opened)
         self.envs = [make_env(cfg.env, **_env_kwargs(cfg)) for _ in range(cfg.num_envs)]
         warn_unless_reproducible(cfg.env, cfg.eval_seed, **_env_kwargs(cfg))
         self.expert = Labeller.open(
-            cfg,
+            expert_cfg,
             run_dir.path,
             self.envs[0].action_space,
             started,
+            run=cfg.to_dict(),
             make_env=lambda **kw: make_env(cfg.env, **{**_env_kwargs(cfg), **kw}),
             opened=self._opened,
         )
-        self.rule = rules.from_config(cfg)
+        self.rule = rules.from_config(cfg.part(RuleConfig))
         # torch's default seed differs per process: seed the first net (an empty start acts with it)
         seed_torch(cfg.seed, 0, "init")
-        self.learner = Learner(cfg, self.envs[0].observation_space, self.envs[0].action_space)
+        self.learner = self.new_learner()
+        if (
+            self.rule.needs_scores
+            and cfg.uncertainty == "dropout"
+            and isinstance(self.learner.net, ModulePolicy)
+            and not self.learner.net.has_dropout
+        ):
+            raise UserError(
+                f"--policy {cfg.policy!r}: the network has no nn.Dropout module with p > 0, so "
+                "its dropout samples cannot disagree; add one, or use --uncertainty ensemble"
+            )
         self.store = DatasetStore(run_dir.dataset_path)
         run_dir.check_dataset(self.store)
         if run_dir.state.completed >= 0:
@@ -147,7 +175,7 @@ class Loop:
         if i == 0:
             return self._start_set()
         return self.episodes(
-            rollout_seeds(self.cfg, i),
+            self.rollout_seeds(i, self.cfg.rollout_episodes),
             self.learner_drives,
             record=self.cfg.record_rollouts,
             options=self.cfg.rollout_reset_options or None,
@@ -191,7 +219,7 @@ class Loop:
             return None
         if i == 0:
             return eps.actions
-        return self.expert.ask(i, eps, picked, rollout_seeds(self.cfg, i))
+        return self.expert.ask(i, eps, picked, self.rollout_seeds(i, self.cfg.rollout_episodes))
 
     def aggregate(
         self,
@@ -227,13 +255,13 @@ class Loop:
         if not len(self.store):
             return np.nan, np.nan
         obs, actions = self.store.columns["obs"], self.store["action"]
-        return fit(self.learner, obs, actions, self.cfg, rng(self.cfg.seed, i, "fit"))
+        return fit(self.learner, obs, actions, self.fit_cfg, rng(self.cfg.seed, i, "fit"))
 
     def evaluate(self, i: int) -> Episodes:
         """The learner on the evaluation episodes, every ``eval_every`` iterations and at the
         last (else no episodes)."""
         evaluated = i % self.cfg.eval_every == 0 or i == self.cfg.iterations
-        return self.episodes(eval_seeds(self.cfg) if evaluated else (), self.learner_drives)
+        return self.episodes(eval_seeds(self.eval_cfg) if evaluated else (), self.learner_drives)
 
     def record(
         self,
@@ -319,10 +347,10 @@ class Loop:
             return _no_episodes(self.envs[0])  # resumed, or empty start
         expert_drives = expert_driver(self.expert, self.expert.uses_privileged)
         if steps is None:
-            seeds = rollout_seeds(cfg, 0, cfg.initial_episodes)
+            seeds = self.rollout_seeds(0, cfg.initial_episodes)
             return self.episodes(seeds, expert_drives, record=cfg.record_rollouts)
-        seeds = rollout_seeds(
-            cfg, 0, steps if cfg.initial_steps is not None else cfg.initial_episodes
+        seeds = self.rollout_seeds(
+            0, steps if cfg.initial_steps is not None else cfg.initial_episodes
         )
         return run_episodes(
             self.envs[:1],
@@ -332,6 +360,17 @@ class Loop:
             record_expert_input=self.expert.uses_privileged,
             record_steps=cfg.record_rollouts,
         )
+
+    def new_learner(self) -> Learner:
+        """A fresh learner of the run's network and scoring, for its envs."""
+        obs_space, action_space = self.envs[0].observation_space, self.envs[0].action_space
+        cfg = self.cfg
+        return Learner(cfg.part(NetConfig), cfg.part(ScoringConfig), obs_space, action_space)
+
+    def rollout_seeds(self, i: int, n: int) -> np.ndarray:
+        """The reset seeds of iteration ``i``'s ``n`` roll-out episodes (iteration 0: the start
+        set's)."""
+        return rollout_seeds(self.eval_cfg, self.cfg.seed, i, n)
 
     def learner_drives(self, obs: np.ndarray, _: np.ndarray | None) -> np.ndarray:
         crash_point("drive")

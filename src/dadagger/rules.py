@@ -39,13 +39,16 @@ import functools
 import inspect
 from collections.abc import Callable
 from dataclasses import dataclass, field
-from typing import Any, ClassVar
+from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
 from dadagger import selection
 from dadagger.errors import UserError
 from dadagger.plugins import import_attr
+
+if TYPE_CHECKING:
+    from dadagger.config import RuleConfig
 
 # Config keys of their own that a rule's parameter of the same name takes its value from, with
 # the value a rule without that parameter gets in a sweep (so configurations that differ only
@@ -318,22 +321,23 @@ def rule_class(method: str) -> type[Rule]:
     return obj
 
 
-def from_config(cfg: Any) -> Rule:
+def from_config(cfg: RuleConfig) -> Rule:
     """The run's rule (``cfg.method``) built with its parameters: ``alpha`` and ``threshold``
     from the config keys of that name, every other from ``cfg.rule_kwargs``."""
     cls = rule_class(cfg.method)
     return cls(**_arguments(cls, cfg))
 
 
-def _arguments(cls: type[Rule], cfg: Any) -> dict[str, Any]:
+def _arguments(cls: type[Rule], cfg: RuleConfig) -> dict[str, Any]:
     params = cls.parameters()
     flat = {k: getattr(cfg, k) for k in SELECTION_KEYS if k in params}
     return {**{k: v for k, v in flat.items() if v is not None}, **cfg.rule_kwargs}
 
 
-def problems(cfg: Any) -> list[str]:
+def problems(cfg: RuleConfig) -> list[str]:
     """What a config lacks for its rule, or gives it wrongly (config validation asks here, never
-    by name); last, the rule's own checks (a ValueError of its constructor)."""
+    by name); last, the rule's own checks (a ValueError of its constructor). (What scoring a
+    rule ``needs_scores`` takes, the config checks with the scoring keys.)"""
     from dadagger.config import type_problem  # config imports this module to check a config
 
     cls, method = rule_class(cfg.method), cfg.method
@@ -361,14 +365,6 @@ def problems(cfg: Any) -> list[str]:
             wanted = type_problem(given[k], p.annotation)
             if wanted:
                 out.append(f"rule_kwargs {k} must be {wanted}, got {given[k]!r}")
-    if cls.needs_scores and cfg.members < 2:
-        out.append(
-            f"members (M) must be >= 2 to measure disagreement with {cfg.uncertainty}, "
-            f"got {cfg.members}"
-        )
-    # (a user's network has its own dropout modules: the learner checks them)
-    if cls.needs_scores and cfg.uncertainty == "dropout" and cfg.dropout <= 0 and not cfg.policy:
-        out.append("dropout scoring needs dropout > 0 (or use uncertainty=ensemble)")
     if not out:
         try:
             cls(**arguments)

@@ -10,7 +10,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from dadagger.config import RunConfig
+from dadagger.config import EvalConfig
 
 PHASES = {
     "rollout": 1,
@@ -34,19 +34,17 @@ def seed_torch(seed: int, iteration: int, phase: str) -> None:
     torch.manual_seed(int(rng(seed, iteration, phase).integers(2**63 - 1)))
 
 
-def rollout_seeds(cfg: RunConfig, iteration: int, n: int | None = None) -> np.ndarray:
-    """The reset seeds of ``iteration``'s roll-out (``n``, else ``rollout_episodes``, of them),
-    disjoint from the evaluation and test seeds."""
+def rollout_seeds(cfg: EvalConfig, seed: int, iteration: int, n: int) -> np.ndarray:
+    """The ``n`` reset seeds of ``iteration``'s roll-out in the run of ``seed``, disjoint from
+    the evaluation and test seeds of ``cfg``."""
     low = cfg.eval_seed + cfg.eval_episodes
-    return rng(cfg.seed, iteration, "rollout").integers(
-        low, 2**31 - 1, size=n or cfg.rollout_episodes
-    )
+    return rng(seed, iteration, "rollout").integers(low, 2**31 - 1, size=n)
 
 
-def eval_seeds(cfg: RunConfig) -> range:
+def eval_seeds(cfg: EvalConfig) -> range:
     return range(cfg.eval_seed, cfg.eval_seed + cfg.eval_episodes)
 
 
-def held_out_seeds(cfg: RunConfig) -> range:
+def held_out_seeds(cfg: EvalConfig) -> range:
     """The test episodes' seeds (the final policy's unseen episodes): below the evaluation's."""
     return range(cfg.eval_seed - cfg.test_episodes, cfg.eval_seed)

@@ -13,7 +13,7 @@ from typing import Protocol
 import numpy as np
 import torch
 
-from dadagger.config import RunConfig
+from dadagger.config import FitConfig
 from dadagger.learner import Learner
 
 MEMORY_BUDGET_BYTES = 2 << 30  # observations up to this size are read into memory once per fit
@@ -34,7 +34,7 @@ def fit(
     learner: Learner,
     obs: np.ndarray | Rows,
     actions: np.ndarray,
-    cfg: RunConfig,
+    cfg: FitConfig,
     rng: np.random.Generator,
 ) -> tuple[float, float]:
     """Train ``learner.net`` in place; returns (train loss, validation loss) of the kept weights.
@@ -42,7 +42,8 @@ def fit(
     Randomness (split, shuffles, dropout masks, and the init of a fresh net) all comes from
     ``rng``, so a fit is a pure function of its inputs. ``fit=finetune`` starts from the weights
     of the learner's last fit (a first fit starts fresh, as a scratch one) for ``finetune_epochs``;
-    ``patience`` stops a fit early. ``obs`` larger than ``MEMORY_BUDGET_BYTES`` is read from
+    ``patience`` stops a fit early; a ``learner.bootstrap`` ensemble's members each fit their own
+    resample of the training split. ``obs`` larger than ``MEMORY_BUDGET_BYTES`` is read from
     disk a minibatch at a time: the same rows in the same order, so the same fit.
     """
     torch.manual_seed(int(rng.integers(2**63 - 1)))
@@ -78,11 +79,7 @@ def fit(
         if cfg.class_weighting and coding.classes
         else None
     )
-    resampled = (
-        _bootstrap(n, train_idx, net.members, rng).to(device)
-        if cfg.uncertainty == "bootstrap"
-        else None
-    )
+    resampled = _bootstrap(n, train_idx, net.members, rng).to(device) if learner.bootstrap else None
     opt = (torch.optim.Adam if cfg.optimizer == "adam" else torch.optim.SGD)(
         net.parameters(), lr=cfg.lr, weight_decay=cfg.weight_decay
     )

@@ -25,7 +25,13 @@ from typing import Any
 import numpy as np
 
 from dadagger import rules
-from dadagger.config import EXTENDABLE_KEYS, RunConfig
+from dadagger.config import (
+    EXTENDABLE_KEYS,
+    NetConfig,
+    RuleConfig,
+    RunConfig,
+    ScoringConfig,
+)
 from dadagger.errors import UserError
 from dadagger.runstate import FileEntry, IterationFile, RunState
 
@@ -221,7 +227,8 @@ def _build(cfg: RunConfig, method: str, overrides: dict[str, Any], kwargs: dict)
     """The rule ``method`` as a run of ``cfg`` with these keys would build it (its checks)."""
     keys = {k: v for k, v in overrides.items() if k in ("alpha", "threshold", "members")}
     try:
-        return rules.from_config(cfg.replace(method=method, rule_kwargs=kwargs, **keys))
+        built = cfg.replace(method=method, rule_kwargs=kwargs, **keys)  # the run's checks
+        return rules.from_config(built.part(RuleConfig))
     except UserError as exc:
         raise UserError(
             f"--methods {method}: {str(exc).removeprefix('invalid config: ')}"
@@ -246,7 +253,8 @@ def replay(
     env = make_env(cfg.env, **cfg.env_kwargs)
     spaces = env.observation_space, env.action_space
     env.close()
-    learner = Learner(cfg.replace(device="cpu", members=members), *spaces)
+    scored = cfg.replace(device="cpu", members=members)
+    learner = Learner(scored.part(NetConfig), scored.part(ScoringConfig), *spaces)
     run_dir = RunDir(path)  # its lock: a run is not screened while it writes
     try:
         state = run_dir.read_state() or RunState()
@@ -501,7 +509,7 @@ def _own_rule(cfg: RunConfig, overrides: dict[str, Any]) -> tuple[str, dict[str,
     """The run's own rule (its method and parameters), unless other scores replace its own."""
     if overrides.get("members", cfg.members) != cfg.members:
         return None
-    return cfg.method, rules.from_config(cfg).get_params()
+    return cfg.method, rules.from_config(cfg.part(RuleConfig)).get_params()
 
 
 @contextlib.contextmanager

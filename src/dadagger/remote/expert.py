@@ -15,14 +15,14 @@ import threading
 import time
 from collections.abc import Callable
 from pathlib import Path
-from typing import Literal
+from typing import Any, Literal
 
 import gymnasium as gym
 import numpy as np
 from PIL import Image
 from tqdm.auto import tqdm
 
-from dadagger.config import EXTENDABLE_KEYS, RunConfig
+from dadagger.config import EXTENDABLE_KEYS
 from dadagger.remote.describe import describe_env
 from dadagger.remote.queue import UNDO_SECONDS, LabelQueue, Query, space_json
 from dadagger.rollout import Episodes
@@ -41,14 +41,16 @@ def is_remote(spec: str) -> bool:
 
 class RemoteExpert:
     """Asks the queue in ``run_dir`` and blocks, polling, until every query of the batch is
-    answered; :meth:`describe` must give it the states (with their context) first."""
+    answered; :meth:`describe` must give it the states (with their context) first. The queue is
+    bound to the run's config ``run`` (``RunConfig.to_dict()``) but for the keys a resume may
+    change: a queue of another run is refused."""
 
     def __init__(
         self,
         run_dir: str | Path,
-        cfg: RunConfig,
         action_space: gym.spaces.Space,
         *,
+        run: dict[str, Any],
         uses_privileged: bool,
         make_env: Callable[..., gym.Env],
         poll: float = 0.2,
@@ -57,8 +59,8 @@ class RemoteExpert:
         self.dir, self.space, self.make_env, self.poll = Path(run_dir), action_space, make_env, poll
         self.uses_privileged = uses_privileged
         self.queue = LabelQueue(run_dir)
-        run = {k: v for k, v in cfg.to_dict().items() if k not in EXTENDABLE_KEYS}
-        self.queue.bind(run, space_json(action_space))
+        bound = {k: v for k, v in run.items() if k not in EXTENDABLE_KEYS}
+        self.queue.bind(bound, space_json(action_space))
         self.queue.set_meta("task", task or {})
         self._asked: tuple[int, list[Query]] | None = None
         self._seconds: tuple[int, np.ndarray] | None = None
@@ -84,9 +86,9 @@ class RemoteExpert:
     def open(
         cls,
         run_dir: str | Path,
-        cfg: RunConfig,
         action_space: gym.spaces.Space,
         *,
+        run: dict[str, Any],
         template: object | None,
         make_env: Callable[..., gym.Env],
     ) -> RemoteExpert:
@@ -99,10 +101,10 @@ class RemoteExpert:
             privileged = "expert_input" in probe.reset(seed=0)[1]
             probe.close()
         probe = make_env()
-        task = describe_env(cfg.env, probe)
+        task = describe_env(run["env"], probe)
         probe.close()
         return cls(
-            run_dir, cfg, action_space, uses_privileged=privileged, make_env=make_env, task=task
+            run_dir, action_space, run=run, uses_privileged=privileged, make_env=make_env, task=task
         )
 
     def close(self) -> None:
