@@ -99,7 +99,7 @@ def test_each_layer_is_typed_to_take_its_group():
     def hint(fn, name: str = "cfg") -> str:  # as written (rules names its group for mypy only)
         return inspect.signature(fn).parameters[name].annotation
 
-    assert (hint(Learner.__init__), hint(Learner.__init__, "scoring")) == (
+    assert (hint(Learner.__init__), hint(Learner.__init__, "scoring_cfg")) == (
         "NetConfig",
         "ScoringConfig",
     )
@@ -124,10 +124,10 @@ def test_a_run_hands_each_layer_exactly_its_group(monkeypatch, tmp_path):
         return wrapped
 
     class SpyLearner(Learner):
-        def __init__(self, cfg, scoring, *args) -> None:
+        def __init__(self, cfg, scoring_cfg, *args) -> None:
             handed.setdefault("learner", set()).add(type(cfg))
-            handed.setdefault("learner scoring", set()).add(type(scoring))
-            super().__init__(cfg, scoring, *args)
+            handed.setdefault("learner scoring", set()).add(type(scoring_cfg))
+            super().__init__(cfg, scoring_cfg, *args)
 
     monkeypatch.setattr(loop, "Learner", SpyLearner)
     monkeypatch.setattr(loop, "fit", spy("fit", loop.fit))

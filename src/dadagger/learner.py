@@ -211,7 +211,7 @@ def policy_factory(spec: str) -> Callable[..., nn.Module]:
 
 class Learner:
     """A policy with its action coding; builds fresh networks from ``cfg`` (for scratch fits),
-    and scores states as ``scoring`` says.
+    and scores states as ``scoring_cfg`` says.
 
     ``fitted`` says whether ``net`` has been trained (or loaded) yet: a warm-started fit needs
     something to start from. ``bootstrap``: each member is fitted on its own resample of the
@@ -222,7 +222,7 @@ class Learner:
     def __init__(
         self,
         cfg: NetConfig,
-        scoring: ScoringConfig,
+        scoring_cfg: ScoringConfig,
         obs_space: gym.spaces.Space,
         action_space: gym.spaces.Space,
     ) -> None:
@@ -231,17 +231,17 @@ class Learner:
                 f"unsupported observation space {obs_space}: need a Box of shape (D,) or (H, W, C)"
             )
         if (
-            scoring.disagreement == "variance"
+            scoring_cfg.disagreement == "variance"
             and cfg.head == "auto"
             and isinstance(action_space, gym.spaces.Discrete)
         ):
             raise UserError("--disagreement variance: Discrete actions are unordered; use entropy")
         self.cfg, self.obs_space = cfg, obs_space
         self.coding = ActionCoding.for_space(action_space, cfg.head, cfg.bins, cfg.output)
-        self.rule = scoring.disagreement
-        self.samples = scoring.members  # scored predictions per state
-        self.members = scoring.members if scoring.uncertainty != "dropout" else 1
-        self.bootstrap = scoring.uncertainty == "bootstrap"
+        self.rule = scoring_cfg.disagreement
+        self.samples = scoring_cfg.members  # scored predictions per state
+        self.members = scoring_cfg.members if scoring_cfg.uncertainty != "dropout" else 1
+        self.bootstrap = scoring_cfg.uncertainty == "bootstrap"
         self.device = resolve_device(cfg.device)
         self.factory = None if cfg.policy is None else policy_factory(cfg.policy)
         self.net: Net = self.new_net()
