@@ -36,8 +36,9 @@ ORDER = [
     *("bins", "output", "policy", "policy_kwargs", "hidden", "activation", "dropout"),
     *("cnn_channels", "normalize_obs", "fit", "epochs", "finetune_epochs", "patience"),
     *("precision", "fit_steps", "batch_size", "lr", "lr_schedule", "optimizer", "weight_decay"),
-    *("class_weighting", "val_fraction", "diagnose_missed", "wrong_tolerance", "oneshot", "log"),
-    *("record_rollouts", "expert_timeout", "trust_pickle", "seed", "threads", "device"),
+    *("class_weighting", "val_fraction", "diagnose_missed", "wrong_tolerance", "oneshot"),
+    *("oneshot_labels", "log", "record_rollouts", "expert_timeout", "trust_pickle", "seed"),
+    *("threads", "device"),
 ]
 
 

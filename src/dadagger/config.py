@@ -409,6 +409,13 @@ class EvalConfig(_Group):
         "After the last iteration, fit a FRESH learner once on the final dataset and evaluate it "
         "(the paper's dataset-construction check); saved in oneshot.json.",
     )
+    oneshot_labels: list[int] = _f(
+        [],
+        "Label counts at which a FRESH learner is fitted once on the first that many labels "
+        "the run bought (the start set, then each iteration's in the order its rule wanted "
+        "them) and evaluated on the evaluation episodes: datasets compared at equal labels, "
+        "whatever the refits before; saved in shots.json.",
+    )
 
     def _problems(self) -> Iterator[str]:
         if self.eval_every < 1:
@@ -423,6 +430,9 @@ class EvalConfig(_Group):
             )
         if self.eval_seed < 0:
             yield f"eval_seed must be >= 0, got {self.eval_seed}"
+        labels = self.oneshot_labels
+        if any(n < 1 for n in labels) or labels != sorted(set(labels)):
+            yield f"oneshot_labels must be increasing positive integers, got {labels}"
 
 
 GROUPS: tuple[type[_Group], ...] = (
@@ -446,8 +456,9 @@ KEYS: tuple[str, ...] = (
     *("bins", "output", "policy", "policy_kwargs", "hidden", "activation", "dropout"),
     *("cnn_channels", "normalize_obs", "fit", "epochs", "finetune_epochs", "patience"),
     *("precision", "fit_steps", "batch_size", "lr", "lr_schedule", "optimizer", "weight_decay"),
-    *("class_weighting", "val_fraction", "diagnose_missed", "wrong_tolerance", "oneshot", "log"),
-    *("record_rollouts", "expert_timeout", "trust_pickle", "seed", "threads", "device"),
+    *("class_weighting", "val_fraction", "diagnose_missed", "wrong_tolerance", "oneshot"),
+    *("oneshot_labels", "log", "record_rollouts", "expert_timeout", "trust_pickle", "seed"),
+    *("threads", "device"),
 )
 
 

@@ -21,8 +21,8 @@ import numpy as np
 
 from dadagger.atomic import atomic_write_bytes
 from dadagger.errors import UserError
-from dadagger.experiments import efficiency, records
-from dadagger.experiments.curves import curves_csv
+from dadagger.experiments import comparisons, efficiency, records
+from dadagger.experiments.curves import curves_csv, shots_csv
 from dadagger.experiments.figures import (
     plot_curves,
     plot_label_efficiency,
@@ -283,6 +283,7 @@ def _seconds(run: dict) -> dict:
     out = {p: sum(row.get(f"{p}_seconds") or 0.0 for row in run["metrics"]) for p in PHASE_NAMES}
     for extra in ("test", "oneshot"):
         out[extra] = (run.get(extra) or {}).get("seconds") or 0.0
+    out["oneshot"] += sum(s.get("seconds") or 0.0 for s in run.get("shots") or [])
     return out | {"total": sum(out.values())}
 
 
@@ -304,6 +305,7 @@ def phase_times(runs: list[dict]) -> dict:
     return {
         "rows": rows,
         "runs_counted": len(counted),
+        "shots": any(r.get("shots") for r in runs),
         "sweep_hours": sum(s["total"] for s in counted) / 3600,
     }
 
@@ -553,8 +555,9 @@ def timing_markdown(times: dict) -> list[str]:
         "",
         "Mean wall time per run of each phase of the loop, summed over its iterations "
         "(`*_seconds` in metrics.csv and runs.csv; test: the final policy's test episodes; "
-        "oneshot: the one-shot refit and its evaluation), over finished runs; start-up and "
-        "checkpoint writing are not timed.",
+        "oneshot: the one-shot refit and its evaluation"
+        + (", and those at fixed label counts" if times["shots"] else "")
+        + "), over finished runs; start-up and checkpoint writing are not timed.",
         "",
     ]
     lines += _md_table(
@@ -615,8 +618,10 @@ def render_markdown(
     histograms: Sequence[str] = (),
     horizon: dict[str, float] | None = None,
     efficiency_plot: str | None = None,
+    paired: list[comparisons.Comparison] | None = None,
 ) -> str:
-    """report.md; ``histograms`` is the label-histogram section (figures.write_histograms)."""
+    """report.md; ``histograms`` is the label-histogram section (figures.write_histograms);
+    ``paired``: the comparisons of the paired test, where the report uses it."""
     finished = [r for r in runs if r["status"] == "finished"]
     lines = _header(meta, runs, sweep_dir, experts)
     lines += [
@@ -649,13 +654,20 @@ def render_markdown(
     for name in plots:
         lines += [f"![{name}]({name})", ""]
     lines += claim_markdown(summary, envs, table, experts)
+    auc = (
+        None
+        if paired is None
+        else {f.conf.key: f.result.verdict() for f in paired if f.measure == "AUC"}
+    )
     lines += efficiency.markdown(
         configurations(runs),
         {r["_key"]: r for r in summary},
         experts,
         horizon or {},
         efficiency_plot,
+        auc,
     )
+    lines += comparisons.markdown(paired or [])
     lines += oneshot_markdown(summary, runs) + list(histograms)
     if finished:
         lines += timing_markdown(phase_times(runs))
@@ -665,10 +677,11 @@ def render_markdown(
 def write_report(
     sweep_dir: str | Path, *, expert_return: Any = None, against: str | Path | None = None
 ) -> list[Path]:
-    """Write report.md, summary.csv, runs.csv, curves.csv (``curves``: per run and iteration),
-    return.png (and success.png where success is defined, test_success.png where runs have test
-    episodes, label_efficiency.png where the expert's return is known, label_histograms.png
-    where the action is 1-D steering).
+    """Write report.md, summary.csv, runs.csv, curves.csv (``curves``: per run and iteration;
+    shots.csv where runs made one-shot refits at fixed label counts; comparisons.csv where
+    sweep.yaml's ``report.test`` is ``paired``), return.png (and success.png where success is
+    defined, test_success.png where runs have test episodes, label_efficiency.png where the
+    expert's return is known, label_histograms.png where the action is 1-D steering).
     ``expert_return`` overrides sweep.yaml's ``report.expert_return``; ``against``, an earlier
     sweep's summary.csv, adds a section comparing each configuration with its figures there."""
     root = Path(sweep_dir)
@@ -686,6 +699,16 @@ def write_report(
     )
     summary = summarise(runs, experts, horizon)
     written, plots = [root / "summary.csv", root / "runs.csv", root / "curves.csv"], []
+    if any(r.get("shots") for r in runs):
+        written.append(root / "shots.csv")
+        atomic_write_bytes(written[-1], shots_csv(runs).encode())
+    paired = None
+    if _test(settings) == "paired":
+        paired = comparisons.compare(confs, experts, horizon)
+        written.append(root / "comparisons.csv")
+        atomic_write_bytes(
+            written[-1], csv_text(comparisons.rows(paired), comparisons.COLUMNS).encode()
+        )
     atomic_write_bytes(written[0], summary_csv(summary).encode())
     atomic_write_bytes(written[1], runs_csv(runs_rows(runs, experts, horizon)).encode())
     atomic_write_bytes(written[2], curves_csv(runs).encode())
@@ -706,12 +729,21 @@ def write_report(
     if any("label_histograms.png" in line for line in histograms):
         extra += [root / "label_histograms.png", root / "label_histograms.csv"]
     markdown = render_markdown(
-        meta, runs, summary, root, experts, plots, histograms, horizon, figure
+        meta, runs, summary, root, experts, plots, histograms, horizon, figure, paired
     )
     if against is not None:
         markdown += "\n" + "\n".join(against_markdown(summary, read_summary(against), against))
     atomic_write_bytes(root / "report.md", markdown.encode())
     return [root / "report.md", *written, *(root / p for p in plots), *extra]
+
+
+def _test(settings: dict) -> str:
+    """sweep.yaml's ``report.test``: ``noise`` (the default: twice the combined standard error,
+    unpaired) or ``paired`` (``comparisons``: paired by seed, Holm-corrected)."""
+    test = settings.get("test", "noise")
+    if test not in ("noise", "paired"):
+        raise UserError(f"report.test: noise or paired, got {test!r}")
+    return test
 
 
 # --- against an earlier sweep -------------------------------------------------------------
