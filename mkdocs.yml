@@ -34,15 +34,16 @@ nav:
   - What a fit costs: compute.md
   - API reference:
       - api/index.md
-      - Runs: api/runs.md
+      - Config: api/config.md
+      - The algorithm: api/algorithm.md
       - Rules: api/rules.md
       - Selection and scoring: api/selection.md
+      - Learner: api/learner.md
+      - Storage: api/data.md
+      - Interfaces: api/interfaces.md
       - Experts: api/experts.md
       - Environments: api/envs.md
-      - Learner: api/learner.md
-      - Data and export: api/data.md
       - Experiments: api/experiments.md
-      - A person as the expert: api/remote.md
 
 validation:
   omitted_files: warn

@@ -29,7 +29,13 @@ import torch.nn.functional as F
 
 from dadagger.envs.toy import PointMass, point_mass_expert
 
-PHASES = {"rollout": 1, "select": 2, "fit": 3, "score": 4, "eval": 5}  # dadagger.seeding.PHASES
+PHASES = {
+    "rollout": 1,
+    "select": 2,
+    "fit": 3,
+    "score": 4,
+    "eval": 5,
+}  # dadagger.algorithm.seeding.PHASES
 
 
 @dataclass(frozen=True)

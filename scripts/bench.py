@@ -18,7 +18,7 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from dadagger.policies import Policy, mlp
+from dadagger.learner.policies import Policy, mlp
 from scripts.output import print_results
 
 
@@ -40,7 +40,7 @@ def _best_of(fn: Callable[[], object], repeats: int) -> float:
 
 def _learner(obs_space: gym.spaces.Box, action_space: gym.spaces.Box, **cfg):
     from dadagger.config import NetConfig, RunConfig, ScoringConfig
-    from dadagger.learner import Learner
+    from dadagger.learner.model import Learner
 
     run = RunConfig(members=25, **cfg)
     return Learner(run.part(NetConfig), run.part(ScoringConfig), obs_space, action_space)
@@ -144,8 +144,8 @@ def fit_speed(samples: int, repeats: int) -> dict[str, float | str]:
     wall time, so that other jobs on a shared machine inflate it less."""
     from dadagger.config import FitConfig, NetConfig, ScoringConfig
     from dadagger.experiments.sweep import load_sweep
-    from dadagger.learner import Learner
-    from dadagger.training import fit
+    from dadagger.learner.model import Learner
+    from dadagger.learner.training import fit
 
     cfg = dict(load_sweep("car-racing-tuned").runs)["dadagger-M25-a0.1-s0"].replace(
         epochs=1, patience=None, fit="scratch", device="cpu"
@@ -180,7 +180,7 @@ def store_append(large_rows: int, repeats: int) -> dict[str, float]:
     dataset store of 1,000 rows and to one of ``large_rows`` (built by appends of 1,000), the best
     of ``repeats`` each, interleaved so that both see the same machine load; and the seconds to
     open the large store (which checks every segment against its checksum)."""
-    from dadagger.data import DatasetStore
+    from dadagger.storage.data import DatasetStore
 
     frames = np.random.default_rng(0).integers(0, 256, (1000, 96, 96, 3), dtype=np.uint8)
     batch: dict[str, np.ndarray] = {
@@ -246,7 +246,8 @@ def iteration_over_floor(name: str, cfg) -> dict[str, float]:
 
     Simulator time is measured inside env.step/reset during that iteration's roll-out and
     evaluation; iteration 1 has the smallest dataset and so the shortest fit: the worst case."""
-    from dadagger import loop, run
+    from dadagger import run
+    from dadagger.algorithm import loop
 
     real_make, real_iteration = loop.make_env, loop.Loop.iteration
 

@@ -24,10 +24,10 @@ from typing import Any
 
 import numpy as np
 
-from dadagger.atomic import atomic_write_json
 from dadagger.config import RunConfig
-from dadagger.data import DatasetStore
-from dadagger.runstate import RunState
+from dadagger.storage.atomic import atomic_write_json
+from dadagger.storage.data import DatasetStore
+from dadagger.storage.runstate import RunState
 
 CONFIG: dict[str, Any] = {
     "env": "dadagger/PointMass-v0",
@@ -54,7 +54,7 @@ def _child(config: Path, out: Path, resume: bool, crash_at: str | None) -> tuple
     cmd = [
         sys.executable,
         "-m",
-        "dadagger.cli",
+        "dadagger.interfaces.cli",
         "run",
         "--config",
         str(config),

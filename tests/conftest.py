@@ -35,7 +35,7 @@ def tiny(**changes) -> RunConfig:
 def learner_of(cfg: RunConfig, obs_space: gym.spaces.Space, action_space: gym.spaces.Space):
     """The learner a run of ``cfg`` builds: from its network and scoring parts."""
     from dadagger.config import NetConfig, ScoringConfig
-    from dadagger.learner import Learner
+    from dadagger.learner.model import Learner
 
     return Learner(cfg.part(NetConfig), cfg.part(ScoringConfig), obs_space, action_space)
 
@@ -57,7 +57,7 @@ class SpyExpert:
 def spy(monkeypatch):
     """Replace expert loading so the loop's expert is a SpyExpert (returned)."""
     expert = SpyExpert()
-    monkeypatch.setattr("dadagger.labelling.open_expert", lambda spec, **_: expert)
+    monkeypatch.setattr("dadagger.algorithm.labelling.open_expert", lambda spec, **_: expert)
     return expert
 
 

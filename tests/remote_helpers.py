@@ -15,7 +15,7 @@ from contextlib import contextmanager
 import numpy as np
 
 from dadagger.envs import toy
-from dadagger.remote.server import open_server
+from dadagger.interfaces.remote.server import open_server
 
 # the built-in experts, answering one query of the API (obs or expert_input as JSON)
 ANSWER = {
@@ -104,7 +104,7 @@ def cli_run(
     command = [
         sys.executable,
         "-m",
-        "dadagger.cli",
+        "dadagger.interfaces.cli",
         "run",
         *args,
         "--out",
@@ -127,7 +127,7 @@ BOX2 = {"type": "box", "shape": [2], "dtype": "float32", "low": [-1.0, -1.0], "h
 
 def fill_queue(run_dir, n: int, *, space: dict = BOX2, task: dict | None = None, learner=None):
     """A queue holding one iteration of ``n`` made-up queries (no loop): the page's tests."""
-    from dadagger.remote.queue import LabelQueue, Query
+    from dadagger.interfaces.remote.queue import LabelQueue, Query
 
     os.makedirs(run_dir, exist_ok=True)
     queue = LabelQueue(run_dir)

@@ -9,7 +9,7 @@ import torch.nn.functional as F
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from dadagger.learner import ActionCoding
+from dadagger.learner.model import ActionCoding
 
 SHAPES = st.sampled_from([(1,), (2,), (3,), (2, 2)])
 

@@ -10,11 +10,11 @@ from typing import Any, Literal, get_args, get_origin, get_type_hints
 
 import pytest
 
-from dadagger.cli import main
 from dadagger.config import RunConfig, hint_alternatives
 from dadagger.errors import UserError
+from dadagger.interfaces.cli import main
 
-BIN = [sys.executable, "-m", "dadagger.cli"]
+BIN = [sys.executable, "-m", "dadagger.interfaces.cli"]
 TINY = [
     "--env",
     "dadagger/PointMass-v0",
@@ -58,7 +58,7 @@ def captured(monkeypatch):
         seen.update(cfg=cfg, out=out, resume=resume)
         return type("R", (), {"metrics": [], "best_iteration": None})()
 
-    monkeypatch.setattr("dadagger.loop.run", fake_run)
+    monkeypatch.setattr("dadagger.algorithm.loop.run", fake_run)
     return seen
 
 
@@ -275,7 +275,7 @@ EVAL_KEYS = ("env", "expert", "env_kwargs", "num_envs", "expert_timeout", "trust
 def test_expert_eval_takes_the_run_options_in_the_same_syntax(capsys, monkeypatch):
     seen: list[dict] = []
     monkeypatch.setattr(
-        "dadagger.evaluation.evaluate_expert",
+        "dadagger.algorithm.evaluation.evaluate_expert",
         lambda env, expert, **kw: seen.append({"env": env, "expert": expert, **kw}) or {},
     )
     assert invoke(capsys, "expert", "eval")[0] == 0

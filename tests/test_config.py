@@ -8,7 +8,7 @@ import inspect
 
 import pytest
 
-from dadagger import evaluation, labelling, loop, rules, seeding, training
+from dadagger.algorithm import evaluation, labelling, loop, rules, seeding
 from dadagger.config import (
     GROUPS,
     KEYS,
@@ -21,9 +21,10 @@ from dadagger.config import (
     ScoringConfig,
 )
 from dadagger.errors import UserError
-from dadagger.flags import FIELDS
-from dadagger.learner import Learner
-from dadagger.remote.expert import RemoteExpert
+from dadagger.interfaces.flags import FIELDS
+from dadagger.interfaces.remote.expert import RemoteExpert
+from dadagger.learner import training
+from dadagger.learner.model import Learner
 from tests.conftest import tiny
 
 # The order of the flat config before it was grouped: --help, config-keys, to_dict and sweep run

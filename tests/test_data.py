@@ -13,9 +13,9 @@ import pytest
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from dadagger import atomic, data
-from dadagger.data import EMPTY_SHA256, DatasetStore, content_sha256
 from dadagger.errors import UserError
+from dadagger.storage import atomic, data
+from dadagger.storage.data import EMPTY_SHA256, DatasetStore, content_sha256
 
 
 def _batch(start: int, n: int) -> dict[str, np.ndarray]:
@@ -96,7 +96,7 @@ def test_crashes_and_reopens_never_lose_or_invent_samples(tmp_path, monkeypatch,
 APPENDER = """
 import sys
 import numpy as np
-from dadagger.data import DatasetStore
+from dadagger.storage.data import DatasetStore
 store, batches, size = DatasetStore(sys.argv[1]), int(sys.argv[2]), int(sys.argv[3])
 for k in range(batches):
     ids = np.arange(size * k, size * k + size)

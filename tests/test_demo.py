@@ -6,11 +6,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dadagger.cli import main
 from dadagger.errors import UserError
 from dadagger.experiments import demo
 from dadagger.experiments.efficiency import return_curve, value_at
 from dadagger.experiments.records import RECOMMENDED, configurations, read_sweep_dir
+from dadagger.interfaces.cli import main
 
 TINY = {
     "iterations": 1,

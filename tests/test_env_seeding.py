@@ -6,8 +6,8 @@ import numpy as np
 import pytest
 
 from dadagger import run
+from dadagger.algorithm.rollout import episode_success
 from dadagger.envs import reset_reproduces
-from dadagger.rollout import episode_success
 from tests.conftest import tiny
 
 

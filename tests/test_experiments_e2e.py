@@ -3,7 +3,7 @@
 import numpy as np
 
 from dadagger import RunConfig, run
-from dadagger.data import DatasetStore
+from dadagger.storage.data import DatasetStore
 
 
 def test_car_racing_two_iterations(tmp_path):

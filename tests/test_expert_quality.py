@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from dadagger.evaluation import evaluate_expert
+from dadagger.algorithm.evaluation import evaluate_expert
 from dadagger.experts import BUILTINS
 
 pytestmark = pytest.mark.learning

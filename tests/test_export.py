@@ -16,10 +16,10 @@ import pytest
 from typer.testing import CliRunner
 
 from dadagger import run
-from dadagger.cli import app
-from dadagger.data import DatasetStore
 from dadagger.errors import UserError
-from dadagger.export import export_minari, export_parquet, read_parquet_dataset
+from dadagger.interfaces.cli import app
+from dadagger.storage.data import DatasetStore
+from dadagger.storage.export import export_minari, export_parquet, read_parquet_dataset
 from tests.conftest import tiny
 from tests.test_metric_sinks import _assert_tensorboard_equals_csv
 
@@ -181,7 +181,7 @@ def _cli(out, crash=None, resume=False):
     args = [
         sys.executable,
         "-m",
-        "dadagger.cli",
+        "dadagger.interfaces.cli",
         "run",
         *ARGS,
         "--out",

@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 import torch
 
-from dadagger import training
 from dadagger.config import FitConfig
-from dadagger.data import Column, DatasetStore
+from dadagger.learner import training
+from dadagger.storage.data import Column, DatasetStore
 from tests.conftest import learner_of, tiny
 
 VECTOR = gym.spaces.Box(-np.inf, np.inf, (3,), np.float64)

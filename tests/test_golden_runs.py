@@ -32,7 +32,7 @@ import pytest
 import torch
 
 from dadagger import RunConfig, run
-from dadagger.data import DatasetStore
+from dadagger.storage.data import DatasetStore
 from tests.conftest import machine
 
 FIXTURE = Path(__file__).parent / "data" / "golden_runs.json"

@@ -10,11 +10,12 @@ import numpy as np
 import pytest
 import torch
 
-from dadagger import RunConfig, run, training
+from dadagger import RunConfig, run
 from dadagger.config import FitConfig
-from dadagger.data import DatasetStore
 from dadagger.errors import UserError
-from dadagger.learner import resolve_device
+from dadagger.learner import training
+from dadagger.learner.model import resolve_device
+from dadagger.storage.data import DatasetStore
 from tests.conftest import learner_of, tiny
 
 CUDA = torch.cuda.is_available()

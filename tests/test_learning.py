@@ -20,10 +20,10 @@ import numpy as np
 import pytest
 
 from dadagger import RunConfig, run
+from dadagger.algorithm.evaluation import evaluate_expert
+from dadagger.algorithm.rollout import run_episodes
 from dadagger.envs import make_env
-from dadagger.evaluation import evaluate_expert
 from dadagger.experiments.records import RECOMMENDED
-from dadagger.rollout import run_episodes
 
 pytestmark = pytest.mark.learning
 

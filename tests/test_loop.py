@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from dadagger import run
-from dadagger.data import DatasetStore
 from dadagger.errors import UserError
+from dadagger.storage.data import DatasetStore
 from tests.conftest import tiny
 
 
@@ -79,7 +79,7 @@ def test_dropout_is_on_while_training_and_scoring(tmp_path, monkeypatch):
         "forward",
         lambda self, x: (seen.append(self.training), original(self, x))[1],
     )
-    from dadagger import training
+    from dadagger.learner import training
 
     phases: dict[str, list[bool]] = {}
     real_fit = training.fit
@@ -90,8 +90,8 @@ def test_dropout_is_on_while_training_and_scoring(tmp_path, monkeypatch):
         phases.setdefault("fit", []).extend(seen)
         return out
 
-    monkeypatch.setattr("dadagger.loop.fit", spying_fit)
-    from dadagger.learner import Learner
+    monkeypatch.setattr("dadagger.algorithm.loop.fit", spying_fit)
+    from dadagger.learner.model import Learner
 
     real_scores = Learner.scores
 
@@ -157,7 +157,7 @@ def test_empty_start_runs_and_oneshot_refit_is_saved(tmp_path, spy):
 
 
 def test_test_episodes_evaluate_the_final_policy_on_unseen_seeds(tmp_path, monkeypatch, spy):
-    import dadagger.loop as loop
+    import dadagger.algorithm.loop as loop
 
     seeds = []
     real = loop.run_episodes
@@ -349,7 +349,7 @@ def test_reported_queries_survive_a_sigkill_and_resume(tmp_path, spy, crash, los
 
 
 def test_rollout_reset_options_reach_the_rollouts_only(tmp_path, monkeypatch):
-    import dadagger.loop as loop
+    import dadagger.algorithm.loop as loop
 
     calls = []
     real = loop.run_episodes
@@ -375,9 +375,9 @@ def test_rollout_reset_options_reach_the_rollouts_only(tmp_path, monkeypatch):
 def test_oneshot_labels_refit_on_the_first_labels_in_the_order_the_rule_wanted(
     tmp_path, monkeypatch
 ):
-    from dadagger import evaluation
-    from dadagger.loop import Loop
-    from dadagger.runstate import RunState
+    from dadagger.algorithm import evaluation
+    from dadagger.algorithm.loop import Loop
+    from dadagger.storage.runstate import RunState
 
     seen, shots = {}, []
     select, shot = Loop.select, evaluation.shot

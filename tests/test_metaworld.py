@@ -14,9 +14,9 @@ pytest.importorskip(
 )
 
 from dadagger import RunConfig, run
+from dadagger.algorithm.evaluation import evaluate_expert
 from dadagger.envs import make_env, reset_reproduces
 from dadagger.errors import UserError
-from dadagger.evaluation import evaluate_expert
 
 TASK = {"task": "pick-place-v3"}
 

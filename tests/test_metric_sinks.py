@@ -11,7 +11,7 @@ from tensorboard.backend.event_processing.event_accumulator import EventAccumula
 
 from dadagger import run
 from dadagger.errors import UserError
-from dadagger.metric_sinks import scalars
+from dadagger.interfaces.metric_sinks import scalars
 from tests.conftest import tiny
 
 # metrics.csv column -> one of its tags

@@ -2,7 +2,7 @@
 
 import torch
 
-from dadagger.policies import cnn, mlp
+from dadagger.learner.policies import cnn, mlp
 from scripts.bench import naive_samples
 
 

@@ -6,8 +6,8 @@ from pathlib import Path
 
 import pytest
 
+from dadagger.algorithm.loop import run
 from dadagger.experiments.ray_backend import Shipper, _files, apply_commit, pack, unpack
-from dadagger.loop import run
 from tests.conftest import tiny
 
 

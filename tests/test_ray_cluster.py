@@ -114,7 +114,7 @@ def _stop(temp: str) -> None:
 def _sweep(tmp_path: Path, out: Path, address: str) -> subprocess.CompletedProcess:
     file = tmp_path / "tiny.yaml"
     file.write_text(yaml.safe_dump(SWEEP))
-    cmd = [sys.executable, "-m", "dadagger.cli", "sweep", str(file), "--out", str(out)]
+    cmd = [sys.executable, "-m", "dadagger.interfaces.cli", "sweep", str(file), "--out", str(out)]
     cmd += ["--backend", "ray", "--ray-address", address, "--quiet"]
     return subprocess.run(cmd, env=ENV, capture_output=True, text=True, timeout=300)
 
@@ -170,7 +170,7 @@ def test_a_sweep_runs_whether_or_not_its_nodes_share_its_directory(tmp_path):
     assert state["metrics"][-1]["eval_return_mean"] == in_place["metrics"][-1]["eval_return_mean"]
     assert not list((shared / "blind").glob(".ray-probe-*"))  # the probe file removed
     report = subprocess.run(
-        [sys.executable, "-m", "dadagger.cli", "report", str(shared / "blind")],
+        [sys.executable, "-m", "dadagger.interfaces.cli", "report", str(shared / "blind")],
         env=ENV,
         capture_output=True,
         text=True,

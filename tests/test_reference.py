@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from dadagger import RunConfig, run
-from dadagger.data import DatasetStore
+from dadagger.storage.data import DatasetStore
 
 REFERENCE = Path(__file__).parent.parent / "examples" / "reference_dadagger.py"
 

@@ -12,9 +12,9 @@ from pathlib import Path
 import h5py
 import pytest
 
-from dadagger.data import DatasetStore, content_sha256
-from dadagger.rundir import RunDir
-from dadagger.verify import verify
+from dadagger.storage.data import DatasetStore, content_sha256
+from dadagger.storage.rundir import RunDir
+from dadagger.storage.verify import verify
 from tests.test_data import write_old_dataset
 
 EXPERT = '''
@@ -78,7 +78,14 @@ def _run(tmp_path, out, env_extra=None, resume=False, extra=()):
         *extra,
     ]
     return subprocess.run(
-        [sys.executable, "-m", "dadagger.cli", "run", *args, *(["--resume"] if resume else [])],
+        [
+            sys.executable,
+            "-m",
+            "dadagger.interfaces.cli",
+            "run",
+            *args,
+            *(["--resume"] if resume else []),
+        ],
         env=env,
         capture_output=True,
         text=True,
@@ -148,7 +155,7 @@ def test_sigkill_then_resume_equals_an_uninterrupted_run(tmp_path, reference, cr
         (asked > ref_asked) if lost else (asked == ref_asked)
     )  # paid labels are never asked again
     verify = subprocess.run(
-        [sys.executable, "-m", "dadagger.cli", "verify", str(tmp_path / "run")],
+        [sys.executable, "-m", "dadagger.interfaces.cli", "verify", str(tmp_path / "run")],
         capture_output=True,
         text=True,
     )
@@ -258,7 +265,9 @@ def test_damaged_run_files_give_one_message_and_stay_as_they_were(tmp_path, dama
     )
     assert _snapshot(path) == before
     verify = subprocess.run(
-        [sys.executable, "-m", "dadagger.cli", "verify", str(path)], capture_output=True, text=True
+        [sys.executable, "-m", "dadagger.interfaces.cli", "verify", str(path)],
+        capture_output=True,
+        text=True,
     )
     assert verify.returncode == 1 and "problem:" in verify.stdout
 
@@ -278,7 +287,7 @@ def test_bad_config_file_names_the_file(tmp_path, text, message):
         [
             sys.executable,
             "-m",
-            "dadagger.cli",
+            "dadagger.interfaces.cli",
             "run",
             "--config",
             str(tmp_path / "cfg.yaml"),
@@ -296,7 +305,7 @@ def test_bad_config_file_names_the_file(tmp_path, text, message):
 
 
 def test_a_bad_flag_beside_a_good_config_file_is_not_blamed_on_the_file(tmp_path, capsys):
-    from dadagger.cli import main
+    from dadagger.interfaces.cli import main
 
     (tmp_path / "cfg.yaml").write_text("alpha: 0.2\n")
     args = [
@@ -354,7 +363,7 @@ def test_hung_expert_is_stopped_and_the_run_resumes_as_if_uninterrupted(tmp_path
             str(tmp_path / "run"),
         ]
         run = subprocess.Popen(
-            [sys.executable, "-m", "dadagger.cli", "run", *args],
+            [sys.executable, "-m", "dadagger.interfaces.cli", "run", *args],
             env=env,
             stdout=subprocess.DEVNULL,
             stderr=subprocess.DEVNULL,

@@ -14,12 +14,12 @@ import time
 import numpy as np
 import pytest
 
-from dadagger.data import DatasetStore
 from dadagger.errors import UserError
 from dadagger.experts import load_expert
-from dadagger.remote import queue as queue_mod
-from dadagger.remote.expert import png
-from dadagger.remote.queue import LabelQueue, Query, check_action
+from dadagger.interfaces.remote import queue as queue_mod
+from dadagger.interfaces.remote.expert import png
+from dadagger.interfaces.remote.queue import LabelQueue, Query, check_action
+from dadagger.storage.data import DatasetStore
 from tests.remote_helpers import Labeller, call, cli_run, serving
 
 BASE = [
@@ -455,9 +455,9 @@ def test_a_vector_state_travels_with_its_replayed_picture_and_the_frames_around_
     from matplotlib.image import imread
 
     from dadagger import RunConfig
+    from dadagger.algorithm.rollout import run_episodes
     from dadagger.envs import make_env
-    from dadagger.remote.expert import MAX_SIDE, RemoteExpert
-    from dadagger.rollout import run_episodes
+    from dadagger.interfaces.remote.expert import MAX_SIDE, RemoteExpert
 
     cfg = RunConfig(env="Pendulum-v1", expert="remote", max_episode_steps=12)
     envs = [make_env("Pendulum-v1", max_episode_steps=12) for _ in range(2)]
@@ -577,9 +577,9 @@ def test_an_env_and_expert_from_outside_the_package_labelled_through_the_api(tmp
 
 def test_initial_data_reads_a_parquet_export_as_the_dataset_it_came_from(tmp_path, demos):
     pytest.importorskip("pyarrow")  # the export extra
-    from dadagger import export
     from dadagger.envs import make_env
-    from dadagger.remote.initial import load_initial
+    from dadagger.interfaces.remote.initial import load_initial
+    from dadagger.storage import export
 
     h5 = demos("pixel-point")
     parquet = export.export_parquet(h5.parent, tmp_path / "demos.parquet")

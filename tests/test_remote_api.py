@@ -14,11 +14,11 @@ import urllib.request
 import numpy as np
 import pytest
 
-from dadagger.remote import queue as queue_mod
-from dadagger.remote import schema
-from dadagger.remote.expert import _png_url
-from dadagger.remote.queue import LabelQueue, Query
-from dadagger.remote.server import (
+from dadagger.interfaces.remote import queue as queue_mod
+from dadagger.interfaces.remote import schema
+from dadagger.interfaces.remote.expert import _png_url
+from dadagger.interfaces.remote.queue import LabelQueue, Query
+from dadagger.interfaces.remote.server import (
     add_labellers,
     labeller_report,
     open_server,
@@ -209,7 +209,7 @@ def test_a_queue_of_the_first_version_opens_with_its_answers(tmp_path):
 
 
 def test_the_latest_label_of_a_near_identical_state_is_offered_with_its_labeller(tmp_path):
-    from dadagger.remote.similar import batch_features, similar_labels
+    from dadagger.interfaces.remote.similar import batch_features, similar_labels
 
     batch = batch_features([(q, "null", "[0.5, 1.0]") for q in "abc"])
     answered = [("b", "[0.3]", "ana"), ("a", "[-0.7]", None)]  # the latest first
@@ -301,7 +301,15 @@ def test_a_second_serve_of_a_run_is_refused_in_one_line(tmp_path):
     import sys
 
     fill_queue(tmp_path, 1).close()
-    command = [sys.executable, "-m", "dadagger.cli", "serve", str(tmp_path), "--port", "0"]
+    command = [
+        sys.executable,
+        "-m",
+        "dadagger.interfaces.cli",
+        "serve",
+        str(tmp_path),
+        "--port",
+        "0",
+    ]
     started = [
         subprocess.Popen(command, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
         for _ in range(2)

@@ -16,7 +16,7 @@ from contextlib import contextmanager
 import numpy as np
 import pytest
 
-from dadagger.data import DatasetStore
+from dadagger.storage.data import DatasetStore
 from tests.remote_helpers import call, cli_run, fill_queue, serving
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
@@ -304,7 +304,7 @@ def test_a_tab_gone_without_a_word_frees_its_queries_when_its_lease_runs_out(
 ):
     from playwright.sync_api import expect
 
-    from dadagger.remote import queue as queue_mod
+    from dadagger.interfaces.remote import queue as queue_mod
 
     monkeypatch.setattr(queue_mod, "LEASE_SECONDS", 12.0)
     monkeypatch.setattr(queue_mod, "SILENT_SECONDS", 3.0)  # not renewed for 3 s: not heard from
@@ -328,7 +328,7 @@ def test_a_tab_gone_without_a_word_frees_its_queries_when_its_lease_runs_out(
 def test_a_stopped_server_never_freezes_the_page_and_the_label_is_sent_again(tmp_path, browser):
     from playwright.sync_api import expect
 
-    from dadagger.remote.server import open_server
+    from dadagger.interfaces.remote.server import open_server
 
     fill_queue(tmp_path, 3)
     with serving(tmp_path) as (base, token):
@@ -430,7 +430,7 @@ def test_the_page_says_what_to_do_and_prefills_the_learners_action(tmp_path, bro
 
 
 def test_a_point_mass_state_is_drawn_and_sliders_fit_a_tablet_in_portrait(tmp_path, browser):
-    from dadagger.remote.describe import BUILT_IN
+    from dadagger.interfaces.remote.describe import BUILT_IN
 
     fill_queue(tmp_path, 1, task=BUILT_IN["dadagger/PointMass-v0"])
     with serving(tmp_path) as (base, token):
@@ -534,7 +534,7 @@ def test_the_clip_plays_before_the_state_and_after_and_ends_on_it_keeping_the_va
     afresh, pre-fill and all)."""
     from playwright.sync_api import expect
 
-    from dadagger.remote.expert import _png_url
+    from dadagger.interfaces.remote.expert import _png_url
 
     queue = fill_queue(tmp_path, 2, space=BOX1, task=CAR, learner=lambda j: [0.1])
     urls = [_png_url(np.full((8, 8, 3), shade, np.uint8)) for shade in (40, 80, 120, 160, 200)]
@@ -578,7 +578,7 @@ def test_the_clip_plays_before_the_state_and_after_and_ends_on_it_keeping_the_va
 def test_a_new_batch_clears_the_last_message_and_undo_says_why_it_is_off(tmp_path, browser):
     from playwright.sync_api import expect
 
-    from dadagger.remote.queue import Query
+    from dadagger.interfaces.remote.queue import Query
 
     queue = fill_queue(tmp_path, 1)
     with serving(tmp_path) as (base, token):
@@ -652,7 +652,7 @@ def test_a_point_on_its_target_and_a_tiny_action_stay_visible(tmp_path, browser)
     from PIL import Image
     from playwright.sync_api import expect
 
-    from dadagger.remote.describe import BUILT_IN
+    from dadagger.interfaces.remote.describe import BUILT_IN
 
     queue = fill_queue(
         tmp_path, 1, task=BUILT_IN["dadagger/PointMass-v0"], learner=lambda j: [0.0, 0.0]

@@ -6,7 +6,7 @@ reload keeps the undo stack while the loop has not taken the batch."""
 
 import pytest
 
-from dadagger.remote.describe import BUILT_IN
+from dadagger.interfaces.remote.describe import BUILT_IN
 from tests.remote_helpers import fill_queue, serving
 from tests.test_remote_page import (
     _next_shown,

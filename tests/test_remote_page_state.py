@@ -7,9 +7,9 @@ import time
 
 import pytest
 
-from dadagger.remote import queue as queue_mod
-from dadagger.remote.describe import BUILT_IN
-from dadagger.remote.server import add_labellers, revoke_labellers
+from dadagger.interfaces.remote import queue as queue_mod
+from dadagger.interfaces.remote.describe import BUILT_IN
+from dadagger.interfaces.remote.server import add_labellers, revoke_labellers
 from tests.remote_helpers import fill_queue, serving
 from tests.test_remote_page import (
     _next_shown,
@@ -183,7 +183,7 @@ def test_the_help_names_the_clip_only_where_there_is_one(tmp_path, browser, clip
     if clip:
         import numpy as np
 
-        from dadagger.remote.expert import _png_url
+        from dadagger.interfaces.remote.expert import _png_url
 
         urls = [_png_url(np.full((4, 4, 3), s, np.uint8)) for s in (50, 100)]
         queue.db.execute("UPDATE queries SET frames = ?", (json.dumps(urls),))

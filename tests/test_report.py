@@ -14,9 +14,7 @@ import numpy as np
 import pytest
 from typer.testing import CliRunner
 
-from dadagger.cli import app
 from dadagger.config import RunConfig
-from dadagger.data import DatasetStore
 from dadagger.errors import UserError
 from dadagger.experiments import efficiency, records, stats
 from dadagger.experiments.figures import _marker, histogram_panels, histogram_runs, read_labels
@@ -30,7 +28,9 @@ from dadagger.experiments.report import (
     write_report,
 )
 from dadagger.experiments.sweep import load_sweep, parse_sweep, run_sweep
-from dadagger.rundir import METRIC_COLUMNS
+from dadagger.interfaces.cli import app
+from dadagger.storage.data import DatasetStore
+from dadagger.storage.rundir import METRIC_COLUMNS
 
 CAR = "dadagger/CarRacing-v0"
 

@@ -8,7 +8,8 @@ import numpy as np
 import pytest
 import torch
 
-from dadagger import rules, run, selection
+from dadagger import run
+from dadagger.algorithm import rules, selection
 from dadagger.config import RuleConfig
 from dadagger.errors import UserError
 from dadagger.experiments.records import RECOMMENDED, describe_rule, parse_metrics
@@ -84,7 +85,7 @@ def test_the_base_class_checks_every_answer_and_requires_a_name():
 def test_every_rule_runs_and_the_expert_labels_exactly_what_it_selected(tmp_path, spy, method):
     extra = {"threshold": 0.002} if method == "threshold" else {}
     result = run(tiny(method=method, **extra), tmp_path, progress=False)
-    from dadagger.data import DatasetStore
+    from dadagger.storage.data import DatasetStore
 
     data = DatasetStore(tmp_path / "dataset.h5")
     asked = np.concatenate(spy.batches)
@@ -101,7 +102,7 @@ def test_a_users_rule_loads_from_a_file_and_a_bad_answer_is_refused(tmp_path, sp
     path = tmp_path / "my_rule.py"
     path.write_text(
         "import numpy as np\n"
-        "from dadagger.rules import Rule\n"
+        "from dadagger.algorithm.rules import Rule\n"
         "class Last(Rule):\n"
         "    name = 'last'\n"
         "    needs_scores = False\n"
@@ -125,7 +126,7 @@ def test_a_users_rule_loads_from_a_file_and_a_bad_answer_is_refused(tmp_path, sp
         tiny(method=f"{path}:OldStyle")
     nameless = tmp_path / "nameless.py"
     nameless.write_text(
-        "from dadagger.rules import Rule\n"
+        "from dadagger.algorithm.rules import Rule\n"
         "class Nameless(Rule):\n"
         "    def _select(self, scores, context, rng):\n"
         "        return [0]\n"
@@ -202,7 +203,7 @@ def test_initial_steps_asks_the_expert_about_exactly_the_first_n_steps(tmp_path,
 
 
 def test_bootstrap_members_fit_their_own_resamples(tmp_path):
-    from dadagger.training import _bootstrap
+    from dadagger.learner.training import _bootstrap
 
     counts = _bootstrap(20, np.arange(2, 20), 3, np.random.default_rng(0))
     assert counts.shape == (3, 20) and (counts[:, :2] == 0).all()
@@ -212,7 +213,7 @@ def test_bootstrap_members_fit_their_own_resamples(tmp_path):
 
 
 def test_missed_diagnostic_never_touches_the_dataset_and_dagger_misses_nothing(tmp_path):
-    from dadagger.data import DatasetStore
+    from dadagger.storage.data import DatasetStore
 
     plain = run(tiny(method="dadagger"), tmp_path / "plain", progress=False)
     diag = run(tiny(method="dadagger", diagnose_missed=True), tmp_path / "diag", progress=False)
@@ -245,7 +246,7 @@ def test_missed_diagnostic_never_touches_the_dataset_and_dagger_misses_nothing(t
 def test_action_error_is_the_distance_in_units_of_the_range_or_a_class_mismatch():
     import gymnasium as gym
 
-    from dadagger.learner import ActionCoding
+    from dadagger.learner.model import ActionCoding
 
     box = ActionCoding.for_space(gym.spaces.Box(-2, 2, (2,), np.float32), "auto", 0)
     err = box.error(np.array([[0.0, 0.0], [1.0, -1.0]]), np.array([[0.0, 0.0], [-1.0, 2.0]]))
@@ -261,7 +262,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dadagger.rules import Rule
+from dadagger.algorithm.rules import Rule
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -299,10 +300,10 @@ def test_a_new_rule_with_its_own_hyperparameter_is_one_file(tmp_path, monkeypatc
     touches: the config file, the flags, a run, a sweep and its report take ``k``."""
     from typer.testing import CliRunner
 
-    from dadagger.cli import app
     from dadagger.experiments.records import configurations, display_names, read_sweep_dir
     from dadagger.experiments.report import write_report
     from dadagger.experiments.sweep import parse_sweep, run_sweep
+    from dadagger.interfaces.cli import app
 
     rule_file = tmp_path / "every_kth.py"
     rule_file.write_text(EVERY_KTH)
@@ -350,7 +351,7 @@ def test_a_new_rule_with_its_own_hyperparameter_is_one_file(tmp_path, monkeypatc
 
 
 def test_a_random_rules_other_stream_draws_other_states_and_stream_0_is_the_runs_own():
-    from dadagger.rules import Context, RandomAlpha
+    from dadagger.algorithm.rules import Context, RandomAlpha
 
     ctx = Context(iteration=1, episode=np.zeros(200, int))
 

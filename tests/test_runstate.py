@@ -8,10 +8,10 @@ import numpy as np
 import pytest
 
 from dadagger import run
-from dadagger.data import DatasetStore
 from dadagger.errors import UserError
-from dadagger.runstate import RunState
-from dadagger.verify import verify
+from dadagger.storage.data import DatasetStore
+from dadagger.storage.runstate import RunState
+from dadagger.storage.verify import verify
 from tests.conftest import tiny
 
 

@@ -4,9 +4,9 @@ import gymnasium as gym
 import numpy as np
 import torch
 
-from dadagger import scoring
+from dadagger.algorithm import scoring
 from dadagger.config import RunConfig
-from dadagger.learner import Learner
+from dadagger.learner.model import Learner
 from tests.conftest import learner_of
 
 

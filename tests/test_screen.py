@@ -10,12 +10,12 @@ import math
 import numpy as np
 import pytest
 
-from dadagger.cli import main
+from dadagger.algorithm.loop import run
 from dadagger.envs.toy import point_mass_expert
 from dadagger.errors import UserError
 from dadagger.experiments import screen_report
 from dadagger.experiments.screen import capture, random_sd, screen
-from dadagger.loop import run
+from dadagger.interfaces.cli import main
 from tests.conftest import tiny
 
 DIAGNOSED = {"diagnose_missed": True, "record_rollouts": True, "iterations": 3}
@@ -28,8 +28,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dadagger.rules import AlphaRule
-from dadagger.selection import top_alpha
+from dadagger.algorithm.rules import AlphaRule
+from dadagger.algorithm.selection import top_alpha
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -13,7 +13,7 @@ from pathlib import Path
 import pytest
 import typer
 
-from dadagger.cli import app
+from dadagger.interfaces.cli import app
 from scripts.output import print_results
 
 ROOT = Path(__file__).resolve().parent.parent

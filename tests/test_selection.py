@@ -3,7 +3,7 @@ import math
 import numpy as np
 import pytest
 
-from dadagger import selection
+from dadagger.algorithm import selection
 
 
 @pytest.mark.parametrize("n, alpha", [(10, 0.1), (7, 0.5), (100, 0.33), (3, 1.0), (1, 0.01)])

@@ -25,7 +25,7 @@ from dadagger.experiments.sweep import (
     parse_sweep,
     run_sweep,
 )
-from dadagger.rundir import RunDir
+from dadagger.storage.rundir import RunDir
 
 PAPER_GRID = [
     {"method": ["dadagger"], "members": [10, 25], "alpha": [0.1, 0.2, 0.4]},
@@ -252,7 +252,7 @@ def test_a_failed_or_locked_run_is_reported_and_the_rest_go_on(tmp_path):
         [
             sys.executable,
             "-m",
-            "dadagger.cli",
+            "dadagger.interfaces.cli",
             "sweep",
             str(tmp_path / "sweep.yaml"),
             "--out",
@@ -290,7 +290,7 @@ def test_a_killed_sweep_finishes_every_run_exactly_once_when_restarted(tmp_path)
     cmd = [
         sys.executable,
         "-m",
-        "dadagger.cli",
+        "dadagger.interfaces.cli",
         "sweep",
         "smoke",
         "--out",
@@ -326,14 +326,32 @@ def test_a_killed_sweep_finishes_every_run_exactly_once_when_restarted(tmp_path)
 
 def test_only_selects_runs_by_name():
     done = subprocess.run(
-        [sys.executable, "-m", "dadagger.cli", "sweep", "smoke", "--dry-run", "--only", "dagger-*"],
+        [
+            sys.executable,
+            "-m",
+            "dadagger.interfaces.cli",
+            "sweep",
+            "smoke",
+            "--dry-run",
+            "--only",
+            "dagger-*",
+        ],
         capture_output=True,
         text=True,
         timeout=60,
     )
     assert done.returncode == 0 and done.stdout.split() == ["dagger-s0", "dagger-s1"]
     none = subprocess.run(
-        [sys.executable, "-m", "dadagger.cli", "sweep", "smoke", "--dry-run", "--only", "nope"],
+        [
+            sys.executable,
+            "-m",
+            "dadagger.interfaces.cli",
+            "sweep",
+            "smoke",
+            "--dry-run",
+            "--only",
+            "nope",
+        ],
         capture_output=True,
         text=True,
         timeout=60,

@@ -9,9 +9,10 @@ import numpy as np
 import pytest
 import torch
 
-from dadagger import run, training
+from dadagger import run
 from dadagger.config import FitConfig
-from dadagger.learner import Learner
+from dadagger.learner import training
+from dadagger.learner.model import Learner
 from tests.conftest import learner_of, tiny
 
 OBS = gym.spaces.Box(-np.inf, np.inf, (3,), np.float64)
@@ -139,7 +140,7 @@ def test_a_resumed_finetune_run_continues_from_its_checkpoint(tmp_path):
 
 def _spy_loss(monkeypatch) -> list[dict]:
     """Record each training or validation loss call: its batch size, class and sample weights."""
-    from dadagger.learner import ActionCoding
+    from dadagger.learner.model import ActionCoding
 
     calls, real = [], ActionCoding.loss
 
@@ -238,7 +239,7 @@ def test_bootstrap_fits_each_member_on_its_own_resample_of_the_training_split(mo
 
 def test_a_member_fits_only_the_samples_its_resample_holds():
     """With sample weights, a member's loss is its own weighted mean: zero weight, no pull."""
-    from dadagger.learner import ActionCoding
+    from dadagger.learner.model import ActionCoding
 
     coding = ActionCoding.for_space(ACT, "regression", 20)
     outputs = torch.zeros(2, 3, 2, requires_grad=True)

@@ -18,10 +18,10 @@ import torch
 from torch import nn
 
 from dadagger import RunConfig, run
-from dadagger.data import DatasetStore
 from dadagger.errors import UserError
-from dadagger.policies import ModulePolicy
-from dadagger.rundir import RunDir
+from dadagger.learner.policies import ModulePolicy
+from dadagger.storage.data import DatasetStore
+from dadagger.storage.rundir import RunDir
 from tests.conftest import learner_of, tiny
 
 RESNET = f"{Path(__file__).parent.parent / 'examples' / 'resnet_policy.py'}:resnet"

@@ -67,7 +67,7 @@ ENVS = {
 
 
 def dadagger(*args: str, **kw) -> subprocess.CompletedProcess | subprocess.Popen:
-    command = [sys.executable, "-m", "dadagger.cli", *args]
+    command = [sys.executable, "-m", "dadagger.interfaces.cli", *args]
     env = os.environ | {"DADAGGER_UNDO_SECONDS": "1"}
     if kw.get("background"):
         return subprocess.Popen(command, env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
@@ -75,7 +75,7 @@ def dadagger(*args: str, **kw) -> subprocess.CompletedProcess | subprocess.Popen
 
 
 def serving(run_dir: Path):
-    from dadagger.remote.server import open_server
+    from dadagger.interfaces.remote.server import open_server
 
     server = open_server(run_dir, port=0)
     threading.Thread(target=server.serve_forever, daemon=True).start()
@@ -253,7 +253,7 @@ def lease(work: Path, block_release: bool) -> dict:
     loses the network first: no release arrives): seconds until B is shown one of them."""
     from playwright.sync_api import expect, sync_playwright
 
-    from dadagger.remote.queue import LabelQueue, Query
+    from dadagger.interfaces.remote.queue import LabelQueue, Query
 
     run_dir = work / ("lease-blocked" if block_release else "lease")
     run_dir.mkdir()

@@ -19,7 +19,7 @@ def __getattr__(name: str) -> Any:
     # the loop (torch, gymnasium) is imported on first use: an expert's child process and the
     # CLI's help and error messages do not wait for it
     if name in ("run", "RunResult"):
-        from dadagger import loop
+        from dadagger.algorithm import loop
 
         return getattr(loop, name)
     raise AttributeError(f"module 'dadagger' has no attribute {name!r}")

@@ -1,14 +1,15 @@
 """The run configuration: the flat keys of config files, ``--options`` and config.json, declared
 in groups, one per layer that reads them, so that each layer is handed its group and nothing else.
 
-- ``LoopConfig`` (``loop``): the env, the iterations, the start set and budget, the roll-outs,
-  the diagnostics, what is recorded and logged, the seed and threads;
-- ``ExpertConfig`` (``labelling``, ``remote``): who answers the queries and how long they may take;
-- ``RuleConfig`` (``rules``): the query rule and its parameters;
-- ``ScoringConfig`` (``learner``): where disagreement comes from and how it is measured;
-- ``NetConfig`` (``learner``): the network, its action head, how it acts and on which device;
-- ``FitConfig`` (``training``): how a fit trains, stops and normalises observations;
-- ``EvalConfig`` (``seeding``, ``evaluation``): the evaluation and test episodes and their seeds.
+- ``LoopConfig`` (``algorithm.loop``): the env, the iterations, the start set and budget, the
+  roll-outs, the diagnostics, what is recorded and logged, the seed and threads;
+- ``ExpertConfig`` (``algorithm.labelling``): who answers the queries, how long they may take;
+- ``RuleConfig`` (``algorithm.rules``): the query rule and its parameters;
+- ``ScoringConfig`` (``learner.model``): where disagreement comes from and how it is measured;
+- ``NetConfig`` (``learner.model``): the network, its action head, how it acts, on which device;
+- ``FitConfig`` (``learner.training``): how a fit trains, stops and normalises observations;
+- ``EvalConfig`` (``algorithm.seeding``, ``algorithm.evaluation``): the evaluation and test
+  episodes and their seeds, and the one-shot refits.
 
 ``RunConfig`` is all of them at once (it inherits every group): the user's one flat config,
 validated on construction; ``cfg.part(FitConfig)`` is the group a layer is handed. Every field's
@@ -85,8 +86,8 @@ class _Group:
 
 @dataclass(frozen=True, kw_only=True)
 class LoopConfig(_Group):
-    """The loop's own keys (``loop``): the env, the iterations, the start set and budget, the
-    roll-outs, the diagnostics, what is recorded and logged, the seed and threads."""
+    """The loop's own keys (``algorithm.loop``): the env, the iterations, the start set and
+    budget, the roll-outs, the diagnostics, what is recorded and logged, the seed and threads."""
 
     env: str = _f("dadagger/PointMass-v0", "Gymnasium environment id.")
     env_kwargs: dict[str, Any] = _f({}, "Keyword arguments for gymnasium.make.")
@@ -186,7 +187,7 @@ class LoopConfig(_Group):
 
 @dataclass(frozen=True, kw_only=True)
 class ExpertConfig(_Group):
-    """Who answers the queries (``labelling``, ``remote``): the expert, and how it is loaded."""
+    """Who answers the queries (``algorithm.labelling``): the expert, and how it is loaded."""
 
     expert: str = _f(
         "point-mass",
@@ -214,7 +215,7 @@ class ExpertConfig(_Group):
 
 @dataclass(frozen=True, kw_only=True)
 class RuleConfig(_Group):
-    """The query rule and its parameters (``rules.from_config``)."""
+    """The query rule and its parameters (``algorithm.rules.from_config``)."""
 
     method: str = _f(
         "dadagger",
@@ -234,7 +235,9 @@ class RuleConfig(_Group):
     )
 
     def _problems(self) -> Iterator[str]:
-        from dadagger import rules  # the rule says what it needs; config never tests rule names
+        from dadagger.algorithm import (
+            rules,  # the rule says what it needs; config never tests rule names
+        )
 
         yield from rules.problems(self)
         if not (0.0 < self.alpha <= 1.0) or math.isnan(self.alpha):
@@ -243,7 +246,7 @@ class RuleConfig(_Group):
 
 @dataclass(frozen=True, kw_only=True)
 class ScoringConfig(_Group):
-    """How the learner scores a state's disagreement (``learner``): the M predictions' source,
+    """How the learner scores a state's disagreement (``learner.model``): the M predictions' source,
     their number, and the measure of their spread."""
 
     uncertainty: Uncertainty = _f(
@@ -265,8 +268,8 @@ class ScoringConfig(_Group):
 
 @dataclass(frozen=True, kw_only=True)
 class NetConfig(_Group):
-    """The learner's network (``learner``): its action head, its architecture (built-in, or the
-    user's factory, which is handed this), how it acts, and the device it runs on."""
+    """The learner's network (``learner.model``): its action head, its architecture (built-in,
+    or the user's factory, which is handed this), how it acts, and the device it runs on."""
 
     act: Literal["mean", "sample"] = _f(
         "mean",
@@ -330,7 +333,7 @@ class NetConfig(_Group):
 
 @dataclass(frozen=True, kw_only=True)
 class FitConfig(_Group):
-    """How the learner is fitted on the dataset (``training.fit``)."""
+    """How the learner is fitted on the dataset (``learner.training.fit``)."""
 
     normalize_obs: bool = _f(True, "Standardise vector observations by dataset statistics.")
     fit: Literal["scratch", "finetune"] = _f(
@@ -386,7 +389,8 @@ class FitConfig(_Group):
 
 @dataclass(frozen=True, kw_only=True)
 class EvalConfig(_Group):
-    """The evaluation and test episodes, and their reset seeds (``seeding``, ``evaluation``)."""
+    """The evaluation and test episodes, their reset seeds, and the one-shot refits
+    (``algorithm.seeding``, ``algorithm.evaluation``)."""
 
     eval_episodes: int = _f(
         5, "Evaluation episodes per iteration (fixed seeds, separate from roll-outs)."
@@ -474,7 +478,7 @@ class RunConfig(
 
     def _problems(self) -> Iterator[str]:
         """Each group's problems, then those of keys of two groups."""
-        from dadagger import rules
+        from dadagger.algorithm import rules
 
         for group in GROUPS:
             yield from group._problems(self)

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import numpy as np
 
-from dadagger import rules
+from dadagger.algorithm import rules
 from dadagger.errors import UserError
 from dadagger.experiments import records
 from dadagger.experiments.efficiency import labels_to_reach, return_curve, value_at

@@ -15,8 +15,6 @@ from pathlib import Path
 
 import numpy as np
 
-from dadagger.atomic import atomic_write_bytes
-from dadagger.data import SOURCES, DatasetStore
 from dadagger.errors import UserError
 from dadagger.experiments.efficiency import LEVELS, iteration_points, mean_curve, usable_expert
 from dadagger.experiments.paper import CAR_RACING
@@ -28,6 +26,8 @@ from dadagger.experiments.records import (
     is_reference,
     rule_of,
 )
+from dadagger.storage.atomic import atomic_write_bytes
+from dadagger.storage.data import SOURCES, DatasetStore
 
 HIST_BINS = 20  # the paper's 20 steering classes
 NEAR_STRAIGHT = 0.1  # |steering| below this counts as driving straight

@@ -21,10 +21,10 @@ from collections.abc import Callable
 from pathlib import Path
 from typing import Any, cast
 
-from dadagger.atomic import atomic_write_bytes
 from dadagger.errors import UserError
 from dadagger.experiments.task import run_one
-from dadagger.rundir import RunDir
+from dadagger.storage.atomic import atomic_write_bytes
+from dadagger.storage.rundir import RunDir
 
 STATE, LOCK = "state.json", ".lock"
 

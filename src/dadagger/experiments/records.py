@@ -22,7 +22,7 @@ from typing import Any, ClassVar
 
 import yaml
 
-from dadagger import rules
+from dadagger.algorithm import rules
 from dadagger.config import RunConfig
 from dadagger.errors import UserError
 

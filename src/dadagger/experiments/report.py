@@ -19,7 +19,6 @@ from typing import Any
 
 import numpy as np
 
-from dadagger.atomic import atomic_write_bytes
 from dadagger.errors import UserError
 from dadagger.experiments import comparisons, efficiency, records
 from dadagger.experiments.curves import curves_csv, shots_csv
@@ -56,6 +55,7 @@ from dadagger.experiments.text import md_table as _md_table
 from dadagger.experiments.text import num as _f
 from dadagger.experiments.text import pm as _pm
 from dadagger.experiments.text import se_header
+from dadagger.storage.atomic import atomic_write_bytes
 
 _LEVEL_COLUMNS = [
     f"labels_to_{lv}pct_expert{kind}{stat}"

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from dadagger import rules
+from dadagger.algorithm import rules
 from dadagger.config import (
     EXTENDABLE_KEYS,
     NetConfig,
@@ -33,7 +33,7 @@ from dadagger.config import (
     ScoringConfig,
 )
 from dadagger.errors import UserError
-from dadagger.runstate import FileEntry, IterationFile, RunState
+from dadagger.storage.runstate import FileEntry, IterationFile, RunState
 
 LABELLED_LIMIT = 20_000  # the loop's: novelty measures against at most this many labelled states
 # A re-asked label further than this (in units of the action range) from the one the run
@@ -244,10 +244,10 @@ def replay(
     of the scores; ``needs_scores``: whether any rule reads them (else they are NaN)."""
     import torch
 
-    from dadagger.data import DatasetStore
     from dadagger.envs import make_env
-    from dadagger.learner import Learner
-    from dadagger.rundir import RunDir
+    from dadagger.learner.model import Learner
+    from dadagger.storage.data import DatasetStore
+    from dadagger.storage.rundir import RunDir
 
     torch.set_num_threads(cfg.threads)  # the run's: its scores then come back bitwise
     env = make_env(cfg.env, **cfg.env_kwargs)
@@ -311,7 +311,7 @@ def _checkpoint(state: RunState, iteration: int, path: Path) -> FileEntry:
 
 
 def _load_rollout(run_dir: Any, entry: IterationFile) -> dict[str, np.ndarray]:
-    from dadagger.rundir import sha256_file
+    from dadagger.storage.rundir import sha256_file
 
     path = run_dir.path / entry["file"]
     if not path.exists() or sha256_file(path) != entry["sha256"]:
@@ -344,7 +344,7 @@ def _scores(
     torch seeded as the loop seeds its score phase (so the masks are the run's own)."""
     import torch
 
-    from dadagger.seeding import PHASES
+    from dadagger.algorithm.seeding import PHASES
 
     recorded = np.asarray(rec["scores"], np.float64)
     have = recorded_ok and len(recorded) > 0 and bool(np.isfinite(recorded).all())
@@ -390,7 +390,7 @@ def measure(
     """One rule on one replayed iteration: its selection, with the rng the run's own rule got
     there, and what it holds (``capture``). ``own``: the run's own rule (method, parameters):
     its rows say whether the screen reproduced the run's selection."""
-    from dadagger.seeding import PHASES
+    from dadagger.algorithm.seeding import PHASES
 
     rule = cand.rule
     scores = it.scores if rule.needs_scores else np.full(len(it.errors), np.nan)
@@ -418,7 +418,7 @@ def measure(
 
 def expected_random(it: Replayed, alpha: float) -> dict[str, Any]:
     """Random querying's row in expectation: capture exactly 1 at k = ceil(alpha N)."""
-    from dadagger.selection import n_selected
+    from dadagger.algorithm.selection import n_selected
 
     n = len(it.errors)
     k = n_selected(alpha, n)

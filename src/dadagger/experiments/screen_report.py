@@ -11,11 +11,11 @@ from typing import Any
 
 import numpy as np
 
-from dadagger.atomic import atomic_write_bytes
 from dadagger.experiments import stats
 from dadagger.experiments.report import csv_text
 from dadagger.experiments.screen import EXPECTED, Screen
 from dadagger.experiments.text import md_table, num, pm
+from dadagger.storage.atomic import atomic_write_bytes
 
 # screen.csv: one row per run, iteration and rule; screen_summary.csv: one per rule
 COLUMNS = [

@@ -1,7 +1,7 @@
 """Sweeps: a grid of run configs expanded from a YAML/TOML file, named, and run by a backend.
 
 The sweep file is data and its expansion a pure function; the runner only hands each run to the
-engine (``dadagger.loop.run``, which resumes) on a local process pool or as Ray tasks.
+engine (``dadagger.algorithm.loop.run``, which resumes) on a local process pool or as Ray tasks.
 
 A sweep file::
 
@@ -36,13 +36,13 @@ from typing import Any
 
 import yaml
 
-from dadagger.atomic import atomic_write_bytes
+from dadagger.algorithm.rules import neutral, rule_class
 from dadagger.children import die_with_parent
 from dadagger.config import RunConfig, parse_mapping, read_mapping_file, resume_refusals
 from dadagger.errors import UserError
 from dadagger.experiments.task import run_one
-from dadagger.rules import neutral, rule_class
-from dadagger.runstate import RunState
+from dadagger.storage.atomic import atomic_write_bytes
+from dadagger.storage.runstate import RunState
 
 SWEEP_KEYS = ("description", "base", "grid", "seeds", "report")
 ABBREVIATIONS = {
@@ -260,7 +260,7 @@ def write_sweep_file(sweep: Sweep, out: Path) -> None:
     """``out/sweep.yaml``: the sweep as given plus every resolved run config. Refuses a
     directory whose runs of the same name have configs they could not resume with
     (``config.resume_refusals``: more iterations, test episodes, ... are fine)."""
-    from dadagger.rundir import check_dir_path
+    from dadagger.storage.rundir import check_dir_path
 
     check_dir_path(out, "--out")
     path = out / "sweep.yaml"

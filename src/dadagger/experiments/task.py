@@ -11,7 +11,7 @@ from dadagger.errors import UserError
 
 def run_one(cfg_dict: dict, path: str, on_commit: Callable[[], None] | None = None) -> dict:
     """Run or resume one run; never raises for a run's own failure (the result says so)."""
-    from dadagger.loop import run
+    from dadagger.algorithm.loop import run
 
     try:
         result = run(

@@ -97,7 +97,9 @@ def load_expert(spec: str, *, trust_pickle: bool = False) -> Expert:
     if spec in BUILTINS:
         return BUILTINS[spec][0]()
     kind, sep, rest = spec.partition(":")
-    if kind == "remote":  # the loop builds it (dadagger.remote): it needs the run directory
+    if (
+        kind == "remote"
+    ):  # the loop builds it (dadagger.interfaces.remote): it needs the run directory
         raise UserError(
             f"--expert {spec}: a person labels through `dadagger serve RUN_DIR` while "
             "`dadagger run --expert remote` waits; it is no expert outside such a run"

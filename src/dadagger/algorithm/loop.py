@@ -17,7 +17,10 @@ import numpy as np
 import torch
 from tqdm.auto import tqdm
 
-from dadagger import evaluation, labelling, rules
+from dadagger.algorithm import evaluation, labelling, rules
+from dadagger.algorithm.labelling import Labeller
+from dadagger.algorithm.rollout import Driver, Episodes, expert_driver, run_episodes
+from dadagger.algorithm.seeding import eval_seeds, rng, rollout_seeds, seed_torch
 from dadagger.config import (
     EvalConfig,
     ExpertConfig,
@@ -27,19 +30,16 @@ from dadagger.config import (
     RunConfig,
     ScoringConfig,
 )
-from dadagger.data import SOURCES, DatasetStore
 from dadagger.envs import make_env, warn_unless_reproducible
 from dadagger.errors import UserError
 from dadagger.faults import crash_point
-from dadagger.labelling import Labeller
-from dadagger.learner import Learner
-from dadagger.metric_sinks import open_sinks
-from dadagger.policies import ModulePolicy
-from dadagger.remote.initial import load_initial
-from dadagger.rollout import Driver, Episodes, expert_driver, run_episodes
-from dadagger.rundir import RunDir
-from dadagger.seeding import eval_seeds, rng, rollout_seeds, seed_torch
-from dadagger.training import fit
+from dadagger.interfaces.metric_sinks import open_sinks
+from dadagger.interfaces.remote.initial import load_initial
+from dadagger.learner.model import Learner
+from dadagger.learner.policies import ModulePolicy
+from dadagger.learner.training import fit
+from dadagger.storage.data import SOURCES, DatasetStore
+from dadagger.storage.rundir import RunDir
 
 
 @dataclass(frozen=True)

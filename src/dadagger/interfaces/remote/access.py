@@ -12,9 +12,9 @@ import socket
 import tempfile
 from pathlib import Path
 
-from dadagger.atomic import fsync
 from dadagger.errors import UserError
-from dadagger.remote.queue import QUEUE_FILE, LabelQueue
+from dadagger.interfaces.remote.queue import QUEUE_FILE, LabelQueue
+from dadagger.storage.atomic import fsync
 
 try:
     import fcntl

@@ -21,7 +21,7 @@ from pathlib import Path
 from urllib.parse import parse_qs, unquote, urlsplit
 
 from dadagger.errors import UserError
-from dadagger.remote.access import (
+from dadagger.interfaces.remote.access import (
     SERVE_FILE,
     WILDCARDS,
     add_labellers,
@@ -34,7 +34,7 @@ from dadagger.remote.access import (
     unclaim,
     write_private,
 )
-from dadagger.remote.params import (
+from dadagger.interfaces.remote.params import (
     MAX_LIMIT,
     BadRequest,
     holder_field,
@@ -44,8 +44,8 @@ from dadagger.remote.params import (
     only,
     view_param,
 )
-from dadagger.remote.queue import LabelQueue, Refused
-from dadagger.runstate import RunState
+from dadagger.interfaces.remote.queue import LabelQueue, Refused
+from dadagger.storage.runstate import RunState
 
 __all__ = [
     "LabelServer",
@@ -98,7 +98,7 @@ class LabelServer(ThreadingHTTPServer):
         self.run_dir, self.token, self.tls, self.lock_fd = Path(run_dir), token, tls, lock
         self.queue = LabelQueue(self.run_dir)
         self.lock = threading.Lock()  # one SQLite connection, one request at a time on it
-        self.page = resources.files("dadagger.remote").joinpath("page.html").read_bytes()
+        self.page = resources.files("dadagger.interfaces.remote").joinpath("page.html").read_bytes()
         super().__init__((host, port), _Handler)
         if tls is not None:
             self.socket = tls.wrap_socket(self.socket, server_side=True)

@@ -22,10 +22,10 @@ import numpy as np
 from PIL import Image
 from tqdm.auto import tqdm
 
+from dadagger.algorithm.rollout import Episodes
 from dadagger.config import EXTENDABLE_KEYS
-from dadagger.remote.describe import describe_env
-from dadagger.remote.queue import UNDO_SECONDS, LabelQueue, Query, space_json
-from dadagger.rollout import Episodes
+from dadagger.interfaces.remote.describe import describe_env
+from dadagger.interfaces.remote.queue import UNDO_SECONDS, LabelQueue, Query, space_json
 
 CONTEXT = 4  # observations before each queried state that travel with it
 AFTER = 4  # states after it whose pictures travel with it: the page's clip plays on past it

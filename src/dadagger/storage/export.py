@@ -23,11 +23,11 @@ from typing import Any
 
 import numpy as np
 
-from dadagger.atomic import replacing
 from dadagger.config import RunConfig
-from dadagger.data import SOURCES, DatasetStore
 from dadagger.errors import UserError
-from dadagger.runstate import RunState
+from dadagger.storage.atomic import replacing
+from dadagger.storage.data import SOURCES, DatasetStore
+from dadagger.storage.runstate import RunState
 
 PARQUET_FORMAT = "dadagger-parquet-1"
 _COLUMNS = ("obs", "action", "expert_input", "iteration", "score", "source")
@@ -185,7 +185,7 @@ def export_minari(run_dir: str | Path, root: str | Path, dataset_id: str | None 
 
 def _episodes(run_dir: Path, state: RunState) -> Iterator[dict[str, Any]]:
     """The committed recorded episodes, in iteration order, as EpisodeBuffer fields."""
-    from dadagger.rundir import sha256_file
+    from dadagger.storage.rundir import sha256_file
 
     for entry in state.committed_rollouts():
         path = run_dir / entry["file"]

@@ -41,8 +41,8 @@ from typing import Self, TypeVar
 import h5py
 import numpy as np
 
-from dadagger.atomic import fsync, replacing
 from dadagger.errors import UserError
+from dadagger.storage.atomic import fsync, replacing
 
 SOURCES = {"initial": 0, "queried": 1}
 FORMAT = "dadagger-segment-1"

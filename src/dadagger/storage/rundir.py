@@ -24,13 +24,13 @@ from typing import Any, Literal
 import numpy as np
 import torch
 
-from dadagger.atomic import atomic_write_bytes, atomic_write_json
+from dadagger.algorithm.rollout import Episodes, rollout_record
 from dadagger.config import RunConfig, resume_refusals
-from dadagger.data import DatasetStore
 from dadagger.errors import UserError
 from dadagger.faults import crash_point
-from dadagger.rollout import Episodes, rollout_record
-from dadagger.runstate import FILE, Best, FileEntry, IterationFile, RunState
+from dadagger.storage.atomic import atomic_write_bytes, atomic_write_json
+from dadagger.storage.data import DatasetStore
+from dadagger.storage.runstate import FILE, Best, FileEntry, IterationFile, RunState
 
 METRIC_COLUMNS = [
     "iteration",

@@ -14,9 +14,9 @@ from typing import Annotated, Any
 
 import typer
 
-from dadagger import flags
 from dadagger.config import EXTENDABLE_KEYS, RunConfig, load_config_file, resume_refusals
 from dadagger.errors import UserError
+from dadagger.interfaces import flags
 
 app = typer.Typer(
     add_completion=False,
@@ -89,7 +89,7 @@ def run_cmd(
     if set_:
         raise UserError(flags.retired_set(set_))
     cfg = _resolve_config(out, config, flags.given(ctx, keys), resume)
-    from dadagger.loop import run
+    from dadagger.algorithm.loop import run
 
     result = run(cfg, out, resume=resume, progress=not quiet)
     last = result.metrics[-1] if result.metrics else {}
@@ -105,7 +105,7 @@ def _resolve_config(
 ) -> RunConfig:
     """The run's config: --config's keys, then the flags; a resumed run starts from its saved
     config, and only the keys that may change on resume may differ from it."""
-    from dadagger.rundir import check_dir_path
+    from dadagger.storage.rundir import check_dir_path
 
     check_dir_path(out, "--out")
     data = load_config_file(config) if config else {}
@@ -146,7 +146,7 @@ def _composed(keys: dict[str, Any], data: dict[str, Any], source: str) -> RunCon
 
 def _holds_labels(out: Path) -> bool:
     """Labels without a config.json: a run of an older version that crashed in iteration 0."""
-    from dadagger.data import DatasetStore
+    from dadagger.storage.data import DatasetStore
 
     return out.is_dir() and DatasetStore.exists(out / "dataset")
 
@@ -180,7 +180,7 @@ def expert_eval(
 ) -> None:
     """Measure an expert alone: return mean/std and success rate over seeded episodes (the env
     and expert options are `dadagger run`'s, with its defaults)."""
-    from dadagger.evaluation import evaluate_expert
+    from dadagger.algorithm.evaluation import evaluate_expert
 
     if episodes < 1:
         raise UserError(f"--episodes must be >= 1, got {episodes}")
@@ -237,8 +237,8 @@ def methods_cmd(
     as_json: Annotated[bool, typer.Option("--json", help="Print one JSON list.")] = False,
 ) -> None:
     """List the query rules (--method): name, what it selects, the keys it reads."""
+    from dadagger.algorithm.rules import RULES
     from dadagger.experiments.records import describe_rule
-    from dadagger.rules import RULES
 
     listed = [describe_rule(name) for name in RULES]
     if as_json:
@@ -298,7 +298,7 @@ def serve_cmd(
 ) -> None:
     """Serve the labelling page and the JSON API of a remote-expert run; prints the URL with its
     token."""
-    from dadagger.remote.server import labeller_report, revoke_labellers, serve
+    from dadagger.interfaces.remote.server import labeller_report, revoke_labellers, serve
 
     if revoke:
         unknown = revoke_labellers(run_dir, revoke)
@@ -323,7 +323,7 @@ def serve_cmd(
 @app.command("verify", cls=flags.ConfigCommand)
 def verify_cmd(run_dir: Annotated[Path, typer.Argument(help="A run directory.")]) -> None:
     """Check a run directory's integrity (dataset against metrics, checkpoint checksums)."""
-    from dadagger.verify import verify
+    from dadagger.storage.verify import verify
 
     problems = verify(run_dir)
     for problem in problems:
@@ -568,7 +568,7 @@ def export_cmd(
     ] = None,
 ) -> None:
     """Export a run's committed data to Parquet (pandas, Hugging Face datasets) or Minari."""
-    from dadagger import export
+    from dadagger.storage import export
 
     if format_ == "parquet":
         typer.echo(f"wrote {export.export_parquet(run_dir, out)}")

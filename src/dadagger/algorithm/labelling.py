@@ -12,11 +12,11 @@ from typing import Any
 import gymnasium as gym
 import numpy as np
 
+from dadagger.algorithm.rollout import Episodes
 from dadagger.config import ExpertConfig
 from dadagger.experts import CheckedExpert, load_expert, open_expert
 from dadagger.experts.base import Expert
-from dadagger.remote.expert import RemoteExpert, is_remote
-from dadagger.rollout import Episodes
+from dadagger.interfaces.remote.expert import RemoteExpert, is_remote
 
 
 def start(cfg: ExpertConfig, *, threads: int, opened: ExitStack) -> Expert | None:

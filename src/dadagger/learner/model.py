@@ -17,11 +17,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from dadagger import scoring
+from dadagger.algorithm import scoring
 from dadagger.config import NetConfig, ScoringConfig
 from dadagger.errors import UserError
+from dadagger.learner.policies import ModulePolicy, Net, cnn, mlp
 from dadagger.plugins import import_attr
-from dadagger.policies import ModulePolicy, Net, cnn, mlp
 
 
 @dataclass(frozen=True)

@@ -17,17 +17,17 @@ from typing import Any
 import numpy as np
 
 from dadagger.errors import UserError
-from dadagger.remote import schema
-from dadagger.remote.actions import (
+from dadagger.interfaces.remote import schema
+from dadagger.interfaces.remote.actions import (
     MAX_SECONDS,
     check_action,
     label_problem,
     label_seconds,
     space_json,
 )
-from dadagger.remote.forms import COLUMNS, api_json, clip_json, page_json
-from dadagger.remote.schema import Query, Transaction
-from dadagger.remote.similar import BatchFeatures, batch_features, similar_labels
+from dadagger.interfaces.remote.forms import COLUMNS, api_json, clip_json, page_json
+from dadagger.interfaces.remote.schema import Query, Transaction
+from dadagger.interfaces.remote.similar import BatchFeatures, batch_features, similar_labels
 
 __all__ = ["MAX_SECONDS", "LabelQueue", "Refused", "check_action", "space_json"]
 

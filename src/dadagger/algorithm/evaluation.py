@@ -10,15 +10,15 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 import torch
 
+from dadagger.algorithm.rollout import Episodes, expert_driver, run_episodes
+from dadagger.algorithm.seeding import eval_seeds, held_out_seeds, rng, seed_torch
 from dadagger.config import EvalConfig
 from dadagger.envs import make_env
 from dadagger.experts import CheckedExpert, open_expert
-from dadagger.rollout import Episodes, expert_driver, run_episodes
-from dadagger.runstate import RunState
-from dadagger.seeding import eval_seeds, held_out_seeds, rng, seed_torch
+from dadagger.storage.runstate import RunState
 
 if TYPE_CHECKING:
-    from dadagger.loop import Loop
+    from dadagger.algorithm.loop import Loop
 
 
 def evaluate_expert(
@@ -85,7 +85,7 @@ def final_test(loop: Loop) -> dict[str, Any]:
 def oneshot(loop: Loop) -> dict[str, Any]:
     """The paper's dataset-construction check: a fresh learner, fitted once on the final
     dataset, evaluated on the evaluation seeds (and on the test seeds, if any)."""
-    from dadagger.training import fit
+    from dadagger.learner.training import fit
 
     cfg, start, after = loop.cfg, time.perf_counter(), loop.cfg.iterations + 1
     seed_torch(cfg.seed, after, "rollout")  # its init
@@ -115,7 +115,7 @@ def shot(loop: Loop, rows: np.ndarray, iteration: int) -> dict[str, Any]:
     the run bought), evaluated on the evaluation seeds. Its draws (init, split, shuffles,
     masks) are keyed by the label count, not the iteration: every rule of a seed fits at a
     count with the same draws, so the rules' one-shot returns differ by their datasets only."""
-    from dadagger.training import fit
+    from dadagger.learner.training import fit
 
     cfg, start, labels = loop.cfg, time.perf_counter(), len(rows)
     draws = rng(cfg.seed, labels, "shot")

@@ -9,10 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from dadagger.config import RunConfig
-from dadagger.data import DatasetStore
 from dadagger.errors import UserError
-from dadagger.rundir import sha256_file
-from dadagger.runstate import FILE, RunState
+from dadagger.storage.data import DatasetStore
+from dadagger.storage.rundir import sha256_file
+from dadagger.storage.runstate import FILE, RunState
 
 
 def verify(path: str | Path) -> list[str]:

@@ -14,7 +14,7 @@ import numpy as np
 import torch
 
 from dadagger.config import FitConfig
-from dadagger.learner import Learner
+from dadagger.learner.model import Learner
 
 MEMORY_BUDGET_BYTES = 2 << 30  # observations up to this size are read into memory once per fit
 

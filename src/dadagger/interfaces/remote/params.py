@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from dadagger.remote.access import NAME
+from dadagger.interfaces.remote.access import NAME
 
 MAX_LIMIT = 100  # queries per GET /api/v1/queries
 MAX_LABELS = 1000  # labels per POST /api/v1/labels

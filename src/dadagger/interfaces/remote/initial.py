@@ -10,9 +10,9 @@ from pathlib import Path
 import gymnasium as gym
 import numpy as np
 
-from dadagger.data import DatasetStore
+from dadagger.algorithm.rollout import Episodes
 from dadagger.errors import UserError
-from dadagger.rollout import Episodes
+from dadagger.storage.data import DatasetStore
 
 
 def load_initial(
@@ -48,7 +48,7 @@ def _read(path: Path, names: list[str]) -> dict[str, np.ndarray]:
     ``dataset/`` directory) or a run directory holding one."""
     if path.suffix == ".parquet":
         try:
-            from dadagger.export import read_parquet_dataset
+            from dadagger.storage.export import read_parquet_dataset
         except ImportError:
             raise UserError(
                 f"--initial-data {path}: this version reads no Parquet; give a dataset.h5"

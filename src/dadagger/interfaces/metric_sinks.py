@@ -16,9 +16,9 @@ from collections.abc import Sequence
 from pathlib import Path
 from typing import Any, Protocol
 
-from dadagger.atomic import atomic_write_bytes
 from dadagger.config import LOG_SINKS
 from dadagger.errors import UserError
+from dadagger.storage.atomic import atomic_write_bytes
 
 # metrics.csv column -> tags: eval/* as SB3's EvalCallback, train/loss as SB3's trainers, charts/*
 # as CleanRL's scripts (their episodic return is the learner's return, here on the evaluation

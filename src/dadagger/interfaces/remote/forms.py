@@ -26,7 +26,7 @@ def page_json(row: tuple, space: str, context: bool, similar: dict | None = None
     """The page's form: an image observation as one PNG (the last frame), the frames before and
     after only counted (the page asks for them as a clip on demand, :func:`clip_json`), no
     context values of an image; ``similar``: the label of a nearly identical state and its
-    labeller (see :func:`~dadagger.remote.similar.similar_labels`)."""
+    labeller (see :func:`~dadagger.interfaces.remote.similar.similar_labels`)."""
     similar = similar or {}
     qid, iteration, obs, exp_in, ctx, frames, learner, is_image, after = row
     pictures = json.loads(frames)

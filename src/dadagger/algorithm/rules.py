@@ -43,7 +43,7 @@ from typing import TYPE_CHECKING, Any, ClassVar
 
 import numpy as np
 
-from dadagger import selection
+from dadagger.algorithm import selection
 from dadagger.errors import UserError
 from dadagger.plugins import import_attr
 
@@ -313,7 +313,7 @@ def rule_class(method: str) -> type[Rule]:
         )
     if not (isinstance(obj, type) and issubclass(obj, Rule)):
         raise UserError(
-            f"--method {method!r}: not a rule (a subclass of dadagger.rules.Rule; see "
+            f"--method {method!r}: not a rule (a subclass of dadagger.algorithm.rules.Rule; see "
             "docs/writing-a-rule.md)"
         )
     if inspect.isabstract(obj):
