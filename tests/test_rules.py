@@ -9,7 +9,9 @@ import numpy as np
 import pytest
 import torch
 
-from dadagger import rules, run, selection
+from dadagger import run
+from dadagger.algorithm import rules, selection
+from dadagger.config import RuleConfig
 from dadagger.errors import UserError
 from dadagger.experiments.records import RECOMMENDED, describe_rule, parse_metrics
 from dadagger.experiments.sweep import normalise
@@ -29,11 +31,13 @@ def test_every_rule_is_listed_with_its_keys_and_one_is_recommended():
 
 def test_a_rule_is_built_with_its_parameters_from_the_config():
     assert rules.KCenter(alpha=0.1).get_params() == {"alpha": 0.1}
-    assert rules.from_config(tiny(method="kcenter", alpha=0.3)) == rules.KCenter(alpha=0.3)
-    assert rules.from_config(tiny(method="dagger", alpha=0.3)) == rules.Dagger()
-    assert rules.from_config(tiny(method="threshold", threshold=0.5)) == rules.Threshold(
-        threshold=0.5
+    assert rules.from_config(tiny(method="kcenter", alpha=0.3).part(RuleConfig)) == rules.KCenter(
+        alpha=0.3
     )
+    assert rules.from_config(tiny(method="dagger", alpha=0.3).part(RuleConfig)) == rules.Dagger()
+    assert rules.from_config(
+        tiny(method="threshold", threshold=0.5).part(RuleConfig)
+    ) == rules.Threshold(threshold=0.5)
     with pytest.raises(UserError, match="method=threshold needs --threshold"):
         tiny(method="threshold")
     with pytest.raises(ValueError, match=r"alpha must be in \(0, 1\]"):
@@ -82,7 +86,7 @@ def test_the_base_class_checks_every_answer_and_requires_a_name():
 def test_every_rule_runs_and_the_expert_labels_exactly_what_it_selected(tmp_path, spy, method):
     extra = {"threshold": 0.002} if method == "threshold" else {}
     result = run(tiny(method=method, **extra), tmp_path, progress=False)
-    from dadagger.data import DatasetStore
+    from dadagger.storage.data import DatasetStore
 
     data = DatasetStore(tmp_path / "dataset.h5")
     asked = np.concatenate(spy.batches)
@@ -99,7 +103,7 @@ def test_a_users_rule_loads_from_a_file_and_a_bad_answer_is_refused(tmp_path, sp
     path = tmp_path / "my_rule.py"
     path.write_text(
         "import numpy as np\n"
-        "from dadagger.rules import Rule\n"
+        "from dadagger.algorithm.rules import Rule\n"
         "class Last(Rule):\n"
         "    name = 'last'\n"
         "    needs_scores = False\n"
@@ -123,7 +127,7 @@ def test_a_users_rule_loads_from_a_file_and_a_bad_answer_is_refused(tmp_path, sp
         tiny(method=f"{path}:OldStyle")
     nameless = tmp_path / "nameless.py"
     nameless.write_text(
-        "from dadagger.rules import Rule\n"
+        "from dadagger.algorithm.rules import Rule\n"
         "class Nameless(Rule):\n"
         "    def _select(self, scores, context, rng):\n"
         "        return [0]\n"
@@ -200,7 +204,7 @@ def test_initial_steps_asks_the_expert_about_exactly_the_first_n_steps(tmp_path,
 
 
 def test_bootstrap_members_fit_their_own_resamples(tmp_path):
-    from dadagger.training import _bootstrap
+    from dadagger.learner.training import _bootstrap
 
     counts = _bootstrap(20, np.arange(2, 20), 3, np.random.default_rng(0))
     assert counts.shape == (3, 20) and (counts[:, :2] == 0).all()
@@ -210,7 +214,7 @@ def test_bootstrap_members_fit_their_own_resamples(tmp_path):
 
 
 def test_missed_diagnostic_never_touches_the_dataset_and_dagger_misses_nothing(tmp_path):
-    from dadagger.data import DatasetStore
+    from dadagger.storage.data import DatasetStore
 
     plain = run(tiny(method="dadagger"), tmp_path / "plain", progress=False)
     diag = run(tiny(method="dadagger", diagnose_missed=True), tmp_path / "diag", progress=False)
@@ -243,7 +247,7 @@ def test_missed_diagnostic_never_touches_the_dataset_and_dagger_misses_nothing(t
 def test_action_error_is_the_distance_in_units_of_the_range_or_a_class_mismatch():
     import gymnasium as gym
 
-    from dadagger.learner import ActionCoding
+    from dadagger.learner.model import ActionCoding
 
     box = ActionCoding.for_space(gym.spaces.Box(-2, 2, (2,), np.float32), "auto", 0)
     err = box.error(np.array([[0.0, 0.0], [1.0, -1.0]]), np.array([[0.0, 0.0], [-1.0, 2.0]]))
@@ -259,7 +263,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dadagger.rules import Rule
+from dadagger.algorithm.rules import Rule
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -297,15 +301,17 @@ def test_a_new_rule_with_its_own_hyperparameter_is_one_file(tmp_path, monkeypatc
     touches: the config file, the flags, a run, a sweep and its report take ``k``."""
     from typer.testing import CliRunner
 
-    from dadagger.cli import app
     from dadagger.experiments.records import configurations, display_names, read_sweep_dir
     from dadagger.experiments.report import write_report
     from dadagger.experiments.sweep import parse_sweep, run_sweep
+    from dadagger.interfaces.cli import app
 
     rule_file = tmp_path / "every_kth.py"
     rule_file.write_text(EVERY_KTH)
     spec = f"{rule_file}:EveryKth"
-    assert rules.from_config(tiny(method=spec, rule_kwargs={"k": 3})).get_params() == {"k": 3}
+    assert rules.from_config(
+        tiny(method=spec, rule_kwargs={"k": 3}).part(RuleConfig)
+    ).get_params() == {"k": 3}
     with pytest.raises(UserError, match="k must be >= 1, got 0"):
         tiny(method=spec, rule_kwargs={"k": 0})
     with pytest.raises(UserError, match="rule_kwargs k must be int, got 'three'"):
@@ -346,7 +352,7 @@ def test_a_new_rule_with_its_own_hyperparameter_is_one_file(tmp_path, monkeypatc
 
 
 def test_a_random_rules_other_stream_draws_other_states_and_stream_0_is_the_runs_own():
-    from dadagger.rules import Context, RandomAlpha
+    from dadagger.algorithm.rules import Context, RandomAlpha
 
     ctx = Context(iteration=1, episode=np.zeros(200, int))
 
@@ -464,13 +470,14 @@ def test_the_loop_gives_the_errors_of_the_learner_that_acted_and_how_episodes_en
     """Past errors are those of the learner that drove each roll-out (its recorded actions
     against the labels), not of a later, refitted one; the episode ends are the recorded ones;
     the action change is that of the last two checkpoints."""
-    from dadagger.learner import Learner
+    from dadagger.config import NetConfig, ScoringConfig
+    from dadagger.learner.model import Learner
 
     SEEN.clear()
     cfg = tiny(method="tests.test_rules:Recorder", iterations=3, record_rollouts=True)
     run(cfg, tmp_path, progress=False)
     recs = {i: dict(np.load(tmp_path / "rollouts" / f"iter_{i:04d}.npz")) for i in (1, 2, 3)}
-    learner = Learner(cfg, *_spaces(cfg))
+    learner = Learner(cfg.part(NetConfig), cfg.part(ScoringConfig), *_spaces(cfg))
 
     def actions_of(iteration, obs):
         weights = torch.load(tmp_path / "checkpoints" / f"iter_{iteration:04d}.pt")
@@ -516,7 +523,7 @@ def test_a_resumed_run_of_a_rule_that_reads_past_learners_equals_an_uninterrupte
     whole = run(tiny(method=method, iterations=3), tmp_path / "whole", progress=False)
     run(tiny(method=method, iterations=1), tmp_path / "parts", progress=False)
     parts = run(tiny(method=method, iterations=3), tmp_path / "parts", resume=True, progress=False)
-    from dadagger.data import DatasetStore
+    from dadagger.storage.data import DatasetStore
 
     stores = (DatasetStore(tmp_path / name / "dataset") for name in ("whole", "parts"))
     assert columns_sha(next(stores)) == columns_sha(next(stores))

@@ -25,10 +25,16 @@ from typing import Any
 
 import numpy as np
 
-from dadagger import rules
-from dadagger.config import EXTENDABLE_KEYS, RunConfig
+from dadagger.algorithm import rules
+from dadagger.config import (
+    EXTENDABLE_KEYS,
+    NetConfig,
+    RuleConfig,
+    RunConfig,
+    ScoringConfig,
+)
 from dadagger.errors import UserError
-from dadagger.runstate import FileEntry, IterationFile, RunState
+from dadagger.storage.runstate import FileEntry, IterationFile, RunState
 
 LABELLED_LIMIT = 20_000  # the loop's: novelty measures against at most this many labelled states
 # A re-asked label further than this (in units of the action range) from the one the run
@@ -223,7 +229,8 @@ def _build(cfg: RunConfig, method: str, overrides: dict[str, Any], kwargs: dict)
     """The rule ``method`` as a run of ``cfg`` with these keys would build it (its checks)."""
     keys = {k: v for k, v in overrides.items() if k in ("alpha", "threshold", "members")}
     try:
-        return rules.from_config(cfg.replace(method=method, rule_kwargs=kwargs, **keys))
+        built = cfg.replace(method=method, rule_kwargs=kwargs, **keys)  # the run's checks
+        return rules.from_config(built.part(RuleConfig))
     except UserError as exc:
         raise UserError(
             f"--methods {method}: {str(exc).removeprefix('invalid config: ')}"
@@ -239,21 +246,22 @@ def replay(
     of the scores; ``needs_scores``: whether any rule reads them (else they are NaN)."""
     import torch
 
-    from dadagger.data import DatasetStore
     from dadagger.envs import make_env
-    from dadagger.learner import Learner, PastLearners
-    from dadagger.rundir import RunDir
+    from dadagger.learner.model import Learner, PastLearners
+    from dadagger.storage.data import DatasetStore
+    from dadagger.storage.rundir import RunDir
 
     torch.set_num_threads(cfg.threads)  # the run's: its scores then come back bitwise
     env = make_env(cfg.env, **cfg.env_kwargs)
     spaces = env.observation_space, env.action_space
     env.close()
-    learner = Learner(cfg.replace(device="cpu", members=members), *spaces)
+    scored = cfg.replace(device="cpu", members=members)
+    learner = Learner(scored.part(NetConfig), scored.part(ScoringConfig), *spaces)
     run_dir = RunDir(path)  # its lock: a run is not screened while it writes
     try:
         state = run_dir.read_state() or RunState()
         past_learners = PastLearners(  # as the loop has them
-            lambda: Learner(cfg.replace(device="cpu", members=members), *spaces),
+            lambda: Learner(scored.part(NetConfig), scored.part(ScoringConfig), *spaces),
             lambda j: run_dir.load_checkpoint(_checkpoint(state, j, path)),
         )
         entries = sorted(
@@ -331,7 +339,7 @@ def _episode_ends(rec: dict[str, np.ndarray]) -> rules.EpisodeEnds:
 
 
 def _load_rollout(run_dir: Any, entry: IterationFile) -> dict[str, np.ndarray]:
-    from dadagger.rundir import sha256_file
+    from dadagger.storage.rundir import sha256_file
 
     path = run_dir.path / entry["file"]
     if not path.exists() or sha256_file(path) != entry["sha256"]:
@@ -364,7 +372,7 @@ def _scores(
     torch seeded as the loop seeds its score phase (so the masks are the run's own)."""
     import torch
 
-    from dadagger.seeding import PHASES
+    from dadagger.algorithm.seeding import PHASES
 
     recorded = np.asarray(rec["scores"], np.float64)
     have = recorded_ok and len(recorded) > 0 and bool(np.isfinite(recorded).all())
@@ -410,7 +418,7 @@ def measure(
     """One rule on one replayed iteration: its selection, with the rng the run's own rule got
     there, and what it holds (``capture``). ``own``: the run's own rule (method, parameters):
     its rows say whether the screen reproduced the run's selection."""
-    from dadagger.seeding import PHASES
+    from dadagger.algorithm.seeding import PHASES
 
     rule = cand.rule
     scores = it.scores if rule.needs_scores else np.full(len(it.errors), np.nan)
@@ -438,7 +446,7 @@ def measure(
 
 def expected_random(it: Replayed, alpha: float) -> dict[str, Any]:
     """Random querying's row in expectation: capture exactly 1 at k = ceil(alpha N)."""
-    from dadagger.selection import n_selected
+    from dadagger.algorithm.selection import n_selected
 
     n = len(it.errors)
     k = n_selected(alpha, n)
@@ -542,7 +550,7 @@ def _own_rule(cfg: RunConfig, overrides: dict[str, Any]) -> tuple[str, dict[str,
     """The run's own rule (its method and parameters), unless other scores replace its own."""
     if overrides.get("members", cfg.members) != cfg.members:
         return None
-    return cfg.method, rules.from_config(cfg).get_params()
+    return cfg.method, rules.from_config(cfg.part(RuleConfig)).get_params()
 
 
 @contextlib.contextmanager

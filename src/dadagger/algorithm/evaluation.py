@@ -10,15 +10,15 @@ from typing import TYPE_CHECKING, Any, Literal
 import numpy as np
 import torch
 
-from dadagger.config import RunConfig
+from dadagger.algorithm.rollout import Episodes, expert_driver, run_episodes
+from dadagger.algorithm.seeding import eval_seeds, held_out_seeds, rng, seed_torch
+from dadagger.config import EvalConfig
 from dadagger.envs import make_env
 from dadagger.experts import CheckedExpert, open_expert
-from dadagger.rollout import Episodes, expert_driver, run_episodes
-from dadagger.runstate import RunState
-from dadagger.seeding import eval_seeds, held_out_seeds, rng, seed_torch
+from dadagger.storage.runstate import RunState
 
 if TYPE_CHECKING:
-    from dadagger.loop import Loop
+    from dadagger.algorithm.loop import Loop
 
 
 def evaluate_expert(
@@ -63,33 +63,35 @@ def evaluate_expert(
     }
 
 
-def stale(state: RunState, name: Literal["test", "oneshot"], cfg: RunConfig) -> bool:
+def stale(
+    state: RunState, name: Literal["test", "oneshot"], cfg: EvalConfig, iterations: int
+) -> bool:
     """Whether the run's ``test`` / ``oneshot`` record is missing, or from another final
-    iteration or test episode count (a run extended, or resumed with another ``test_episodes``)."""
+    iteration than ``iterations`` or another test episode count (a run extended, or resumed with
+    another ``test_episodes``)."""
     record = getattr(state, name) or {}
     tests = len(record.get("returns" if name == "test" else "test_returns", []))
-    return record.get("iteration") != cfg.iterations or tests != cfg.test_episodes
+    return record.get("iteration") != iterations or tests != cfg.test_episodes
 
 
 def final_test(loop: Loop) -> dict[str, Any]:
     """The final policy on ``test_episodes`` further unseen episodes (seeds below eval_seed)."""
     cfg, start = loop.cfg, time.perf_counter()
     seed_torch(cfg.seed, cfg.iterations, "test")
-    ev = loop.episodes(held_out_seeds(cfg), loop.learner_drives)
+    ev = loop.episodes(held_out_seeds(loop.eval_cfg), loop.learner_drives)
     return {"iteration": cfg.iterations, **_numbers(ev, ""), "seconds": time.perf_counter() - start}
 
 
 def oneshot(loop: Loop) -> dict[str, Any]:
     """The paper's dataset-construction check: a fresh learner, fitted once on the final
     dataset, evaluated on the evaluation seeds (and on the test seeds, if any)."""
-    from dadagger.learner import Learner
-    from dadagger.training import fit
+    from dadagger.learner.training import fit
 
     cfg, start, after = loop.cfg, time.perf_counter(), loop.cfg.iterations + 1
     seed_torch(cfg.seed, after, "rollout")  # its init
-    fresh = Learner(cfg, loop.envs[0].observation_space, loop.envs[0].action_space)
+    fresh = loop.new_learner()
     obs, actions = loop.store.columns["obs"], loop.store["action"]
-    train_loss, val_loss = fit(fresh, obs, actions, cfg, rng(cfg.seed, after, "fit"))
+    train_loss, val_loss = fit(fresh, obs, actions, loop.fit_cfg, rng(cfg.seed, after, "fit"))
     seed_torch(cfg.seed, after, "eval")
 
     def drives(obs: np.ndarray, _: np.ndarray | None) -> np.ndarray:
@@ -100,11 +102,11 @@ def oneshot(loop: Loop) -> dict[str, Any]:
         "dataset_size": len(loop.store),
         "train_loss": train_loss,
         "val_loss": val_loss,
-        **_numbers(loop.episodes(eval_seeds(cfg), drives), "eval_"),
+        **_numbers(loop.episodes(eval_seeds(loop.eval_cfg), drives), "eval_"),
     }
     if cfg.test_episodes:
         seed_torch(cfg.seed, after, "test")
-        record |= _numbers(loop.episodes(held_out_seeds(cfg), drives), "test_")
+        record |= _numbers(loop.episodes(held_out_seeds(loop.eval_cfg), drives), "test_")
     return {**record, "seconds": time.perf_counter() - start}
 
 
@@ -113,15 +115,14 @@ def shot(loop: Loop, rows: np.ndarray, iteration: int) -> dict[str, Any]:
     the run bought), evaluated on the evaluation seeds. Its draws (init, split, shuffles,
     masks) are keyed by the label count, not the iteration: every rule of a seed fits at a
     count with the same draws, so the rules' one-shot returns differ by their datasets only."""
-    from dadagger.learner import Learner
-    from dadagger.training import fit
+    from dadagger.learner.training import fit
 
     cfg, start, labels = loop.cfg, time.perf_counter(), len(rows)
     draws = rng(cfg.seed, labels, "shot")
-    fresh = Learner(cfg, loop.envs[0].observation_space, loop.envs[0].action_space)
+    fresh = loop.new_learner()
     order = np.sort(rows)
     obs, actions = loop.store.columns["obs"].take(order), loop.store["action"][order]
-    train_loss, val_loss = fit(fresh, obs, actions, cfg, draws)
+    train_loss, val_loss = fit(fresh, obs, actions, loop.fit_cfg, draws)
     torch.manual_seed(int(draws.integers(2**63 - 1)))
 
     def drives(obs: np.ndarray, _: np.ndarray | None) -> np.ndarray:
@@ -132,7 +133,7 @@ def shot(loop: Loop, rows: np.ndarray, iteration: int) -> dict[str, Any]:
         "iteration": iteration,
         "train_loss": train_loss,
         "val_loss": val_loss,
-        **_numbers(loop.episodes(eval_seeds(cfg), drives), "eval_"),
+        **_numbers(loop.episodes(eval_seeds(loop.eval_cfg), drives), "eval_"),
         "seconds": time.perf_counter() - start,
     }
 
