@@ -149,7 +149,7 @@ class RunDir:
                 atomic_write_json(self.config_path, cfg.to_dict())
         self.cfg, self.state = cfg, saved or RunState()
         if saved is not None:  # without a row of an iteration killed before its commit
-            self.write_metrics(saved.metrics)
+            self.write_metrics(saved.metrics, unless_same=True)
         return self.state
 
     def check_dataset(self, store: DatasetStore) -> None:
@@ -260,13 +260,17 @@ class RunDir:
             raise RuntimeError("RunDir.open() first")
         return self.cfg
 
-    def write_metrics(self, rows: Iterable[dict[str, Any]]) -> None:
+    def write_metrics(self, rows: Iterable[dict[str, Any]], *, unless_same: bool = False) -> None:
+        """metrics.csv of ``rows``; ``unless_same``: left untouched where it holds them already."""
         buf = io.StringIO()
         writer = csv.DictWriter(buf, fieldnames=METRIC_COLUMNS, lineterminator="\n")
         writer.writeheader()
         for row in rows:
             writer.writerow({k: _fmt(row.get(k)) for k in METRIC_COLUMNS})
-        atomic_write_bytes(self.path / "metrics.csv", buf.getvalue().encode())
+        path, text = self.path / "metrics.csv", buf.getvalue().encode()
+        if unless_same and path.exists() and path.read_bytes() == text:
+            return
+        atomic_write_bytes(path, text)
 
     def save_checkpoint(self, name: str, net_state: dict[str, torch.Tensor]) -> FileEntry:
         path = self.path / "checkpoints" / f"{name}.pt"
