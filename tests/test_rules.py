@@ -122,7 +122,9 @@ def test_a_users_rule_loads_from_a_file_and_a_bad_answer_is_refused(tmp_path, sp
         run(tiny(method=f"{path}:Broken"), tmp_path / "bad", progress=False)
     with pytest.raises(UserError, match="not a built-in rule"):
         tiny(method="no-such-rule")
-    with pytest.raises(UserError, match=r"not a rule \(a subclass of dadagger\.rules\.Rule"):
+    with pytest.raises(
+        UserError, match=r"not a rule \(a subclass of dadagger\.algorithm\.rules\.Rule"
+    ):
         tiny(method=f"{path}:OldStyle")
     nameless = tmp_path / "nameless.py"
     nameless.write_text(
