@@ -13,7 +13,8 @@ description: "Benchmark v2 (issue #21; not yet run, no results yet): every promi
 # passed the replay screen on HalfCheetah (predicted-error, novel-error) or where episodes fail
 # (failure-aware), results/screen/README.md.
 # Its learner is the label-efficiency benchmark's recipe until issue #26 changes the defaults;
-# the label counts and the compute (at most 8 h) are to be checked on a timing pilot first.
+# its label counts and compute (at most 8 h) are sized on a timing pilot first
+# (results/benchmark-v2/timing/: HalfCheetah and Hopper so far).
 base:
   iterations: 20
   eval_episodes: 5
@@ -47,7 +48,7 @@ grid:
   - &hopper
     env: Hopper-v5
     expert: hopper-sac
-    oneshot_labels: [[400, 700, 1000]]
+    oneshot_labels: [[400, 550, 700]]  # every rule reached 700 in the timing pilot, 4 of 9 1,000
     method: [random, dadagger, kcenter, novelty, predicted-error, novel-error, failure-aware]
     alpha: [0.1]
   - {<<: *hopper, method: [random], rule_kwargs: [{stream: 1}]}
