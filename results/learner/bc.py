@@ -7,6 +7,12 @@ writes bc.csv (one row per env, recipe and label count: seeds, the mean and s.e.
 the return's share of the expert's, or of the success rate where the env has no expert return)
 and bc.png in that folder, and prints the table. The recipe is read from each run's config in
 sweep.yaml, against the default learner of round 1.
+
+    python results/learner/bc.py results/learner/confirm --baseline "patience=none"
+
+also writes paired.csv: each other recipe minus the baseline recipe (named as in the table),
+paired by seed in each env and label count, with the paired t-test's p-value, Holm-adjusted over
+every comparison in the folder, and the smallest difference that test detects with 80% power.
 """
 
 from __future__ import annotations
@@ -19,12 +25,14 @@ from collections import defaultdict
 from pathlib import Path
 
 import matplotlib
+import numpy as np
 
 matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import yaml
 
 from dadagger.config import RunConfig
+from dadagger.experiments import stats
 
 DEFAULT = {
     "hidden": [256, 128],
@@ -59,6 +67,59 @@ def _se(xs: list[float]) -> float:
         return math.nan
     mean = sum(xs) / len(xs)
     return math.sqrt(sum((x - mean) ** 2 for x in xs) / (len(xs) - 1) / len(xs))
+
+
+def per_seed(folder: Path) -> tuple[dict[tuple, dict[int, float]], dict[str, float]]:
+    """{(env, recipe, labels): {seed: the measure}} over the finished runs, and the expert
+    returns: the return's share of the expert's (``report.expert_return``), or the success rate
+    in % where the sweep gives the env no expert return (Meta-World: its episodes end at
+    success, so success is the measure)."""
+    sweep = yaml.safe_load((folder / "sweep.yaml").read_text())
+    experts = (sweep.get("report") or {}).get("expert_return") or {}
+    configs = sweep["runs"]
+    cells: dict[tuple, dict[int, float]] = defaultdict(dict)
+    with open(folder / "runs.csv") as fh:
+        for row in csv.DictReader(fh):
+            if row["status"] == "finished":
+                config = RunConfig.from_dict(configs[row["name"]]).to_dict()
+                key = (row["env"], recipe(config), int(row["start_labels"]))
+                cells[key][int(row["seed"])] = (
+                    100 * float(row["final_return"]) / experts[row["env"]]
+                    if row["env"] in experts
+                    else 100 * float(row["final_success_rate"])
+                )
+    return cells, experts
+
+
+def paired_rows(folder: Path, baseline: str) -> list[dict]:
+    """Each recipe other than ``baseline`` minus ``baseline``, paired by seed per env and label
+    count; Holm over all of them."""
+    cells, experts = per_seed(folder)
+    keys = [k for k in sorted(cells) if k[1] != baseline and (k[0], baseline, k[2]) in cells]
+    found = [stats.paired(cells[k], cells[(k[0], baseline, k[2])]) for k in keys]
+    found = stats.corrected(found)
+    out = []
+    for (env, name, labels), c in zip(keys, found, strict=True):
+        base, mine = cells[(env, baseline, labels)], cells[(env, name, labels)]
+        diffs = [mine[s] - base[s] for s in base if s in mine]
+        sd = float(np.std(diffs, ddof=1)) if len(diffs) > 1 else math.nan
+        out.append(
+            {
+                "env": env,
+                "recipe": name,
+                "baseline": baseline,
+                "labels": labels,
+                "measure": "% of expert" if env in experts else "success %",
+                "seeds": c.n,
+                "difference": round(c.mean, 1),
+                "se": round(c.se, 1),
+                "p": round(c.p, 4),
+                "p_holm": round(c.p_holm, 4) if c.p_holm is not None else math.nan,
+                "verdict": c.verdict(),
+                "detectable": round(stats.detectable(sd, c.n, len(found)), 1),
+            }
+        )
+    return out
 
 
 def table(folder: Path) -> list[dict]:
@@ -120,18 +181,27 @@ def plot(rows: list[dict], path: Path) -> None:
         ax.set_ylabel(f"{mine[0]['measure']} (mean ± s.e. over seeds)")
         ax.set_title(env)
         ax.axhline(100, color="grey", lw=0.5)
-        ax.legend(fontsize=7)
-    fig.tight_layout()
+    legend = {}  # one legend under the plots: the recipes' names are long
+    for ax in axes[0]:
+        legend |= dict(zip(*reversed(ax.get_legend_handles_labels()), strict=True))
+    fig.set_figheight(4 + 0.22 * len(legend))
+    fig.legend(legend.values(), legend.keys(), loc="lower center", fontsize=8, frameon=False)
+    fig.tight_layout(rect=(0, 0.22 * len(legend) / fig.get_figheight() + 0.02, 1, 1))
     fig.savefig(path, dpi=110)
+
+
+def _write(rows: list[dict], path: Path) -> None:
+    with open(path, "w", newline="") as fh:
+        writer = csv.DictWriter(fh, fieldnames=list(rows[0]), lineterminator="\n")
+        writer.writeheader()
+        writer.writerows(rows)
 
 
 def main() -> None:
     folder = Path(sys.argv[1])
+    baseline = sys.argv[3] if len(sys.argv) > 3 and sys.argv[2] == "--baseline" else None
     rows = table(folder)
-    with open(folder / "bc.csv", "w", newline="") as fh:
-        writer = csv.DictWriter(fh, fieldnames=list(rows[0]), lineterminator="\n")
-        writer.writeheader()
-        writer.writerows(rows)
+    _write(rows, folder / "bc.csv")
     plot(rows, folder / "bc.png")
     print("| env | recipe | labels | seeds | return (mean ± s.e.) | measure | mean ± s.e. |")
     print("|---|---|---|---|---|---|---|")
@@ -140,6 +210,21 @@ def main() -> None:
             f"| {r['env']} | {r['recipe']} | {r['labels']:,} | {r['seeds']} | "
             f"{r['return_mean']:,.0f} ± {r['return_se']:,.0f} | {r['measure']} | "
             f"{r['mean']:.0f} ± {r['se']:.0f} |"
+        )
+    if baseline is None:
+        return
+    pairs = paired_rows(folder, baseline)
+    _write(pairs, folder / "paired.csv")
+    print(f"\nminus {baseline}, paired by seed (Holm over {len(pairs)}):\n")
+    print(
+        "| env | labels | measure | seeds | difference ± s.e. | p | Holm p | verdict | detectable |"
+    )
+    print("|---|---|---|---|---|---|---|---|---|")
+    for r in pairs:
+        print(
+            f"| {r['env']} | {r['labels']:,} | {r['measure']} | {r['seeds']} | "
+            f"{r['difference']:+.1f} ± {r['se']:.1f} | {r['p']:.4f} | {r['p_holm']:.4f} | "
+            f"{r['verdict']} | {r['detectable']:.1f} |"
         )
 
 
