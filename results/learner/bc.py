@@ -214,6 +214,9 @@ def main() -> None:
     if baseline is None:
         return
     pairs = paired_rows(folder, baseline)
+    if not pairs:
+        names = sorted({r["recipe"] for r in rows})
+        sys.exit(f"--baseline {baseline!r}: no other recipe shares its cells; recipes: {names}")
     _write(pairs, folder / "paired.csv")
     print(f"\nminus {baseline}, paired by seed (Holm over {len(pairs)}):\n")
     print(
