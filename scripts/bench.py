@@ -70,6 +70,7 @@ def scoring(repeats: int) -> dict[str, float | dict[str, float]]:
         gym.spaces.Box(-np.inf, np.inf, (17,), np.float64),
         gym.spaces.Box(-1, 1, (6,), np.float32),
         hidden=[256, 128],
+        activation="tanh",  # the paper's Half Cheetah learner, as results/bench.json measured
         dropout=0.1,
     )
     states = np.random.default_rng(0).normal(size=(1000, 17))

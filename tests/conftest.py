@@ -26,6 +26,8 @@ def tiny(**changes) -> RunConfig:
         "num_envs": 2,
         "epochs": 3,
         "hidden": [16, 16],
+        "activation": "tanh",
+        "lr_schedule": "constant",
         "members": 5,
         "alpha": 0.2,
     }

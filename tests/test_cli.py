@@ -75,7 +75,7 @@ def _other_value(name: str, hint: Any, default: Any) -> tuple[list[str], Any]:
         choice = next(c for c in get_args(kind) if c != default)
         return [flag, choice], choice
     if kind is int:
-        value = 3 if default is None else default + 1
+        value = 3 if not isinstance(default, int) else default + 1  # None or "auto": a number
     elif kind is float:
         value = 0.5 if default is None else default + 0.25
     elif kind is dict or get_origin(kind) is dict:

@@ -6,7 +6,10 @@ from __future__ import annotations
 import dataclasses
 import inspect
 
+import gymnasium as gym
+import numpy as np
 import pytest
+from torch import nn
 
 from dadagger.algorithm import evaluation, labelling, loop, rules, seeding
 from dadagger.config import (
@@ -25,7 +28,8 @@ from dadagger.interfaces.flags import FIELDS
 from dadagger.interfaces.remote.expert import RemoteExpert
 from dadagger.learner import training
 from dadagger.learner.model import Learner
-from tests.conftest import tiny
+from dadagger.learner.policies import EnsembleLinear
+from tests.conftest import learner_of, tiny
 
 # The order of the flat config before it was grouped: --help, config-keys, to_dict and sweep run
 # names (whose tokens follow it) must keep it.
@@ -151,3 +155,46 @@ def test_a_run_hands_each_layer_exactly_its_group(monkeypatch, tmp_path):
         "expert": {ExpertConfig},
         "rule": {RuleConfig},
     }
+
+
+def test_the_default_recipe_is_resolved_by_the_network():
+    """``auto`` (results/learner/): a 256-256-256 ReLU MLP fitted for 20,000 cosine-annealed
+    steps for vectors; the CNN keeps its unstudied recipe (a 256-128 head, 30 epochs at a
+    constant rate); a key the user gives wins."""
+    fit, net = RunConfig().part(FitConfig), RunConfig().part(NetConfig)
+    assert (fit.epochs, fit.lr_schedule, net.hidden) == ("auto", "auto", "auto")
+    assert net.activation == "relu"
+    assert [fit.epochs_of(b, image=False) for b in (15, 313)] == [1334, 64]  # ceil(20000 / b)
+    assert fit.epochs_of(15, image=True) == 30
+    assert (fit.schedule(image=False), fit.schedule(image=True)) == ("cosine", "constant")
+    assert (net.widths(image=False), net.widths(image=True)) == ([256, 256, 256], [256, 128])
+    assert RunConfig(epochs=3).part(FitConfig).epochs_of(15, image=False) == 3
+    assert RunConfig(epochs=3, fit_steps=100).part(FitConfig).epochs_of(15, image=False) == 7
+    assert RunConfig(lr_schedule="constant").part(FitConfig).schedule(image=False) == "constant"
+    assert RunConfig(hidden=[8]).part(NetConfig).widths(image=True) == [8]
+
+    act = gym.spaces.Box(-1, 1, (2,), np.float32)
+    vector = Learner(net, RunConfig().part(ScoringConfig), gym.spaces.Box(-1, 1, (5,)), act)
+    linears = [m.weight.shape[-1] for m in vector.net.modules() if isinstance(m, EnsembleLinear)]
+    assert linears == [256, 256, 256, 2]
+    assert any(isinstance(m, nn.ReLU) for m in vector.net.modules())
+    image = gym.spaces.Box(0, 255, (48, 48, 3), np.uint8)
+    car = Learner(net, RunConfig().part(ScoringConfig), image, act)
+    linears = [m.weight.shape[-1] for m in car.net.modules() if isinstance(m, EnsembleLinear)]
+    assert linears == [256, 128, 2]
+
+
+def test_a_fit_resolves_its_recipe_for_its_network(monkeypatch):
+    seen = []
+    real = FitConfig.epochs_of
+
+    def spy(self, batches, image):
+        seen.append(image)
+        return real(self, batches, image)
+
+    monkeypatch.setattr(FitConfig, "epochs_of", spy)
+    cfg = tiny()
+    learner = learner_of(cfg, gym.spaces.Box(-1, 1, (3,)), gym.spaces.Box(-1, 1, (1,)))
+    obs = np.random.default_rng(0).normal(size=(40, 3)).astype(np.float32)
+    training.fit(learner, obs, obs[:, :1], cfg.part(FitConfig), np.random.default_rng(0))
+    assert seen == [False]

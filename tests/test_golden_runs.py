@@ -50,6 +50,8 @@ BASE = {
     "eval_episodes": 2,
     "epochs": 3,
     "hidden": [16, 16],
+    "activation": "tanh",  # the recipe the goldens were recorded with
+    "lr_schedule": "constant",
     "num_envs": 2,
     "seed": 3,
 }

@@ -40,6 +40,8 @@ def test_the_reference_buys_the_same_labels_and_reaches_the_same_return(
         method=method,
         num_envs=1,
         device="cpu",
+        activation="tanh",  # the reference's recipe: a tanh MLP at a constant learning rate
+        lr_schedule="constant",
     )
     result = run(cfg, tmp_path, progress=False)
     store = DatasetStore(tmp_path / "dataset.h5")

@@ -42,6 +42,9 @@ base:
   uncertainty: dropout
   members: 10
   oneshot: true
+  # pinned when the learner's defaults changed (issue #26): the recipe these runs used
+  activation: "tanh"
+  lr_schedule: "constant"
 grid:
 - method:
   - dadagger

@@ -38,6 +38,9 @@ base:
   act: sample
   uncertainty: dropout
   disagreement: auto
+  # pinned when the learner's defaults changed (issue #26): the recipe these runs used
+  activation: "tanh"
+  lr_schedule: "constant"
 grid:
 - method:
   - dadagger

@@ -41,6 +41,9 @@ base:
   members: 10
   alpha: 0.1
   oneshot: true
+  # pinned when the learner's defaults changed (issue #26): the recipe these runs used
+  activation: "tanh"
+  lr_schedule: "constant"
 grid:
 - {}
 seeds:

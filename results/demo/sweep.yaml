@@ -20,6 +20,9 @@ base:
   fit: finetune
   finetune_epochs: 20
   patience: 10
+  # pinned when the learner's defaults changed (issue #26): the recipe these runs used
+  activation: "tanh"
+  lr_schedule: "constant"
 grid:
 - method:
   - kcenter

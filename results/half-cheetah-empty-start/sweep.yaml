@@ -29,6 +29,8 @@ base:
   alpha: 0.2
   oneshot: true
   diagnose_missed: true
+  # pinned when the learner's defaults changed (issue #26): the recipe these runs used
+  lr_schedule: "constant"
 grid:
 - budget:
   - 2000

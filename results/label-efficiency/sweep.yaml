@@ -17,6 +17,9 @@ base:
   fit: finetune
   finetune_epochs: 3
   patience: 3
+  # pinned when the learner's defaults changed (issue #26): the recipe these runs used
+  activation: "tanh"
+  lr_schedule: "constant"
 grid:
 - env: HalfCheetah-v5
   expert: half-cheetah-sac

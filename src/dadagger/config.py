@@ -298,11 +298,13 @@ class NetConfig(_Group):
         "Keyword arguments of the policy factory, e.g. --policy-kwargs width=64 (only with "
         "policy).",
     )
-    hidden: list[int] = _f(
-        [256, 128], "Hidden widths of the MLP, or of the CNN's fully connected head."
+    hidden: list[int] | Literal["auto"] = _f(
+        "auto",
+        "Hidden widths of the MLP, or of the CNN's fully connected head (auto: 256-256-256 for "
+        "the MLP, results/learner/; 256-128 for the CNN's head, whose recipe is not yet studied).",
     )
     activation: Literal["tanh", "relu"] = _f(
-        "tanh", "MLP activation: tanh or relu (the CNN uses relu)."
+        "relu", "MLP activation: tanh or relu (the CNN uses relu)."
     )
     dropout: float = _f(0.1, "Dropout rate (active while training and scoring).")
     cnn_channels: list[int] = _f(
@@ -327,8 +329,16 @@ class NetConfig(_Group):
                 "none"
             )
         for name in ("hidden", "cnn_channels"):
-            if not all(h > 0 for h in getattr(self, name)):
-                yield f"{name} must be a list of positive integers, got {getattr(self, name)}"
+            value = getattr(self, name)
+            if value != "auto" and not all(h > 0 for h in value):
+                yield f"{name} must be a list of positive integers, got {value}"
+
+    def widths(self, image: bool) -> list[int]:
+        """``hidden`` for the built-in network of vector (``image`` False) or image
+        observations, ``auto`` resolved."""
+        if self.hidden != "auto":
+            return self.hidden
+        return [256, 128] if image else [256, 256, 256]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -339,7 +349,12 @@ class FitConfig(_Group):
     fit: Literal["scratch", "finetune"] = _f(
         "scratch", "Retrain from scratch each iteration, or finetune the previous weights."
     )
-    epochs: int = _f(30, "Training epochs per iteration (a fresh net's, with fit=finetune).")
+    epochs: int | Literal["auto"] = _f(
+        "auto",
+        "Training epochs per iteration (a fresh net's, with fit=finetune); auto: as many as "
+        "20,000 gradient steps take for vector observations (results/learner/), 30 for images, "
+        "whose recipe is not yet studied.",
+    )
     finetune_epochs: int | None = _f(
         None, "With fit=finetune: epochs of each warm-started fit after the first (None: epochs)."
     )
@@ -362,8 +377,10 @@ class FitConfig(_Group):
     )
     batch_size: int = _f(64, "Minibatch size.")
     lr: float = _f(1e-3, "Learning rate.")
-    lr_schedule: Literal["constant", "cosine"] = _f(
-        "constant", "Learning rate over a fit's minibatches: constant, or cosine-annealed to 0."
+    lr_schedule: Literal["auto", "constant", "cosine"] = _f(
+        "auto",
+        "Learning rate over a fit's minibatches: constant, or cosine-annealed to 0 (auto: cosine "
+        "for vector observations, results/learner/, constant for images).",
     )
     optimizer: Literal["adam", "sgd"] = _f("adam", "adam or sgd.")
     weight_decay: float = _f(0.0, "L2 weight decay.")
@@ -374,7 +391,7 @@ class FitConfig(_Group):
 
     def _problems(self) -> Iterator[str]:
         for name in ("epochs", "batch_size"):
-            if getattr(self, name) < 1:
+            if getattr(self, name) != "auto" and getattr(self, name) < 1:
                 yield f"{name} must be >= 1, got {getattr(self, name)}"
         for name in ("finetune_epochs", "patience", "fit_steps"):
             if getattr(self, name) is not None and getattr(self, name) < 1:
@@ -385,6 +402,22 @@ class FitConfig(_Group):
             yield f"lr must be > 0, got {self.lr}"
         if self.weight_decay < 0:
             yield f"weight_decay must be >= 0, got {self.weight_decay}"
+
+    def epochs_of(self, batches: int, image: bool) -> int:
+        """The epochs of a fresh fit of ``batches`` minibatches an epoch, for a network of
+        vector (``image`` False) or image observations: by ``fit_steps`` if set, else
+        ``epochs`` with ``auto`` resolved."""
+        if self.fit_steps is not None:
+            return math.ceil(self.fit_steps / batches)
+        if self.epochs != "auto":
+            return self.epochs
+        return 30 if image else math.ceil(20_000 / batches)
+
+    def schedule(self, image: bool) -> str:
+        """``lr_schedule`` for a network of vector or image observations, ``auto`` resolved."""
+        if self.lr_schedule != "auto":
+            return self.lr_schedule
+        return "constant" if image else "cosine"
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -25,6 +25,8 @@ base:
   activation: tanh
   dropout: 0.1
   head: regression
+  # pinned when the learner's defaults changed (issue #26): the recipe these runs used
+  lr_schedule: "constant"
 grid:
 - env: HalfCheetah-v5
   expert: half-cheetah-sac

@@ -25,6 +25,8 @@ base:
   eval_every: 2
   act: mean
   uncertainty: dropout
+  # pinned when the learner's defaults changed (issue #26): the recipe these runs used
+  lr_schedule: "constant"
 grid:
 - method:
   - dagger

@@ -14,6 +14,11 @@ base:
   method: dagger
   eval_episodes: 20
   num_envs: 5
+  # pinned when the learner's defaults changed (issue #26): the recipe these runs used
+  hidden: [256, 128]
+  activation: "tanh"
+  epochs: 30
+  lr_schedule: "constant"
 grid:
 - initial_steps:
   - 1000

@@ -18,6 +18,8 @@ base:
   batch_size: 64
   epochs: 30
   patience: 3
+  # pinned when the learner's defaults changed (issue #26): the recipe these runs used
+  lr_schedule: "constant"
 grid:
 - env:
   - HalfCheetah-v5

@@ -43,6 +43,8 @@ SETTINGS: dict = {
     "eval_episodes": 10,
     "num_envs": 10,
     "hidden": [64, 64],
+    "activation": "tanh",  # the recipe its evidence was made with (before issue #26)
+    "lr_schedule": "constant",
     "dropout": 0.1,
     "members": 10,
     "alpha": 0.025,

@@ -271,7 +271,18 @@ def _parse_text(text: str, hint: Any) -> Any:
     options = hint_alternatives(hint)
     if parts is None and type(None) in options and text.strip().lower() in ("none", "null"):
         return None
-    kind = next(o for o in options if o is not type(None))
+    kinds = [o for o in options if o is not type(None)]
+    scalars = [k for k in kinds if not _container(k)]
+    if parts is None and len(kinds) > 1 and scalars:  # e.g. auto, of list[int] | "auto"
+        problems = []
+        for kind in scalars:
+            try:
+                return _scalar(text, kind)
+            except ValueError as exc:
+                problems.append(str(exc))
+        if len(scalars) == len(kinds):
+            raise ValueError("; ".join(problems))
+    kind = kinds[0]
     if kind is list or get_origin(kind) is list:
         return _parse_list(text, parts, (get_args(kind) or (Any,))[0])
     if kind is dict or get_origin(kind) is dict:

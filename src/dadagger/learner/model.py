@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import inspect
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import gymnasium as gym
@@ -270,7 +270,7 @@ class Learner:
             net = cnn(
                 obs_shape=self.obs_space.shape,
                 out_dim=self.coding.out_dim,
-                hidden=c.hidden,
+                hidden=c.widths(image=True),
                 members=self.members,
                 dropout=c.dropout,
                 channels=c.cnn_channels,
@@ -279,7 +279,7 @@ class Learner:
             net = mlp(
                 obs_dim=self.obs_space.shape[0],
                 out_dim=self.coding.out_dim,
-                hidden=c.hidden,
+                hidden=c.widths(image=False),
                 members=self.members,
                 dropout=c.dropout,
                 activation=c.activation,
@@ -287,9 +287,12 @@ class Learner:
         return net.to(self.device)  # initialised from the CPU generator whatever the device
 
     def _user_net(self, factory: Callable[..., nn.Module]) -> nn.Module:
-        """One member from the user's factory (its own init, from torch's generator)."""
+        """One member from the user's factory (its own init, from torch's generator), handed
+        the network config with ``hidden`` resolved."""
         c = self.cfg
-        args = (self.obs_space, self.coding.space, self.coding.out_dim, c)
+        image = len(self.obs_space.shape) == 3
+        resolved = replace(c, hidden=c.widths(image))
+        args = (self.obs_space, self.coding.space, self.coding.out_dim, resolved)
         try:
             inspect.signature(factory).bind(*args, **c.policy_kwargs)
         except TypeError as exc:

@@ -60,10 +60,8 @@ def fit(
     batches = math.ceil(len(train_idx) / cfg.batch_size)
     if warm and cfg.finetune_epochs is not None:
         epochs = cfg.finetune_epochs
-    elif cfg.fit_steps is not None:
-        epochs = math.ceil(cfg.fit_steps / batches)
     else:
-        epochs = cfg.epochs
+        epochs = cfg.epochs_of(batches, net.image)
     rows = _rows(obs, device)
     targets = coding.targets(actions).to(device)
     if not net.image and cfg.normalize_obs:
@@ -85,7 +83,7 @@ def fit(
     )
     schedule = (
         torch.optim.lr_scheduler.CosineAnnealingLR(opt, T_max=epochs * batches)
-        if cfg.lr_schedule == "cosine"
+        if cfg.schedule(net.image) == "cosine"
         else None
     )
     best, stale = (float("inf"), float("nan"), copy.deepcopy(net.state_dict())), 0

@@ -12,8 +12,11 @@ description: "Benchmark v2 (issue #21; not yet run, no results yet): every promi
 # (the paper's), kcenter and novelty (the label-efficiency benchmark's), and the rules that
 # passed the replay screen on HalfCheetah (predicted-error, novel-error) or where episodes fail
 # (failure-aware), results/screen/README.md.
-# Its learner is the label-efficiency benchmark's recipe until issue #26 changes the defaults;
-# its label counts and compute (at most 8 h) are sized on a timing pilot first
+# Its learner is pinned to the label-efficiency benchmark's recipe. Issue #26 changed the
+# defaults to a recipe that clones better (results/learner/) but fits 20,000 steps whatever the
+# data (3.5 to 81 times the fit of a 30-epoch recipe, results/learner/confirm/): at 20 iterations
+# a run it would take this preset far past its compute (at most 8 h), so which recipe it runs
+# with is still to decide. Its label counts are sized on a timing pilot first
 # (results/benchmark-v2/timing/: HalfCheetah and Hopper so far).
 base:
   iterations: 20
@@ -27,6 +30,7 @@ base:
   lr: 0.001
   batch_size: 64
   epochs: 30
+  lr_schedule: constant  # pinned: the recipe its results were made with (issue #26)
   fit: finetune
   finetune_epochs: 12
   patience: 3

@@ -30,6 +30,8 @@ base:
   lr: 0.001
   batch_size: 64
   epochs: 25
+  activation: tanh  # pinned with lr_schedule: the recipe its results were made with (issue #26)
+  lr_schedule: constant
   fit: finetune
   finetune_epochs: 3
   patience: 3

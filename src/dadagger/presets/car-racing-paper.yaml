@@ -32,6 +32,8 @@ base:
   lr: 0.001
   batch_size: 256
   epochs: 25
+  activation: tanh  # pinned with lr_schedule: the recipe its results were made with (issue #26)
+  lr_schedule: constant
   # Compute recipe (issue #12; network, loss and optimiser as above): the first fit of a run trains a
   # fresh net for up to `epochs`, every later one fine-tunes the last weights for 3 epochs over
   # the whole aggregated dataset (instead of refitting from scratch: quadratic in iterations),

@@ -20,6 +20,7 @@ base:
   lr: 0.001
   batch_size: 64
   epochs: 30
+  lr_schedule: constant  # pinned: the recipe its results were made with (issue #26)
   fit: finetune
   finetune_epochs: 3
   patience: 3

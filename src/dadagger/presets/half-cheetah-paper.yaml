@@ -27,6 +27,7 @@ base:
   lr: 0.001
   batch_size: 64
   epochs: 30
+  lr_schedule: constant  # pinned: the recipe its results were made with (issue #26)
   # Compute recipe (issue #12; network, loss and optimiser as above): the first fit trains a fresh net
   # for up to 30 epochs, every later one fine-tunes the last weights for 3 epochs over the whole
   # aggregated dataset (the authors refit from scratch each iteration: quadratic in iterations),

@@ -9,6 +9,8 @@ base:
   num_envs: 2
   hidden: [32, 32]
   epochs: 60
+  activation: tanh  # pinned: the recipe before results/learner/ (issue #26)
+  lr_schedule: constant  # pinned: the recipe before results/learner/ (issue #26)
 grid:
   - {method: [dadagger], members: [5], alpha: [0.2, 0.5]}
   - {method: [random], alpha: [0.5]}
