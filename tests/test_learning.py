@@ -33,6 +33,8 @@ TOY = {
     "eval_episodes": 10,
     "num_envs": 2,
     "hidden": [32, 32],
+    "activation": "tanh",  # the recipe the bars were stated with (before issue #26's defaults)
+    "lr_schedule": "constant",
     "epochs": 60,
     "members": 5,
     "alpha": 0.2,
@@ -50,6 +52,7 @@ CHEETAH = {
     "activation": "tanh",
     "dropout": 0.1,
     "lr": 0.001,
+    "lr_schedule": "constant",
     "batch_size": 64,
     "epochs": 30,
     "fit": "finetune",
